@@ -1,0 +1,63 @@
+// BVH: options, node layout, owner.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "boundtree/device.h"
+#include "boundtree/kdtree.h"  // ProgressFn
+#include "boundtree/math.h"
+#include "boundtree/mesh.h"
+#include "boundtree/stats.h"
+
+namespace boundtree {
+
+enum class OutOfCore { Auto, On, Off };
+
+struct BvhOptions {
+  Device device = Device::Auto;
+  uint64_t memory_limit = 0;  // bytes; 0 = unbounded
+  OutOfCore out_of_core = OutOfCore::Auto;
+  std::string method = "gpu";  // "gpu": hybrid LBVH + binned SAH; "reference": full-sweep SAH (CPU)
+  float traversal_cost = 1.0f;
+  float intersection_cost = 1.0f;
+  uint32_t bins = 32;
+  uint32_t max_leaf_size = 8;
+  uint32_t morton_levels = 0;     // LBVH bootstrap depth; 0 = automatic
+  uint32_t splitting_nodes = 4096; // out-of-core phase 1 target
+  int workers = 1;                 // out-of-core phase 2 workers (GPUs or simulated)
+  int64_t fail_allocation = -1;
+  bool profile = false;
+  ProgressFn progress;
+};
+
+// 32 bytes. Inner: count == 0, first = left child, right child = left + 1.
+// Leaf: count > 0 primitives starting at `first` in Bvh::prim_indices.
+struct BvhNode {
+  Aabb box;
+  uint32_t first;
+  uint32_t count;
+  BT_INLINE bool is_leaf() const { return count > 0; }
+};
+
+struct BvhView {
+  const BvhNode* nodes;
+  const uint32_t* prim_indices;
+  uint32_t num_nodes;
+};
+
+struct Bvh {
+  std::vector<BvhNode> nodes;          // root at 0
+  std::vector<uint32_t> prim_indices;  // triangle ids
+  uint64_t num_triangles = 0;
+  BvhOptions options;
+  Stats stats;
+  BvhView host_view() const { return {nodes.data(), prim_indices.data(), uint32_t(nodes.size())}; }
+  std::string digest() const;
+  double sah_cost() const;
+};
+
+Bvh build_bvh(const MeshView& mesh, const BvhOptions& options);
+
+}  // namespace boundtree

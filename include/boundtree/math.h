@@ -1,0 +1,59 @@
+// Small vector and box types used on host and device.
+#pragma once
+
+#include <cmath>
+#include <cfloat>
+#include "boundtree/config.h"
+
+namespace boundtree {
+
+struct Vec3 {
+  float x, y, z;
+  BT_INLINE float operator[](int i) const { return i == 0 ? x : (i == 1 ? y : z); }
+  BT_INLINE float& operator[](int i) { return i == 0 ? x : (i == 1 ? y : z); }
+};
+
+BT_INLINE Vec3 make_vec3(float x, float y, float z) { return Vec3{x, y, z}; }
+BT_INLINE Vec3 operator+(Vec3 a, Vec3 b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
+BT_INLINE Vec3 operator-(Vec3 a, Vec3 b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
+BT_INLINE Vec3 operator*(Vec3 a, float s) { return {a.x * s, a.y * s, a.z * s}; }
+BT_INLINE Vec3 operator*(float s, Vec3 a) { return {a.x * s, a.y * s, a.z * s}; }
+BT_INLINE float dot(Vec3 a, Vec3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+BT_INLINE Vec3 cross(Vec3 a, Vec3 b) {
+  return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
+}
+BT_INLINE Vec3 vmin(Vec3 a, Vec3 b) { return {fminf(a.x, b.x), fminf(a.y, b.y), fminf(a.z, b.z)}; }
+BT_INLINE Vec3 vmax(Vec3 a, Vec3 b) { return {fmaxf(a.x, b.x), fmaxf(a.y, b.y), fmaxf(a.z, b.z)}; }
+BT_INLINE float length(Vec3 a) { return sqrtf(dot(a, a)); }
+BT_INLINE Vec3 normalize(Vec3 a) { float l = length(a); return l > 0.f ? a * (1.0f / l) : a; }
+
+// Axis-aligned box; an empty box has lo > hi.
+struct Aabb {
+  Vec3 lo, hi;
+  BT_INLINE static Aabb empty() { return {{FLT_MAX, FLT_MAX, FLT_MAX}, {-FLT_MAX, -FLT_MAX, -FLT_MAX}}; }
+  BT_INLINE bool is_empty() const { return lo.x > hi.x || lo.y > hi.y || lo.z > hi.z; }
+  BT_INLINE void grow(Vec3 p) { lo = vmin(lo, p); hi = vmax(hi, p); }
+  BT_INLINE void grow(const Aabb& b) { lo = vmin(lo, b.lo); hi = vmax(hi, b.hi); }
+  BT_INLINE Vec3 extent() const { return hi - lo; }
+  BT_INLINE Vec3 center() const { return (lo + hi) * 0.5f; }
+  // Half the surface area: the SAH only needs ratios of areas.
+  BT_INLINE float half_area() const {
+    if (is_empty()) return 0.f;
+    Vec3 e = extent();
+    return e.x * e.y + e.y * e.z + e.z * e.x;
+  }
+  BT_INLINE int longest_axis() const {
+    Vec3 e = extent();
+    return (e.x >= e.y && e.x >= e.z) ? 0 : (e.y >= e.z ? 1 : 2);
+  }
+};
+
+BT_INLINE Aabb intersect(const Aabb& a, const Aabb& b) { return {vmax(a.lo, b.lo), vmin(a.hi, b.hi)}; }
+BT_INLINE Aabb merge(const Aabb& a, const Aabb& b) { return {vmin(a.lo, b.lo), vmax(a.hi, b.hi)}; }
+
+// Functor form for Thrust reductions (min/max are exact, so reductions are deterministic).
+struct AabbMerge {
+  BT_INLINE Aabb operator()(const Aabb& a, const Aabb& b) const { return merge(a, b); }
+};
+
+}  // namespace boundtree

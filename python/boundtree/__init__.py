@@ -1,0 +1,34 @@
+"""boundtree: memory-bounded SAH kd-tree and BVH construction on the GPU (and CPU).
+
+    import boundtree as bt
+    mesh = bt.scene("terrain", triangles=200_000)
+    kd = bt.build_kdtree(mesh, memory_limit="64MB")
+    t, prim = kd.trace(origins, directions)
+"""
+
+from .errors import BackendError, Error, InvalidMeshError, MemoryLimitError
+from .mesh import Mesh, load_mesh, resolve_scene, scene, scene_names
+from .trees import Bvh, KdTree, build_bvh, build_kdtree, load_tree, parse_memory, trace_bruteforce
+from . import _core
+
+__version__ = "0.1.0"
+
+
+def backends():
+    """Backends this build can run now: 'cpu' always, 'cuda' with a CUDA build and a GPU."""
+    out = ["cpu"]
+    if _core.cuda_backend_compiled() and _core.cuda_device_available():
+        out.append("cuda")
+    return out
+
+
+def cuda_compiled() -> bool:
+    return bool(_core.cuda_backend_compiled())
+
+
+__all__ = [
+    "Error", "InvalidMeshError", "MemoryLimitError", "BackendError",
+    "Mesh", "load_mesh", "scene", "scene_names", "resolve_scene",
+    "build_kdtree", "build_bvh", "load_tree", "KdTree", "Bvh", "trace_bruteforce",
+    "parse_memory", "backends", "cuda_compiled",
+]

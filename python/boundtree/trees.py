@@ -1,0 +1,179 @@
+"""Building, tracing, saving and loading kd-trees and BVHs."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+
+import numpy as np
+
+from . import _core
+from .errors import Error
+from .mesh import Mesh
+
+
+def parse_memory(limit) -> int:
+    """None/'unbounded' -> 0 (unbounded); ints are bytes; strings like '256MB', '1.5GiB'."""
+    if limit is None:
+        return 0
+    if isinstance(limit, (int, np.integer)):
+        if limit < 0:
+            raise Error(f"memory_limit must be non-negative, got {limit}")
+        if limit == 0:
+            raise Error("memory_limit of 0 bytes cannot hold any tree (use None for unbounded)")
+        return int(limit)
+    if isinstance(limit, float):
+        if not math.isfinite(limit) or limit <= 0:
+            raise Error(f"memory_limit must be a positive number of bytes, got {limit}")
+        return int(limit)
+    if isinstance(limit, str):
+        value = _core.parse_bytes(limit)
+        if value == 0 and limit.strip().lower() not in ("", "none", "unbounded"):
+            raise Error(f"memory_limit of 0 bytes cannot hold any tree (use None for unbounded)")
+        return value
+    raise Error(f"memory_limit must be None, an int (bytes) or a string like '256MB', got {type(limit).__name__}")
+
+
+def _stats_dataclass(name: str, values: dict):
+    cls = dataclasses.make_dataclass(
+        name,
+        [(k, type(v), dataclasses.field(default=v)) for k, v in values.items()],
+        namespace={
+            "__getitem__": lambda self, k: getattr(self, k),
+            "__contains__": lambda self, k: hasattr(self, k),
+            "get": lambda self, k, d=None: getattr(self, k, d),
+            "keys": lambda self: [f.name for f in dataclasses.fields(self)],
+            "as_dict": lambda self: dataclasses.asdict(self),
+        },
+        frozen=True,
+    )
+    return cls()
+
+
+def stats_object(name: str, values: dict):
+    """Build statistics as a (frozen) dataclass that also reads like a mapping."""
+    clean = {}
+    for k, v in values.items():
+        if isinstance(v, float) and v.is_integer() and not k.endswith(("_ms", "_s", "cost", "ratio", "factor")):
+            v = int(v)
+        clean[k.replace(".", "_").replace("-", "_").replace("/", "_")] = v
+    return _stats_dataclass(name, clean)
+
+
+def _rays(origins, directions):
+    o = np.ascontiguousarray(np.asarray(origins, dtype=np.float32).reshape(-1, 3))
+    d = np.ascontiguousarray(np.asarray(directions, dtype=np.float32).reshape(-1, 3))
+    if o.shape != d.shape:
+        raise Error(f"origins {o.shape} and directions {d.shape} must have the same shape (N, 3)")
+    return o, d
+
+
+def trace_bruteforce(mesh: Mesh, origins, directions, tmin=0.0, tmax=math.inf, device="auto", any_hit=False):
+    """Every ray against every triangle. Returns (t float32, prim int32; -1 on a miss)."""
+    mesh.validate()
+    o, d = _rays(origins, directions)
+    t, prim, _ = _core.trace_bruteforce(mesh.vertices, mesh.indices, o, d, float(tmin), float(tmax), bool(any_hit), device)
+    return t, prim
+
+
+class _Tree:
+    _kind = "tree"
+
+    def __init__(self, native, mesh: Mesh | None):
+        self._native = native
+        self.mesh = mesh
+        self._stats = None
+
+    @property
+    def stats(self):
+        if self._stats is None:
+            self._stats = stats_object(type(self).__name__ + "Stats", self._native.stats)
+        return self._stats
+
+    def digest(self) -> str:
+        """Hash of a canonical serialisation: equal trees have equal digests."""
+        return self._native.digest()
+
+    def sah_cost(self) -> float:
+        """SAH cost recomputed from the finished tree."""
+        return self._native.sah_cost()
+
+    def trace(self, origins, directions, tmin=0.0, tmax=math.inf, any_hit=False, device="auto", mesh=None):
+        """Closest (or any) hit per ray: (t float32, prim int32; -1 on a miss)."""
+        m = mesh or self.mesh
+        if m is None:
+            raise Error("this tree was loaded without its mesh: pass mesh=... to trace")
+        o, d = _rays(origins, directions)
+        t, prim, stats = self._native.trace(m.vertices, m.indices, o, d, float(tmin), float(tmax), bool(any_hit), device)
+        self.last_trace_stats = stats
+        return t, prim
+
+    def save(self, path):
+        self._native.save(os.fspath(path))
+
+    def __repr__(self):
+        s = self._native.stats
+        return f"{type(self).__name__}(triangles={self._native.num_triangles}, nodes={int(s.get('nodes', 0))}, backend={s.get('backend')})"
+
+
+class KdTree(_Tree):
+    """An SAH kd-tree (nodes in construction order)."""
+
+    def nodes(self):
+        return self._native.nodes()
+
+    def leaf_indices(self):
+        return self._native.leaf_indices()
+
+    def bounds(self):
+        return self._native.bounds()
+
+
+class Bvh(_Tree):
+    """A binary BVH."""
+
+    def nodes(self):
+        return self._native.nodes()
+
+    def prim_indices(self):
+        return self._native.prim_indices()
+
+
+def build_kdtree(mesh: Mesh, memory_limit=None, device="auto", **options) -> KdTree:
+    """Builds an SAH kd-tree inside ``memory_limit`` (None: unbounded).
+
+    Options: method ('gpu' | 'reference'), traversal_cost, intersection_cost,
+    large_node_threshold, empty_space_ratio, max_depth, clipped_slot_factor,
+    small_root_overhead_bytes, freeze_estimator, fail_allocation, profile, progress.
+    """
+    mesh.validate()
+    kw = dict(options)
+    kw["memory_limit"] = parse_memory(memory_limit)
+    kw["device"] = device
+    return KdTree(_core.build_kdtree(mesh.vertices, mesh.indices, kw), mesh)
+
+
+def build_bvh(mesh: Mesh, memory_limit=None, device="auto", out_of_core="auto", **options) -> Bvh:
+    """Builds a BVH (hybrid LBVH + binned SAH), out of core when the scene does not fit.
+
+    Options: method ('gpu' | 'reference'), bins, max_leaf_size, traversal_cost,
+    intersection_cost, morton_levels, splitting_nodes, workers, fail_allocation, profile, progress.
+    """
+    mesh.validate()
+    kw = dict(options)
+    kw["memory_limit"] = parse_memory(memory_limit)
+    kw["device"] = device
+    kw["out_of_core"] = {True: "on", False: "off"}.get(out_of_core, str(out_of_core))
+    return Bvh(_core.build_bvh(mesh.vertices, mesh.indices, kw), mesh)
+
+
+def load_tree(path, mesh: Mesh | None = None):
+    """Loads a tree saved with ``.save``; pass the mesh to trace it."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise Error(f"{path}: no such file")
+    kind = _core.saved_tree_kind(path)
+    if kind == "kdtree":
+        return KdTree(_core.load_kdtree(path), mesh)
+    return Bvh(_core.load_bvh(path), mesh)

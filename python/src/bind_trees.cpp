@@ -1,0 +1,164 @@
+// KdTree and Bvh: build, stats, digest, trace, save/load.
+#include "bindings.h"
+
+#include <cstring>
+#include <nanobind/stl/function.h>
+
+#include "boundtree/errors.h"
+#include "boundtree/trace.h"
+#include "boundtree/tree_io.h"
+
+namespace boundtree::py {
+
+RayBatch ray_batch(const Rays& o, const Rays& d, float tmin, float tmax, bool any_hit);
+nb::tuple hits_to_numpy(Hits&& h);
+
+namespace {
+
+[[noreturn]] void unknown_option(const std::string& tree, const std::string& key) {
+  throw Error("unknown " + tree + " option '" + key + "'");
+}
+
+ProgressFn progress_from(nb::handle f) {
+  if (f.is_none()) return {};
+  nb::object fn = nb::borrow(f);
+  return [fn](const char* phase, double frac) {
+    nb::gil_scoped_acquire gil;
+    fn(std::string(phase), frac);
+  };
+}
+
+KdTreeOptions kd_options(const nb::dict& kw) {
+  KdTreeOptions o;
+  for (auto [k, v] : kw) {
+    std::string key = nb::cast<std::string>(k);
+    if (key == "device") o.device = parse_device(nb::cast<std::string>(v));
+    else if (key == "memory_limit") o.memory_limit = nb::cast<uint64_t>(v);
+    else if (key == "method") o.method = nb::cast<std::string>(v);
+    else if (key == "traversal_cost") o.traversal_cost = nb::cast<float>(v);
+    else if (key == "intersection_cost") o.intersection_cost = nb::cast<float>(v);
+    else if (key == "large_node_threshold") o.large_node_threshold = nb::cast<uint32_t>(v);
+    else if (key == "empty_space_ratio") o.empty_space_ratio = nb::cast<float>(v);
+    else if (key == "max_depth") o.max_depth = nb::cast<uint32_t>(v);
+    else if (key == "clipped_slot_factor") o.clipped_slot_factor = nb::cast<double>(v);
+    else if (key == "small_root_overhead_bytes") o.small_root_overhead_bytes = nb::cast<double>(v);
+    else if (key == "freeze_estimator") o.freeze_estimator = nb::cast<bool>(v);
+    else if (key == "fail_allocation") o.fail_allocation = nb::cast<int64_t>(v);
+    else if (key == "profile") o.profile = nb::cast<bool>(v);
+    else if (key == "progress") o.progress = progress_from(v);
+    else unknown_option("kd-tree", key);
+  }
+  return o;
+}
+
+BvhOptions bvh_options(const nb::dict& kw) {
+  BvhOptions o;
+  for (auto [k, v] : kw) {
+    std::string key = nb::cast<std::string>(k);
+    if (key == "device") o.device = parse_device(nb::cast<std::string>(v));
+    else if (key == "memory_limit") o.memory_limit = nb::cast<uint64_t>(v);
+    else if (key == "method") o.method = nb::cast<std::string>(v);
+    else if (key == "out_of_core") {
+      std::string s = nb::cast<std::string>(v);
+      if (s == "auto") o.out_of_core = OutOfCore::Auto;
+      else if (s == "on" || s == "true") o.out_of_core = OutOfCore::On;
+      else if (s == "off" || s == "false") o.out_of_core = OutOfCore::Off;
+      else throw Error("out_of_core must be 'auto', True or False, got '" + s + "'");
+    }
+    else if (key == "traversal_cost") o.traversal_cost = nb::cast<float>(v);
+    else if (key == "intersection_cost") o.intersection_cost = nb::cast<float>(v);
+    else if (key == "bins") o.bins = nb::cast<uint32_t>(v);
+    else if (key == "max_leaf_size") o.max_leaf_size = nb::cast<uint32_t>(v);
+    else if (key == "morton_levels") o.morton_levels = nb::cast<uint32_t>(v);
+    else if (key == "splitting_nodes") o.splitting_nodes = nb::cast<uint32_t>(v);
+    else if (key == "workers") o.workers = nb::cast<int>(v);
+    else if (key == "fail_allocation") o.fail_allocation = nb::cast<int64_t>(v);
+    else if (key == "profile") o.profile = nb::cast<bool>(v);
+    else if (key == "progress") o.progress = progress_from(v);
+    else unknown_option("BVH", key);
+  }
+  return o;
+}
+
+}  // namespace
+
+void bind_trees(nb::module_& m) {
+  nb::class_<KdTree>(m, "KdTree")
+      .def_prop_ro("stats", [](const KdTree& t) { return stats_to_dict(t.stats); })
+      .def_ro("num_triangles", &KdTree::num_triangles)
+      .def("digest", &KdTree::digest)
+      .def("sah_cost", &KdTree::sah_cost)
+      .def("nodes", [](const KdTree& t) {
+        std::vector<uint32_t> w(t.nodes.size() * 2);
+        std::memcpy(w.data(), t.nodes.data(), w.size() * 4);
+        return to_numpy(std::move(w), {t.nodes.size(), 2});
+      })
+      .def("leaf_indices", [](const KdTree& t) { return to_numpy(std::vector<uint32_t>(t.leaf_indices), {t.leaf_indices.size()}); })
+      .def("bounds", [](const KdTree& t) {
+        return nb::make_tuple(nb::make_tuple(t.bounds.lo.x, t.bounds.lo.y, t.bounds.lo.z),
+                              nb::make_tuple(t.bounds.hi.x, t.bounds.hi.y, t.bounds.hi.z));
+      })
+      .def("trace", [](const KdTree& t, const Vertices& v, const Indices& i, const Rays& o, const Rays& d,
+                       float tmin, float tmax, bool any_hit, const std::string& device) {
+        RayBatch b = ray_batch(o, d, tmin, tmax, any_hit);
+        Device dev = parse_device(device);
+        Hits h;
+        {
+          nb::gil_scoped_release nogil;
+          h = trace_kdtree(t, mesh_view(v, i), b, dev);
+        }
+        return hits_to_numpy(std::move(h));
+      })
+      .def("save", [](const KdTree& t, const std::string& path) { save_kdtree(t, path); });
+
+  nb::class_<Bvh>(m, "Bvh")
+      .def_prop_ro("stats", [](const Bvh& t) { return stats_to_dict(t.stats); })
+      .def_ro("num_triangles", &Bvh::num_triangles)
+      .def("digest", &Bvh::digest)
+      .def("sah_cost", &Bvh::sah_cost)
+      .def("nodes", [](const Bvh& t) {
+        std::vector<float> boxes(t.nodes.size() * 6);
+        std::vector<uint32_t> links(t.nodes.size() * 2);
+        for (size_t k = 0; k < t.nodes.size(); ++k) {
+          const BvhNode& n = t.nodes[k];
+          float* b = &boxes[6 * k];
+          b[0] = n.box.lo.x; b[1] = n.box.lo.y; b[2] = n.box.lo.z;
+          b[3] = n.box.hi.x; b[4] = n.box.hi.y; b[5] = n.box.hi.z;
+          links[2 * k] = n.first;
+          links[2 * k + 1] = n.count;
+        }
+        size_t n = t.nodes.size();
+        return nb::make_tuple(to_numpy(std::move(boxes), {n, 6}), to_numpy(std::move(links), {n, 2}));
+      })
+      .def("prim_indices", [](const Bvh& t) { return to_numpy(std::vector<uint32_t>(t.prim_indices), {t.prim_indices.size()}); })
+      .def("trace", [](const Bvh& t, const Vertices& v, const Indices& i, const Rays& o, const Rays& d,
+                       float tmin, float tmax, bool any_hit, const std::string& device) {
+        RayBatch b = ray_batch(o, d, tmin, tmax, any_hit);
+        Device dev = parse_device(device);
+        Hits h;
+        {
+          nb::gil_scoped_release nogil;
+          h = trace_bvh(t, mesh_view(v, i), b, dev);
+        }
+        return hits_to_numpy(std::move(h));
+      })
+      .def("save", [](const Bvh& t, const std::string& path) { save_bvh(t, path); });
+
+  m.def("build_kdtree", [](const Vertices& v, const Indices& i, const nb::dict& kw) {
+    KdTreeOptions o = kd_options(kw);
+    MeshView mv = mesh_view(v, i);
+    nb::gil_scoped_release nogil;
+    return build_kdtree(mv, o);
+  });
+  m.def("build_bvh", [](const Vertices& v, const Indices& i, const nb::dict& kw) {
+    BvhOptions o = bvh_options(kw);
+    MeshView mv = mesh_view(v, i);
+    nb::gil_scoped_release nogil;
+    return build_bvh(mv, o);
+  });
+  m.def("saved_tree_kind", &saved_tree_kind);
+  m.def("load_kdtree", &load_kdtree);
+  m.def("load_bvh", &load_bvh);
+}
+
+}  // namespace boundtree::py

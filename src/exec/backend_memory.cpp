@@ -1,0 +1,89 @@
+// Where each backend's memory comes from.
+#include <sys/sysinfo.h>
+
+#include <algorithm>
+#include <cstdlib>
+
+#include "exec/exec.h"
+
+namespace boundtree {
+namespace BT_BACKEND {
+
+#if defined(BOUNDTREE_CUDA_BACKEND)
+
+namespace {
+void release_device(void* base, uint64_t) { cudaFree(base); }
+}  // namespace
+
+uint64_t unbounded_bytes() {
+  size_t free_b = 0, total_b = 0;
+  BT_CUDA_CHECK(cudaMemGetInfo(&free_b, &total_b));
+  // Leave room for the CUDA context's own needs and for tracing after the build.
+  uint64_t margin = std::max<uint64_t>(256ull << 20, uint64_t(free_b) / 20);
+  return free_b > margin ? uint64_t(free_b) - margin : 0;
+}
+
+Reservation reserve_backend_memory(uint64_t bytes) {
+  if (bytes == 0) bytes = unbounded_bytes();
+  Reservation r;
+  r.bytes = bytes;
+  cudaError_t e = cudaMalloc(&r.base, bytes);
+  if (e != cudaSuccess) {
+    cudaGetLastError();
+    size_t free_b = 0, total_b = 0;
+    cudaMemGetInfo(&free_b, &total_b);
+    throw MemoryLimitError("cannot reserve a pool of " + format_bytes(bytes) + " on the GPU (" +
+                               format_bytes(free_b) + " free of " + format_bytes(total_b) + ")",
+                           bytes);
+  }
+  r.release = release_device;
+  return r;
+}
+
+void* backend_malloc(uint64_t bytes) {
+  void* p = nullptr;
+  BT_CUDA_CHECK(cudaMalloc(&p, bytes));
+  return p;
+}
+void backend_free(void* p) { cudaFree(p); }
+
+SceneArrays::SceneArrays(Context& c, const float* vertices, uint64_t nv, const uint32_t* indices, uint64_t nt) {
+  uint64_t vb = nv * 3 * sizeof(float), ib = nt * 3 * sizeof(uint32_t);
+  bytes_ = vb + ib;
+  if (bytes_ == 0) return;
+  owned_ = backend_malloc(bytes_);
+  char* p = static_cast<char*>(owned_);
+  copy_to_device(c, p, vertices, vb);
+  copy_to_device(c, p + vb, indices, ib);
+  v_ = reinterpret_cast<const float*>(p);
+  i_ = reinterpret_cast<const uint32_t*>(p + vb);
+}
+SceneArrays::~SceneArrays() { if (owned_) backend_free(owned_); }
+
+#else
+
+uint64_t unbounded_bytes() {
+  struct sysinfo si;
+  uint64_t ram = 8ull << 30;
+  if (sysinfo(&si) == 0) ram = uint64_t(si.totalram) * si.mem_unit;
+  // Address space only (MAP_NORESERVE): what the build touches is its footprint.
+  return ram / 2;
+}
+
+Reservation reserve_backend_memory(uint64_t bytes) { return reserve_host_memory(bytes ? bytes : unbounded_bytes()); }
+
+void* backend_malloc(uint64_t bytes) {
+  void* p = std::malloc(bytes ? bytes : 1);
+  if (!p) throw Error("out of host memory allocating " + format_bytes(bytes));
+  return p;
+}
+void backend_free(void* p) { std::free(p); }
+
+SceneArrays::SceneArrays(Context&, const float* vertices, uint64_t, const uint32_t* indices, uint64_t)
+    : v_(vertices), i_(indices) {}
+SceneArrays::~SceneArrays() {}
+
+#endif
+
+}  // namespace BT_BACKEND
+}  // namespace boundtree

@@ -1,0 +1,300 @@
+// The portability layer: one kernel body, two backends.
+//
+// Algorithm sources are compiled twice: by g++ into boundtree::cpu, where these calls run on
+// Thrust's OpenMP system, and by nvcc into boundtree::cuda, where they run on Thrust/CUB on a
+// stream. Kernel bodies are BT_HD lambdas or functors. Every temporary buffer Thrust or CUB
+// needs is drawn from the build's MemoryPool through PoolAllocator, so library scratch counts
+// in the pool's high-water mark like everything else.
+//
+// Determinism: scans, sorts (stable radix), reductions with exact operators (integer sums,
+// min/max) and compactions give the same result at any thread count and on either backend.
+#pragma once
+
+#include <chrono>
+#include <cstring>
+#include <map>
+#include <string>
+#include <utility>
+
+#include <thrust/copy.h>
+#include <thrust/fill.h>
+#include <thrust/for_each.h>
+#include <thrust/iterator/counting_iterator.h>
+#include <thrust/reduce.h>
+#include <thrust/scan.h>
+#include <thrust/sort.h>
+
+#include "boundtree/config.h"
+#include "boundtree/errors.h"
+#include "memory/pool.h"
+
+#if defined(BOUNDTREE_CUDA_BACKEND)
+#include <cuda_runtime.h>
+#include <thrust/system/cuda/execution_policy.h>
+#define BT_CUDA_CHECK(expr)                                                                         \
+  do {                                                                                              \
+    cudaError_t bt_err_ = (expr);                                                                   \
+    if (bt_err_ != cudaSuccess)                                                                     \
+      throw ::boundtree::BackendError(std::string("CUDA error: ") + cudaGetErrorString(bt_err_) + \
+                                      " at " + __FILE__ + ":" + std::to_string(__LINE__));          \
+  } while (0)
+#else
+#include <thrust/system/omp/execution_policy.h>
+#endif
+
+namespace boundtree {
+namespace BT_BACKEND {
+
+// Per-label wall time in milliseconds (synchronised when Context::profile is set).
+struct Timings {
+  std::map<std::string, double> ms;
+  std::map<std::string, uint64_t> calls;
+};
+
+struct Context {
+  MemoryPool* pool = nullptr;
+  Timings* timings = nullptr;
+  bool profile = false;
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  cudaStream_t stream = 0;
+#endif
+  void synchronize() const {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+    BT_CUDA_CHECK(cudaStreamSynchronize(stream));
+#endif
+  }
+};
+
+// Thrust's allocator concept over the pool.
+struct PoolAllocator {
+  typedef char value_type;
+  MemoryPool* pool;
+  char* allocate(std::ptrdiff_t n) { return static_cast<char*>(pool->allocate(uint64_t(n), "thrust/cub scratch")); }
+  void deallocate(char* p, size_t) { pool->deallocate(p); }
+};
+
+inline auto policy(Context& c) {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  return thrust::cuda::par_nosync(PoolAllocator{c.pool}).on(c.stream);
+#else
+  return thrust::omp::par(PoolAllocator{c.pool});
+#endif
+}
+
+// Records time under `label` when profiling; cheap otherwise.
+class ScopedLabel {
+ public:
+  ScopedLabel(Context& c, const char* label) : c_(c), label_(label) {
+    if (c_.profile && c_.timings) {
+      c_.synchronize();
+      t0_ = std::chrono::steady_clock::now();
+    }
+  }
+  ~ScopedLabel() {
+    if (c_.profile && c_.timings) {
+      try { c_.synchronize(); } catch (...) {}
+      double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0_).count();
+      c_.timings->ms[label_] += ms;
+      c_.timings->calls[label_] += 1;
+    }
+  }
+ private:
+  Context& c_;
+  const char* label_;
+  std::chrono::steady_clock::time_point t0_;
+};
+
+template <class F>
+void parallel_for(Context& c, const char* label, uint64_t n, F body) {
+  if (n == 0) return;
+  ScopedLabel l(c, label);
+  thrust::for_each_n(policy(c), thrust::counting_iterator<uint64_t>(0), n, body);
+}
+
+template <class T>
+void exclusive_scan(Context& c, const char* label, const T* in, T* out, uint64_t n, T init = T(0)) {
+  if (n == 0) return;
+  ScopedLabel l(c, label);
+  thrust::exclusive_scan(policy(c), in, in + n, out, init);
+}
+
+template <class T>
+void inclusive_scan(Context& c, const char* label, const T* in, T* out, uint64_t n) {
+  if (n == 0) return;
+  ScopedLabel l(c, label);
+  thrust::inclusive_scan(policy(c), in, in + n, out);
+}
+
+// Stable sort of (key, value) pairs by key: a radix sort for integer keys on CUDA.
+template <class K, class V>
+void sort_pairs(Context& c, const char* label, K* keys, V* values, uint64_t n) {
+  if (n <= 1) return;
+  ScopedLabel l(c, label);
+  thrust::stable_sort_by_key(policy(c), keys, keys + n, values);
+}
+
+template <class K>
+void sort_keys(Context& c, const char* label, K* keys, uint64_t n) {
+  if (n <= 1) return;
+  ScopedLabel l(c, label);
+  thrust::stable_sort(policy(c), keys, keys + n);
+}
+
+// Segmented reduce over runs of equal keys; returns the number of segments written.
+template <class K, class V, class Op>
+uint64_t reduce_by_key(Context& c, const char* label, const K* keys, const V* values, uint64_t n, K* keys_out,
+                       V* values_out, Op op) {
+  if (n == 0) return 0;
+  ScopedLabel l(c, label);
+  auto ends = thrust::reduce_by_key(policy(c), keys, keys + n, values, keys_out, values_out,
+                                    thrust::equal_to<K>(), op);
+  return uint64_t(ends.first - keys_out);
+}
+
+template <class T, class Op>
+T reduce(Context& c, const char* label, const T* in, uint64_t n, T init, Op op) {
+  ScopedLabel l(c, label);
+  if (n == 0) return init;
+  return thrust::reduce(policy(c), in, in + n, init, op);
+}
+
+// Stream compaction: keeps in[i] where flags[i] != 0, in order; returns the count.
+template <class T, class F>
+uint64_t compact(Context& c, const char* label, const T* in, const F* flags, uint64_t n, T* out) {
+  if (n == 0) return 0;
+  ScopedLabel l(c, label);
+  T* end = thrust::copy_if(policy(c), in, in + n, flags, out, [] BT_HD(const F& f) { return f != F(0); });
+  return uint64_t(end - out);
+}
+
+template <class T>
+void fill(Context& c, T* p, uint64_t n, T value) {
+  if (n == 0) return;
+  thrust::fill_n(policy(c), p, n, value);
+}
+
+// Copies between host memory and the backend's memory (plain memcpy on the CPU backend).
+inline void copy_to_device(Context& c, void* dst, const void* src, uint64_t bytes) {
+  if (!bytes) return;
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  BT_CUDA_CHECK(cudaMemcpyAsync(dst, src, bytes, cudaMemcpyHostToDevice, c.stream));
+  BT_CUDA_CHECK(cudaStreamSynchronize(c.stream));
+#else
+  (void)c;
+  std::memcpy(dst, src, bytes);
+#endif
+}
+inline void copy_to_host(Context& c, void* dst, const void* src, uint64_t bytes) {
+  if (!bytes) return;
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  BT_CUDA_CHECK(cudaMemcpyAsync(dst, src, bytes, cudaMemcpyDeviceToHost, c.stream));
+  BT_CUDA_CHECK(cudaStreamSynchronize(c.stream));
+#else
+  (void)c;
+  std::memcpy(dst, src, bytes);
+#endif
+}
+inline void copy_on_device(Context& c, void* dst, const void* src, uint64_t bytes) {
+  if (!bytes) return;
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  BT_CUDA_CHECK(cudaMemcpyAsync(dst, src, bytes, cudaMemcpyDeviceToDevice, c.stream));
+#else
+  (void)c;
+  std::memmove(dst, src, bytes);
+#endif
+}
+template <class T>
+T read_value(Context& c, const T* p) {
+  T v;
+  copy_to_host(c, &v, p, sizeof(T));
+  return v;
+}
+template <class T>
+void write_value(Context& c, T* p, const T& v) {
+  copy_to_device(c, p, &v, sizeof(T));
+}
+
+// A typed pool allocation, freed back to the pool when it goes out of scope.
+template <class T>
+class Buffer {
+ public:
+  Buffer() = default;
+  Buffer(Context& c, uint64_t n, const char* what) : pool_(c.pool), n_(n) {
+    p_ = static_cast<T*>(pool_->allocate(n * sizeof(T), what));
+  }
+  ~Buffer() { reset(); }
+  Buffer(Buffer&& o) noexcept : pool_(o.pool_), p_(o.p_), n_(o.n_) { o.p_ = nullptr; o.n_ = 0; }
+  Buffer& operator=(Buffer&& o) noexcept {
+    if (this != &o) { reset(); pool_ = o.pool_; p_ = o.p_; n_ = o.n_; o.p_ = nullptr; o.n_ = 0; }
+    return *this;
+  }
+  Buffer(const Buffer&) = delete;
+  Buffer& operator=(const Buffer&) = delete;
+  void reset() { if (p_ && pool_) pool_->deallocate(p_); p_ = nullptr; n_ = 0; }
+  T* data() const { return p_; }
+  uint64_t size() const { return n_; }
+  uint64_t bytes() const { return n_ * sizeof(T); }
+ private:
+  MemoryPool* pool_ = nullptr;
+  T* p_ = nullptr;
+  uint64_t n_ = 0;
+};
+
+// Memory the backend gives a pool: device memory on CUDA, lazily committed host memory on
+// the CPU. bytes == 0 asks for "unbounded": all the device (or host) can give.
+Reservation reserve_backend_memory(uint64_t bytes);
+// What "unbounded" means on this backend right now.
+uint64_t unbounded_bytes();
+
+// Scene data live outside the pool (the paper's Mpeak counts the tree, not the scene): on
+// CUDA they are uploaded once per build, on the CPU they are used in place.
+class SceneArrays {
+ public:
+  SceneArrays(Context& c, const float* vertices, uint64_t nv, const uint32_t* indices, uint64_t nt);
+  ~SceneArrays();
+  SceneArrays(const SceneArrays&) = delete;
+  SceneArrays& operator=(const SceneArrays&) = delete;
+  const float* vertices() const { return v_; }
+  const uint32_t* indices() const { return i_; }
+  uint64_t bytes() const { return bytes_; }
+ private:
+  const float* v_ = nullptr;
+  const uint32_t* i_ = nullptr;
+  void* owned_ = nullptr;
+  uint64_t bytes_ = 0;
+};
+
+}  // namespace BT_BACKEND
+}  // namespace boundtree
+
+namespace boundtree {
+namespace BT_BACKEND {
+
+// Backend memory outside any build pool: trees uploaded for tracing, ray and hit arrays.
+// cudaMalloc on CUDA, the heap on the CPU.
+void* backend_malloc(uint64_t bytes);
+void backend_free(void* p);
+
+template <class T>
+class UnpooledArray {
+ public:
+  UnpooledArray() = default;
+  explicit UnpooledArray(uint64_t n) : n_(n) { p_ = static_cast<T*>(n ? backend_malloc(n * sizeof(T)) : nullptr); }
+  UnpooledArray(Context& c, const T* host, uint64_t n) : UnpooledArray(n) { copy_to_device(c, p_, host, n * sizeof(T)); }
+  ~UnpooledArray() { if (p_) backend_free(p_); }
+  UnpooledArray(UnpooledArray&& o) noexcept : p_(o.p_), n_(o.n_) { o.p_ = nullptr; o.n_ = 0; }
+  UnpooledArray& operator=(UnpooledArray&& o) noexcept {
+    if (this != &o) { if (p_) backend_free(p_); p_ = o.p_; n_ = o.n_; o.p_ = nullptr; o.n_ = 0; }
+    return *this;
+  }
+  UnpooledArray(const UnpooledArray&) = delete;
+  UnpooledArray& operator=(const UnpooledArray&) = delete;
+  T* data() const { return p_; }
+  uint64_t size() const { return n_; }
+ private:
+  T* p_ = nullptr;
+  uint64_t n_ = 0;
+};
+
+}  // namespace BT_BACKEND
+}  // namespace boundtree
