@@ -9,7 +9,9 @@
 from .errors import BackendError, Error, InvalidMeshError, MemoryLimitError
 from .mesh import Mesh, load_mesh, resolve_scene, scene, scene_names
 from .trees import Bvh, KdTree, build_bvh, build_kdtree, load_tree, parse_memory, trace_bruteforce
-from . import _core
+from ._native import load as _load_core
+
+_core = _load_core()
 
 __version__ = "0.1.0"
 

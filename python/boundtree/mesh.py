@@ -6,7 +6,9 @@ import os
 
 import numpy as np
 
-from . import _core
+from ._native import load as _load_core
+
+_core = _load_core()
 from .errors import Error, InvalidMeshError
 
 

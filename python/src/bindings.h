@@ -38,5 +38,7 @@ void bind_scene(nb::module_& m);
 void bind_trace(nb::module_& m);
 void bind_trees(nb::module_& m);
 void bind_render(nb::module_& m);
+void bind_kd_checks(nb::module_& m);
+void bind_bvh_checks(nb::module_& m);
 
 }  // namespace boundtree::py

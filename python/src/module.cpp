@@ -55,4 +55,6 @@ NB_MODULE(_core, m) {
   bind_trace(m);
   bind_trees(m);
   bind_render(m);
+  bind_kd_checks(m);
+  bind_bvh_checks(m);
 }
