@@ -40,5 +40,6 @@ void bind_trees(nb::module_& m);
 void bind_render(nb::module_& m);
 void bind_kd_checks(nb::module_& m);
 void bind_bvh_checks(nb::module_& m);
+void bind_selftest(nb::module_& m);
 
 }  // namespace boundtree::py

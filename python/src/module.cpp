@@ -57,4 +57,5 @@ NB_MODULE(_core, m) {
   bind_render(m);
   bind_kd_checks(m);
   bind_bvh_checks(m);
+  bind_selftest(m);
 }
