@@ -1,0 +1,293 @@
+"""The `boundtree` command: info, build, render, animate, bench, demo.
+
+Bad input exits with status 2 and a one-line reason on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+from .errors import Error
+
+EXAMPLES = """
+scenes: a mesh file (.obj .ply .stl .off) or NAME:TRIANGLES[:SEED] with NAME one of
+terrain, instances, soup, slivers (e.g. terrain:2000000)
+
+examples:
+  boundtree info of_motorBike.obj
+  boundtree build terrain:1000000 --tree kd --memory 100MB --json stats.json
+  boundtree build soup:2000000 --tree bvh --memory 32MB --out-of-core auto
+  boundtree render c3d_igea.ply --tree kd --size 1024x1024 --lights 2 --out igea.png
+  boundtree animate --frames 8 --memory 512MB --out frames/
+  boundtree bench --suite quick --out bench-out/
+  boundtree demo
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        self.exit(2, f"boundtree: error: {message}\n")
+
+
+def _size(text):
+    try:
+        w, h = text.lower().split("x")
+        return int(w), int(h)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must look like 1024x768, got '{text}'") from None
+
+
+def _progress_bar(label):
+    state = {"last": -1.0, "t0": time.time()}
+    tty = sys.stderr.isatty()
+
+    def update(phase, fraction):
+        pct = int(fraction * 100)
+        if pct == state["last"] and fraction < 1.0:
+            return
+        state["last"] = pct
+        bar = "#" * (pct // 4) + "-" * (25 - pct // 4)
+        msg = f"{label} {phase:10s} [{bar}] {pct:3d}% {time.time() - state['t0']:6.1f}s"
+        if tty:
+            sys.stderr.write("\r" + msg + ("\n" if fraction >= 1.0 else ""))
+        elif pct % 10 == 0:
+            sys.stderr.write(msg + "\n")
+        sys.stderr.flush()
+
+    return update
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        if v != v or math.isinf(v):
+            return str(v)
+        if abs(v) >= 1e6 or v.is_integer():
+            return f"{v:,.0f}"
+        return f"{v:.4g}"
+    if isinstance(v, int):
+        return f"{v:,}"
+    return str(v)
+
+
+def print_table(rows, title=None, out=sys.stdout):
+    """rows: list of (key, value)."""
+    if title:
+        print(title, file=out)
+    width = max((len(str(k)) for k, _ in rows), default=0)
+    for k, v in rows:
+        print(f"  {str(k):<{width}}  {_fmt(v)}", file=out)
+
+
+def _stats_rows(stats):
+    from .trees import parse_memory  # noqa: F401
+
+    d = stats.as_dict() if hasattr(stats, "as_dict") else dict(stats)
+    rows = []
+    for k, v in d.items():
+        if k.endswith("_bytes") or k == "memory_limit":
+            from . import _core
+
+            rows.append((k, f"{_core.format_bytes(int(v))} ({int(v):,} B)"))
+        else:
+            rows.append((k, v))
+    return rows
+
+
+def _check_writable(path):
+    d = os.path.dirname(os.path.abspath(path)) or "."
+    if not os.path.isdir(d):
+        raise Error(f"cannot write {path}: directory {d} does not exist")
+    if not os.access(d, os.W_OK):
+        raise Error(f"cannot write {path}: directory {d} is not writable")
+
+
+def cmd_info(args):
+    import boundtree as bt
+
+    mesh = bt.resolve_scene(args.scene)
+    r = mesh.validate()
+    lo, hi = r["bounds_lo"], r["bounds_hi"]
+    rows = [
+        ("scene", args.scene),
+        ("triangles", r["triangles"]),
+        ("vertices", r["vertices"]),
+        ("degenerate", r["degenerate"]),
+        ("bounds min", " ".join(f"{x:.6g}" for x in lo)),
+        ("bounds max", " ".join(f"{x:.6g}" for x in hi)),
+        ("backends", ", ".join(bt.backends())),
+        ("cuda compiled", bt.cuda_compiled()),
+    ]
+    print_table(rows)
+    return 0
+
+
+def _build(args, mesh, progress=True):
+    import boundtree as bt
+
+    opts = {}
+    if getattr(args, "method", None):
+        opts["method"] = args.method
+    if progress and sys.stderr.isatty() or getattr(args, "progress", False):
+        opts["progress"] = _progress_bar(args.tree)
+    if args.tree == "kd":
+        return bt.build_kdtree(mesh, memory_limit=args.memory, device=args.device, **opts)
+    ooc = {"auto": "auto", "on": True, "off": False}[getattr(args, "out_of_core", "auto")]
+    return bt.build_bvh(mesh, memory_limit=args.memory, device=args.device, out_of_core=ooc, **opts)
+
+
+def cmd_build(args):
+    import boundtree as bt
+
+    if args.json:
+        _check_writable(args.json)
+    if args.save:
+        _check_writable(args.save)
+    mesh = bt.resolve_scene(args.scene)
+    tree = _build(args, mesh)
+    stats = tree.stats
+    print_table(_stats_rows(stats), title=f"{args.tree} tree of {mesh.name}")
+    digest = tree.digest()
+    print(f"  {'digest':<20}  {digest}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"scene": args.scene, "tree": args.tree, "stats": stats.as_dict(), "digest": digest}, f, indent=2)
+    if args.save:
+        tree.save(args.save)
+        print(f"saved {args.save}")
+    return 0
+
+
+def cmd_render(args):
+    import boundtree as bt
+
+    _check_writable(args.out)
+    w, h = args.size
+    if w <= 0 or h <= 0:
+        raise Error(f"image size must be positive, got {w}x{h}")
+    if args.lights < 0:
+        raise Error(f"lights must be >= 0, got {args.lights}")
+    mesh = bt.resolve_scene(args.scene)
+    tree = _build(args, mesh) if args.tree != "none" else mesh
+    img, rstats = bt.render(tree, mesh=mesh, width=w, height=h, lights=args.lights, ao_samples=args.ao,
+                            device=args.device, return_stats=True)
+    bt.write_png(args.out, img)
+    rows = [("scene", mesh.name), ("triangles", mesh.num_triangles), ("tree", args.tree)]
+    if args.tree != "none":
+        rows += [("build_ms", tree.stats.build_ms), ("peak_bytes", tree.stats.peak_bytes)]
+    rows += sorted(rstats.items())
+    print_table(rows)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_animate(args):
+    from .animate import animate
+
+    os.makedirs(args.out, exist_ok=True)
+    _check_writable(os.path.join(args.out, "x"))
+    animate(frames=args.frames, memory_limit=args.memory, out_dir=args.out, max_triangles=args.max_triangles,
+            size=args.size, device=args.device)
+    return 0
+
+
+def cmd_bench(args):
+    from .bench import run_suite
+
+    run_suite(args.suite, out_dir=args.out, device=args.device)
+    return 0
+
+
+def cmd_demo(args):
+    from .demo import demo
+
+    if args.out:
+        _check_writable(args.out)
+    demo(out=args.out, device=args.device)
+    return 0
+
+
+def make_parser():
+    p = _Parser(prog="boundtree", description="Memory-bounded SAH kd-trees and BVHs on the GPU.",
+                epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+
+    def common(sp, memory=True):
+        sp.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"], help="backend (default auto: GPU if present)")
+        if memory:
+            sp.add_argument("--memory", default=None, help="memory bound, e.g. 256MB (default: unbounded)")
+
+    sp = sub.add_parser("info", help="describe a scene")
+    sp.add_argument("scene")
+    sp.set_defaults(func=cmd_info)
+
+    sp = sub.add_parser("build", help="build a tree and print its stats")
+    sp.add_argument("scene")
+    sp.add_argument("--tree", choices=["kd", "bvh"], default="kd")
+    sp.add_argument("--method", choices=["gpu", "reference"], default=None)
+    sp.add_argument("--out-of-core", dest="out_of_core", choices=["auto", "on", "off"], default="auto")
+    sp.add_argument("--json", help="write stats and digest as JSON")
+    sp.add_argument("--save", help="save the tree")
+    sp.add_argument("--progress", action="store_true", help="show progress even when stderr is not a terminal")
+    common(sp)
+    sp.set_defaults(func=cmd_build)
+
+    sp = sub.add_parser("render", help="build a tree and render the scene to PNG")
+    sp.add_argument("scene")
+    sp.add_argument("--tree", choices=["kd", "bvh", "none"], default="bvh", help="none = brute force")
+    sp.add_argument("--method", choices=["gpu", "reference"], default=None)
+    sp.add_argument("--size", type=_size, default=(1024, 1024))
+    sp.add_argument("--lights", type=int, default=1)
+    sp.add_argument("--ao", type=int, default=0, help="ambient occlusion samples per pixel")
+    sp.add_argument("--out", default="render.png")
+    sp.add_argument("--out-of-core", dest="out_of_core", choices=["auto", "on", "off"], default="auto")
+    common(sp)
+    sp.set_defaults(func=cmd_render)
+
+    sp = sub.add_parser("animate", help="falling-objects animation: rebuild + render per frame")
+    sp.add_argument("--frames", type=int, default=8)
+    sp.add_argument("--memory", default="512MB")
+    sp.add_argument("--max-triangles", dest="max_triangles", type=int, default=None)
+    sp.add_argument("--size", type=_size, default=(512, 512))
+    sp.add_argument("--out", default="animation")
+    sp.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    sp.set_defaults(func=cmd_animate)
+
+    sp = sub.add_parser("bench", help="benchmarks: the paper's tables and peers")
+    sp.add_argument("--suite", choices=["quick", "paper", "peers"], default="quick")
+    sp.add_argument("--out", default="bench-out")
+    sp.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    sp.set_defaults(func=cmd_bench)
+
+    sp = sub.add_parser("demo", help="build both trees on a built-in scene, render, print a table")
+    sp.add_argument("--out", default="boundtree-demo.png")
+    sp.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    sp.set_defaults(func=cmd_demo)
+    return p
+
+
+def main(argv=None):
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    try:
+        return args.func(args)
+    except Error as e:
+        print(f"boundtree: error: {e}", file=sys.stderr)
+        return 2
+    except (OSError, ValueError) as e:
+        print(f"boundtree: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("boundtree: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

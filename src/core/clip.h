@@ -1,0 +1,200 @@
+// Clipped triangles in 32 bytes (paper Sec. 3.4): the polygon triangle ∩ box as a cyclic
+// sequence of edge labels, rebuilt exactly from (triangle, AABB, code).
+//
+// Labels: AABB faces 0..5 = xmin, xmax, ymin, ymax, zmin, zmax; triangle edges 6 = v0v1,
+// 7 = v1v2, 8 = v2v0. Code: count in bits [3:0]; labels from bit 31 down, 3 bits each, except
+// label 8 (binary 1000) which, when present, is rotated to the front and takes bits [31:28].
+// Without label 8 the cycle is rotated so that its first label is not 4 (100): then
+// "bits [31:28] == 1000" means label 8, unambiguously. A 9-gon takes 4 + 8*3 + 4 = 32 bits.
+//
+// Exactness: every vertex is a fixed function of its two adjacent labels (the triangle and
+// the face values), clamped to the box. Each face label present gives the polygon's AABB that
+// same face value (its vertices have p_k = s exactly), and clamping the same raw points to the
+// AABB or to the box gives the same result, so decode(tri, AABB, code) reproduces the
+// clipping output bit for bit. The orientation v0->v1->v2 is kept by clipping.
+#pragma once
+
+#include <cstdint>
+
+#include "boundtree/math.h"
+
+namespace boundtree {
+
+// One reference of the kd-tree build: 32 bytes.
+struct KdRef {
+  Aabb box;       // AABB of the clipped polygon (== the triangle's AABB when not clipped)
+  uint32_t tri;   // original triangle id
+  uint32_t code;  // edge code of the polygon
+};
+static_assert(sizeof(KdRef) == 32, "a clipped triangle takes 32 bytes");
+
+struct ClipPolygon {
+  int n;             // number of edges == number of vertices
+  uint8_t label[9];  // cyclic, edges in orientation order
+  Vec3 v[9];         // v[i] = label[i] ∩ label[(i+1) % n]
+};
+
+// -0 -> +0 so that min/max and bit patterns agree on every backend.
+BT_INLINE float canon0(float x) { return x + 0.0f; }
+
+BT_INLINE float clampf_exact(float x, float lo, float hi) { return x < lo ? lo : (x > hi ? hi : x); }
+
+BT_INLINE float box_face(const Aabb& b, int face) {
+  int k = face >> 1;
+  return (face & 1) ? b.hi[k] : b.lo[k];
+}
+
+// Code of an unrotated label cycle (labels unique, 1 <= n <= 9).
+BT_INLINE uint32_t encode_labels(const uint8_t* labels, int n) {
+  int start = 0;
+  bool has8 = false;
+  for (int i = 0; i < n; ++i)
+    if (labels[i] == 8) { start = i; has8 = true; }
+  if (!has8 && n > 1 && labels[0] == 4) start = 1;
+  uint32_t code = uint32_t(n) & 15u;
+  int bit = 32;
+  for (int j = 0; j < n; ++j) {
+    uint32_t l = labels[(start + j) % n];
+    if (l == 8) { bit -= 4; code |= 8u << bit; }
+    else { bit -= 3; code |= l << bit; }
+  }
+  return code;
+}
+
+BT_INLINE int decode_labels(uint32_t code, uint8_t* labels) {
+  int n = int(code & 15u);
+  if (n > 9) n = 9;
+  int bit = 32;
+  for (int j = 0; j < n; ++j) {
+    if (j == 0 && (code >> 28) == 8u) { labels[0] = 8; bit -= 4; }
+    else { bit -= 3; labels[j] = uint8_t((code >> bit) & 7u); }
+  }
+  return n;
+}
+
+BT_INLINE Vec3 tri_vertex(const Vec3 tv[3], int i) { return i == 0 ? tv[0] : (i == 1 ? tv[1] : tv[2]); }
+
+// The vertex shared by two adjacent edges (order-independent), clamped to the box.
+BT_INLINE Vec3 canonical_vertex(const Vec3 tv[3], const Aabb& box, int la, int lb) {
+  if (la > lb) { int t = la; la = lb; lb = t; }
+  Vec3 p;
+  if (la >= 6) {
+    // Two triangle edges: their shared original vertex. 6&7 -> v1, 7&8 -> v2, 6&8 -> v0.
+    int v = (la == 6 && lb == 7) ? 1 : ((la == 7 && lb == 8) ? 2 : 0);
+    p = tri_vertex(tv, v);
+  } else if (lb >= 6) {
+    // Triangle edge a->b (fixed orientation) against face (k, s); p_k = s exactly.
+    int e = lb - 6;
+    Vec3 a = tri_vertex(tv, e), b = tri_vertex(tv, e == 2 ? 0 : e + 1);
+    int k = la >> 1;
+    float s = box_face(box, la);
+    float den = b[k] - a[k];
+    float t = den != 0.f ? (s - a[k]) / den : 0.f;
+    if (!(t >= 0.f)) t = 0.f;
+    if (!(t <= 1.f)) t = 1.f;
+    p = a + (b - a) * t;
+    p[k] = s;
+  } else {
+    // Two faces: the point of the triangle's plane on both.
+    int k1 = la >> 1, k2 = lb >> 1;
+    float s1 = box_face(box, la), s2 = box_face(box, lb);
+    p = tv[0];
+    if (k1 != k2) {
+      int k3 = 3 - k1 - k2;
+      Vec3 nrm = cross(tv[1] - tv[0], tv[2] - tv[0]);
+      float d = dot(nrm, tv[0]);
+      float x = nrm[k3] != 0.f ? (d - nrm[k1] * s1 - nrm[k2] * s2) / nrm[k3] : tv[0][k3];
+      if (!(x == x)) x = tv[0][k3];
+      p[k1] = s1;
+      p[k2] = s2;
+      p[k3] = x;
+    } else {
+      p[k1] = s1;  // degenerate (zero-thickness box): any fixed point will do
+    }
+  }
+  p.x = canon0(clampf_exact(p.x, box.lo.x, box.hi.x));
+  p.y = canon0(clampf_exact(p.y, box.lo.y, box.hi.y));
+  p.z = canon0(clampf_exact(p.z, box.lo.z, box.hi.z));
+  return p;
+}
+
+BT_INLINE void polygon_vertices(const Vec3 tv[3], const Aabb& box, ClipPolygon& poly) {
+  for (int i = 0; i < poly.n; ++i)
+    poly.v[i] = canonical_vertex(tv, box, poly.label[i], poly.label[i + 1 == poly.n ? 0 : i + 1]);
+}
+
+BT_INLINE Aabb polygon_bounds(const ClipPolygon& poly) {
+  Aabb b = Aabb::empty();
+  for (int i = 0; i < poly.n; ++i) {
+    const Vec3& p = poly.v[i];
+    b.lo.x = p.x < b.lo.x ? p.x : b.lo.x; b.hi.x = p.x > b.hi.x ? p.x : b.hi.x;
+    b.lo.y = p.y < b.lo.y ? p.y : b.lo.y; b.hi.y = p.y > b.hi.y ? p.y : b.hi.y;
+    b.lo.z = p.z < b.lo.z ? p.z : b.lo.z; b.hi.z = p.z > b.hi.z ? p.z : b.hi.z;
+  }
+  return b;
+}
+
+// The code of an unclipped triangle: cycle 6, 7, 8 -> rotated to 8, 6, 7.
+BT_INLINE uint32_t triangle_code() {
+  uint8_t l[3] = {6, 7, 8};
+  return encode_labels(l, 3);
+}
+
+// Rebuilds the polygon of a reference (labels in code order).
+BT_INLINE void decode_polygon(const Vec3 tv[3], const Aabb& box, uint32_t code, ClipPolygon& poly) {
+  poly.n = decode_labels(code, poly.label);
+  polygon_vertices(tv, box, poly);
+}
+
+// Sutherland–Hodgman over the label cycle: keeps the part with p_k <= s (keep_low) or
+// p_k >= s. `in` has its vertices; `box` is the box the output is clipped to (the input's box
+// with the new face at s). Output labels are rotated to code order and vertices computed.
+BT_INLINE void clip_polygon_half(const Vec3 tv[3], const ClipPolygon& in, int axis, float s, bool keep_low,
+                                 const Aabb& box, ClipPolygon& out) {
+  int n = in.n;
+  bool inside[9];
+  for (int i = 0; i < n; ++i) {
+    float c = in.v[i][axis];
+    inside[i] = keep_low ? (c < s) : (c > s);
+  }
+  uint8_t face = uint8_t(2 * axis + (keep_low ? 1 : 0));
+  uint8_t raw[10];
+  int m = 0;
+  bool inserted = false;
+  // Edge i runs from v[i-1] to v[i].
+  for (int i = 0; i < n; ++i) {
+    int prev = i == 0 ? n - 1 : i - 1;
+    bool kept = inside[prev] || inside[i];
+    if (!kept) continue;
+    if (in.label[i] != face) raw[m++] = in.label[i];
+    int next = i + 1 == n ? 0 : i + 1;
+    bool next_kept = inside[i] || inside[next];
+    if (!next_kept && !inserted && m < 9) {
+      raw[m++] = face;
+      inserted = true;
+    }
+  }
+  if (m > 9) m = 9;
+  uint32_t code = encode_labels(raw, m);
+  out.n = decode_labels(code, out.label);
+  polygon_vertices(tv, box, out);
+}
+
+// Splits a straddling reference at (axis, s) into its two clipped halves.
+BT_INLINE void clip_ref(const Vec3 tv[3], const KdRef& r, int axis, float s, KdRef& left, KdRef& right) {
+  ClipPolygon poly, half;
+  decode_polygon(tv, r.box, r.code, poly);
+  Aabb lbox = r.box, rbox = r.box;
+  lbox.hi[axis] = s;
+  rbox.lo[axis] = s;
+  clip_polygon_half(tv, poly, axis, s, true, lbox, half);
+  left.box = polygon_bounds(half);
+  left.tri = r.tri;
+  left.code = encode_labels(half.label, half.n);
+  clip_polygon_half(tv, poly, axis, s, false, rbox, half);
+  right.box = polygon_bounds(half);
+  right.tri = r.tri;
+  right.code = encode_labels(half.label, half.n);
+}
+
+}  // namespace boundtree
