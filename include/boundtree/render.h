@@ -63,6 +63,9 @@ struct RenderOptions {
   float shadow_offset = 1e-4f;   // fraction of the scene diagonal, along the normal
   Vec3 background{0.06f, 0.07f, 0.10f};  // linear RGB in [0, 1]
   ColorMode color_mode = ColorMode::Height;
+  // The scene's up axis (0 = x, 1 = y, 2 = z) for auto-framing, auto lights and height
+  // colours; -1: the thinnest axis when the scene is clearly flat, else y.
+  int up_axis = -1;
   Device device = Device::Auto;
 };
 
@@ -85,7 +88,7 @@ Image render_bruteforce(const MeshView& mesh, const RenderOptions& options);
 
 // The camera auto-framing would pick for a scene with these bounds (what the renderer uses
 // when options.auto_camera is set), and the automatic light placement.
-Camera auto_camera(const Aabb& bounds, uint32_t width, uint32_t height);
-std::vector<PointLight> auto_lights(const Aabb& bounds, uint32_t count);
+Camera auto_camera(const Aabb& bounds, uint32_t width, uint32_t height, int up_axis = -1);
+std::vector<PointLight> auto_lights(const Aabb& bounds, uint32_t count, int up_axis = -1);
 
 }  // namespace boundtree

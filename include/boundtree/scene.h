@@ -22,4 +22,9 @@ Mesh load_mesh(const std::string& path);
 Mesh make_scene(const std::string& name, uint64_t triangles, uint64_t seed);
 std::vector<std::string> scene_names();
 
+// Frame `frame` (0 .. frames-1) of a "falling objects" animation: objects drop onto a ground
+// plane and pile up; landed objects stay put. The triangle count grows linearly from about 8%
+// of max_triangles at frame 0 to max_triangles at the last frame. Deterministic by seed.
+Mesh make_animation_frame(uint64_t frame, uint64_t frames, uint64_t max_triangles, uint64_t seed);
+
 }  // namespace boundtree

@@ -9,6 +9,10 @@
 from .errors import BackendError, Error, InvalidMeshError, MemoryLimitError
 from .mesh import Mesh, load_mesh, resolve_scene, scene, scene_names
 from .trees import Bvh, KdTree, build_bvh, build_kdtree, load_tree, parse_memory, trace_bruteforce
+from .render import render
+from .png import write_png
+from .animate import animate
+from .demo import demo
 from ._native import load as _load_core
 
 _core = _load_core()
@@ -33,4 +37,5 @@ __all__ = [
     "Mesh", "load_mesh", "scene", "scene_names", "resolve_scene",
     "build_kdtree", "build_bvh", "load_tree", "KdTree", "Bvh", "trace_bruteforce",
     "parse_memory", "backends", "cuda_compiled",
+    "render", "write_png", "animate", "demo",
 ]

@@ -46,6 +46,14 @@ void bind_scene(nb::module_& m) {
     }
     return mesh_to_numpy(std::move(mesh));
   });
+  m.def("make_animation_frame", [](uint64_t frame, uint64_t frames, uint64_t max_triangles, uint64_t seed) {
+    Mesh mesh;
+    {
+      nb::gil_scoped_release nogil;
+      mesh = make_animation_frame(frame, frames, max_triangles, seed);
+    }
+    return mesh_to_numpy(std::move(mesh));
+  }, nb::arg("frame"), nb::arg("frames"), nb::arg("max_triangles"), nb::arg("seed") = 0);
   m.def("scene_names", &scene_names);
 }
 

@@ -76,7 +76,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& options) {
   if (options.method == "reference") return build_bvh_reference(mesh, options);
   if (options.method != "gpu")
     throw Error("unknown BVH method '" + options.method + "' (use 'gpu' or 'reference')");
-  if (options.bins < 2 || options.bins > 256) throw Error("bins must be in 2..256");
+  if (options.bins < 2 || options.bins > 64) throw Error("bins must be in 2..64, got " + std::to_string(options.bins));
   if (options.max_leaf_size < 1 || options.max_leaf_size > 1024) throw Error("max_leaf_size must be in 1..1024");
   Device dev = resolve_device(options.device);
   return BT_DISPATCH(dev, build_bvh(mesh, options));

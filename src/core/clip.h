@@ -161,15 +161,14 @@ BT_INLINE void clip_polygon_half(const Vec3 tv[3], const ClipPolygon& in, int ax
   uint8_t raw[10];
   int m = 0;
   bool inserted = false;
-  // Edge i runs from v[i-1] to v[i].
+  // Edge i runs from v[i-1] to v[i]; it is kept when one of its ends is strictly inside,
+  // and the polygon leaves the kept side after a kept edge whose end is not inside: the new
+  // face edge goes there (once, even if float non-convexity gives a second exit).
   for (int i = 0; i < n; ++i) {
     int prev = i == 0 ? n - 1 : i - 1;
-    bool kept = inside[prev] || inside[i];
-    if (!kept) continue;
-    if (in.label[i] != face) raw[m++] = in.label[i];
-    int next = i + 1 == n ? 0 : i + 1;
-    bool next_kept = inside[i] || inside[next];
-    if (!next_kept && !inserted && m < 9) {
+    if (!(inside[prev] || inside[i])) continue;
+    if (in.label[i] != face && m < 9) raw[m++] = in.label[i];
+    if (!inside[i] && !inserted && m < 9) {
       raw[m++] = face;
       inserted = true;
     }

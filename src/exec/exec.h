@@ -125,19 +125,92 @@ void inclusive_scan(Context& c, const char* label, const T* in, T* out, uint64_t
   thrust::inclusive_scan(policy(c), in, in + n, out);
 }
 
+template <class T>
+class Buffer;
+
+#if !defined(BOUNDTREE_CUDA_BACKEND)
+namespace exec_detail {
+// CPU sorts do not go through thrust::omp: its stable_sort allocates merge scratch from the
+// allocator *inside* an OpenMP parallel region, from several threads at once (a data race
+// on the pool) and where a PoolExhausted cannot propagate (std::terminate). This bottom-up
+// merge sort takes its scratch (n keys + n values, like CUB's double buffer) from the pool
+// once, before any parallel region, and compares with operator< only (stable; -0.0 == +0.0
+// as in CUB's radix sort).
+template <class K, class V>
+void merge_sort_host(K* keys, V* values, K* tk, V* tv, uint64_t n) {
+  const int64_t run = 32;
+  const int64_t nn = int64_t(n);
+#pragma omp parallel for schedule(static)
+  for (int64_t lo = 0; lo < nn; lo += run) {
+    int64_t hi = lo + run < nn ? lo + run : nn;
+    for (int64_t i = lo + 1; i < hi; ++i) {  // insertion sort: stable
+      K k = keys[i];
+      V v{};
+      if (values) v = values[i];
+      int64_t j = i;
+      for (; j > lo && k < keys[j - 1]; --j) {
+        keys[j] = keys[j - 1];
+        if (values) values[j] = values[j - 1];
+      }
+      keys[j] = k;
+      if (values) values[j] = v;
+    }
+  }
+  K *sk = keys, *dk = tk;
+  V *sv = values, *dv = tv;
+  for (int64_t w = run; w < nn; w *= 2) {
+#pragma omp parallel for schedule(static)
+    for (int64_t lo = 0; lo < nn; lo += 2 * w) {
+      int64_t mid = lo + w < nn ? lo + w : nn, hi = lo + 2 * w < nn ? lo + 2 * w : nn;
+      int64_t a = lo, b = mid, o = lo;
+      while (a < mid && b < hi) {
+        bool right = sk[b] < sk[a];  // ties take the left run: stable
+        int64_t s = right ? b++ : a++;
+        dk[o] = sk[s];
+        if (sv) dv[o] = sv[s];
+        ++o;
+      }
+      for (; a < mid; ++a, ++o) { dk[o] = sk[a]; if (sv) dv[o] = sv[a]; }
+      for (; b < hi; ++b, ++o) { dk[o] = sk[b]; if (sv) dv[o] = sv[b]; }
+    }
+    std::swap(sk, dk);
+    std::swap(sv, dv);
+  }
+  if (sk != keys) {
+#pragma omp parallel for schedule(static)
+    for (int64_t i = 0; i < nn; ++i) {
+      keys[i] = sk[i];
+      if (values) values[i] = sv[i];
+    }
+  }
+}
+}  // namespace exec_detail
+#endif
+
 // Stable sort of (key, value) pairs by key: a radix sort for integer keys on CUDA.
 template <class K, class V>
 void sort_pairs(Context& c, const char* label, K* keys, V* values, uint64_t n) {
   if (n <= 1) return;
   ScopedLabel l(c, label);
+#if defined(BOUNDTREE_CUDA_BACKEND)
   thrust::stable_sort_by_key(policy(c), keys, keys + n, values);
+#else
+  Buffer<K> tk(c, n, "sort scratch (keys)");
+  Buffer<V> tv(c, n, "sort scratch (values)");
+  exec_detail::merge_sort_host(keys, values, tk.data(), tv.data(), n);
+#endif
 }
 
 template <class K>
 void sort_keys(Context& c, const char* label, K* keys, uint64_t n) {
   if (n <= 1) return;
   ScopedLabel l(c, label);
+#if defined(BOUNDTREE_CUDA_BACKEND)
   thrust::stable_sort(policy(c), keys, keys + n);
+#else
+  Buffer<K> tk(c, n, "sort scratch (keys)");
+  exec_detail::merge_sort_host(keys, static_cast<char*>(nullptr), tk.data(), static_cast<char*>(nullptr), n);
+#endif
 }
 
 // Segmented reduce over runs of equal keys; returns the number of segments written.
@@ -220,7 +293,9 @@ class Buffer {
  public:
   Buffer() = default;
   Buffer(Context& c, uint64_t n, const char* what) : pool_(c.pool), n_(n) {
-    p_ = static_cast<T*>(pool_->allocate(n * sizeof(T), what));
+    // An overflowing n * sizeof(T) asks for "everything" (PoolExhausted), not a wrapped size.
+    uint64_t bytes = n > ~uint64_t(0) / sizeof(T) ? ~uint64_t(0) : n * sizeof(T);
+    p_ = static_cast<T*>(pool_->allocate(bytes, what));
   }
   ~Buffer() { reset(); }
   Buffer(Buffer&& o) noexcept : pool_(o.pool_), p_(o.p_), n_(o.n_) { o.p_ = nullptr; o.n_ = 0; }

@@ -7,11 +7,12 @@
 //    smaller t, ties by the smaller id). Accepting a hit that lies outside the current leaf's
 //    interval can never make the answer wrong; only *stopping* early can, so all the care
 //    goes into when to stop and which cells to skip.
-//  * Stop after a leaf only when best_t < t_exit - slack: every hit at a smaller t lies in a
-//    cell the ray reached before leaving this leaf, so it has been tested. The slack makes the
-//    ray look one leaf further when its best hit lies on (or within rounding of) the cell's
-//    far face, where a triangle touching the split plane from the other side only (the
-//    builder assigns those to the side they extend into) could tie or win by an ulp.
+//  * Early exit: a pending subtree is skipped only when its interval starts after
+//    best_t + slack: every hit at a smaller t lies in a cell the ray reaches before that, so
+//    it has been tested. The slack makes the ray look one leaf further when its best hit lies
+//    on (or within rounding of) a cell's far face, where a triangle touching the split plane
+//    from the other side only (the builder assigns those to the side they extend into) could
+//    tie or win by an ulp.
 //  * A child is skipped only when the ray's interval misses it by more than the slack, so a
 //    ray that crosses a cell for an interval shorter than the rounding error of t_split still
 //    visits it.
@@ -115,9 +116,9 @@ BT_INLINE bool kd_intersect(const KdTreeView& tree, const TriangleArrays& tris, 
         continue;
       }
       float t_split = (o == split) ? 0.f : (split - o) * inv[a];
-      // Near child: the side the ray comes from (for an origin on the plane, the side
-      // opposite to the direction).
-      bool left_first = (o < split) || (o == split && d > 0.f);
+      // Near child: the side the ray is on for t < t_split, i.e. the side it comes from
+      // (whatever the origin: this holds for any tmin, and for an origin on the plane).
+      bool left_first = d > 0.f;
       uint32_t near_child = left_first ? left : right;
       uint32_t far_child = left_first ? right : left;
       float slack = kKdRelEps * fabsf(t_split) + slack_abs;
@@ -145,9 +146,11 @@ BT_INLINE bool kd_intersect(const KdTreeView& tree, const TriangleArrays& tris, 
           if (any_hit) { t = best_t; prim = best; return true; }
         }
       }
-      if (best >= 0 && best_t < t_far - (kKdRelEps * fabsf(t_far) + slack_abs)) break;
     }
-    // Pop the next subtree, skipping those that start beyond the best hit.
+    // Pop the next subtree, skipping those that start beyond the best hit. This is the early
+    // exit: front to back, a leaf whose best hit lies before its exit leaves only entries
+    // starting after it, all skipped. (Breaking right after such a leaf would be wrong for
+    // a ray lying in a split plane: its second child covers the same interval.)
     bool found = false;
     while (sp > 0) {
       KdStackEntry e = stack[--sp];

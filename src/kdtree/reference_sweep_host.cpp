@@ -83,9 +83,20 @@ Aabb clip_triangle_box(const Vec3 v[3], const Aabb& cell) {
       cur ^= 1;
     }
   }
+  // Round outward so the float box contains the exact polygon (coordinates that came from
+  // a vertex or a clip plane are floats already and stay exact): a sub-ulp sliver of a
+  // triangle inside a thin cell must not be lost.
   Aabb box = Aabb::empty();
-  for (int i = 0; i < n; ++i) box.grow(make_vec3(float(poly[cur][i][0]), float(poly[cur][i][1]), float(poly[cur][i][2])));
   if (n == 0) return box;
+  for (int a = 0; a < 3; ++a) {
+    double lo = poly[cur][0][a], hi = lo;
+    for (int i = 1; i < n; ++i) { lo = std::min(lo, poly[cur][i][a]); hi = std::max(hi, poly[cur][i][a]); }
+    float flo = float(lo), fhi = float(hi);
+    if (double(flo) > lo) flo = std::nextafter(flo, -INFINITY);
+    if (double(fhi) < hi) fhi = std::nextafter(fhi, INFINITY);
+    box.lo[a] = flo;
+    box.hi[a] = fhi;
+  }
   return intersect(box, cell);
 }
 

@@ -73,6 +73,8 @@ void MemoryPool::touch_high_water() { high_water_ = std::max(high_water_, footpr
 
 void* MemoryPool::allocate(uint64_t bytes, const char* what) {
   check_injection(bytes, what);
+  // Checked before rounding: a huge request (an underflowed size) must not wrap to a small one.
+  if (bytes > capacity()) exhausted(bytes, what);
   uint64_t size = align_up(std::max<uint64_t>(bytes, 1), kAlignment);
   // First fit by address among the holes keeps live data packed toward the low end.
   for (auto it = holes_.begin(); it != holes_.end(); ++it) {
@@ -86,7 +88,7 @@ void* MemoryPool::allocate(uint64_t bytes, const char* what) {
     }
   }
   uint64_t limit = capacity() - blocks_.size() * block_bytes_;
-  if (low_top_ + size > limit) exhausted(size, what);
+  if (size > limit - low_top_) exhausted(size, what);  // low_top_ <= limit always; no overflow
   uint64_t off = low_top_;
   low_top_ += size;
   live_.emplace(off, size);
@@ -164,6 +166,8 @@ uint64_t parse_bytes(const std::string& text) {
   else if (unit == "t" || unit == "tb" || unit == "tib") mult = 1024.0 * 1024 * 1024 * 1024;
   else throw Error("unknown memory unit '" + unit + "' in '" + text + "' (use B, KB, MB, GB, TB)");
   if (!(value >= 0) || !std::isfinite(value)) throw Error("memory size must be a non-negative number: '" + text + "'");
+  // llround is undefined past 2^63: refuse sizes no machine has.
+  if (value * mult >= 9.0e18) throw Error("memory size is too large: '" + text + "'");
   return uint64_t(std::llround(value * mult));
 }
 

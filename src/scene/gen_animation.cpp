@@ -37,9 +37,9 @@ Mesh make_animation_frame(uint64_t frame, uint64_t frames, uint64_t max_triangle
     sum += shapes[s].triangles();
   }
   const uint64_t n = shape.size();
-  const double base = std::min(12.0, std::cbrt(1.2e5 / (4.19 * double(n))));
+  const double base = std::min(12.0, std::cbrt(0.8e5 / (4.19 * double(n))));
   const uint64_t fall = std::max<uint64_t>(1, frames / 10);  // frames an object takes to fall
-  const double drop = 110.0;
+  const double drop = 60.0;  // falling objects start this far above their resting place
 
   // Resting places, in spawn order, on a height map of the pile.
   const int G = 256;
@@ -49,19 +49,24 @@ Mesh make_animation_frame(uint64_t frame, uint64_t frames, uint64_t max_triangle
   for (uint64_t k = 0; k < n; ++k) {
     double scale = base * rng.range(k, 1, 0.7, 1.3);
     // A heap around the centre: Gaussian (Box-Muller) spread, kept inside the ground.
-    double r = 16.0 * std::sqrt(-2.0 * std::log(1.0 - rng.u(k, 2))), phi = 2 * M_PI * rng.u(k, 3);
+    double r = 20.0 * std::sqrt(-2.0 * std::log(1.0 - rng.u(k, 2))), phi = 2 * M_PI * rng.u(k, 3);
     double x = std::clamp(50 + r * std::cos(phi), 2.0, 98.0), y = std::clamp(50 + r * std::sin(phi), 2.0, 98.0);
-    int i0 = std::max(0, int((x - scale) / cell)), i1 = std::min(G - 1, int((x + scale) / cell));
-    int j0 = std::max(0, int((y - scale) / cell)), j1 = std::min(G - 1, int((y + scale) / cell));
+    // Rests on the highest point under its core (half its radius), and raises the map over
+    // most of its footprint: a loose heap, not towers.
+    auto cells = [&](double radius, auto&& f) {
+      int i0 = std::max(0, int((x - radius) / cell)), i1 = std::min(G - 1, int((x + radius) / cell));
+      int j0 = std::max(0, int((y - radius) / cell)), j1 = std::min(G - 1, int((y + radius) / cell));
+      for (int j = j0; j <= j1; ++j)
+        for (int i = i0; i <= i1; ++i) {
+          double dx = (i + 0.5) * cell - x, dy = (j + 0.5) * cell - y;
+          if (dx * dx + dy * dy <= radius * radius) f(height[size_t(j) * G + i]);
+        }
+    };
     double top = 0;
-    for (int j = j0; j <= j1; ++j)
-      for (int i = i0; i <= i1; ++i) top = std::max(top, height[size_t(j) * G + i]);
-    double z = top + 0.8 * scale;
-    for (int j = j0; j <= j1; ++j)
-      for (int i = i0; i <= i1; ++i) {
-        double dx = (i + 0.5) * cell - x, dy = (j + 0.5) * cell - y;
-        if (dx * dx + dy * dy <= scale * scale) height[size_t(j) * G + i] = std::max(height[size_t(j) * G + i], z + 0.6 * scale);
-      }
+    cells(0.5 * scale, [&](double& h) { top = std::max(top, h); });
+    // Shapes have bounding radius 1: full radius above the ground, some nesting on the pile.
+    double z = std::max(scale, top + 0.6 * scale);
+    cells(0.8 * scale, [&](double& h) { h = std::max(h, z + 0.4 * scale); });
     rest[k] = {shape[k], random_rotation(rng.u(k, 4), rng.u(k, 5), rng.u(k, 6)), scale, {x, y, z}};
   }
 

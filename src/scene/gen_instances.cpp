@@ -19,7 +19,7 @@ Mesh make_instances(uint64_t triangles, uint64_t seed) {
     sum += shapes[s].triangles();
   }
   const double n = double(inst.size());
-  const double base = std::min(25.0, 30.0 / std::cbrt(n));  // keeps the filled volume similar
+  const double base = std::min(10.0, 30.0 / std::cbrt(n));  // keeps the filled volume similar
 #pragma omp parallel for schedule(static)
   for (int64_t ii = 0; ii < int64_t(inst.size()); ++ii) {
     uint64_t i = uint64_t(ii);

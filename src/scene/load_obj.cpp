@@ -130,7 +130,7 @@ uint64_t line_of_triangle(const char* p, const char* end, uint64_t tri) {
 Mesh load_obj(const std::string& path, const char* data, size_t size) {
   const char* end = data + size;
   int nchunks = size < (1u << 20) ? 1 : omp_get_max_threads() * 4;
-  std::vector<ObjChunk> chunks(size_t(nchunks));
+  std::vector<ObjChunk> chunks(static_cast<size_t>(nchunks));
   const char* at = data;
   for (int i = 0; i < nchunks; ++i) {
     chunks[i].begin = at;

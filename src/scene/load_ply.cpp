@@ -128,6 +128,8 @@ struct PlyParser {
         q = token_end(q, lend);
       }
       const char* next = le < end ? le + 1 : end;
+      if (le == end && !(tok.size() == 1 && tok[0] == "end_header"))
+        fail_line(path, line, "PLY header ends before 'end_header'");
       if (first) {
         if (tok.size() != 1 || tok[0] != "ply") fail_line(path, line, "not a PLY file (no 'ply' magic line)");
         first = false;
@@ -396,7 +398,18 @@ struct PlyParser {
             if (pi == 0) rec_line = c.line;
             if (n < 0) fail_line(path, c.line, "negative list length");
             idx.resize(size_t(n));
-            for (int64_t k = 0; k < n; ++k) idx[size_t(k)] = read_int(el, i, pr.type);
+            const bool float_list = int(pi) != li && (pr.type == PlyType::F32 || pr.type == PlyType::F64);
+            for (int64_t k = 0; k < n; ++k) {
+              if (float_list) {  // e.g. texture coordinates: checked, not kept
+                token(el, i);
+                float f;
+                const char* r = parse_float(c.p, end, f);
+                if (!r) bad("number");
+                c.p = r;
+              } else {
+                idx[size_t(k)] = read_int(el, i, pr.type);
+              }
+            }
             if (int(pi) == li)
               emit(el, i, idx.data(), idx.size(),
                    [&](const std::string& why) { fail_line(path, rec_line ? rec_line : c.line, why); });

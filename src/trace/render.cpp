@@ -5,6 +5,7 @@
 //           (+ AO rays)    -> unoccluded fraction per pixel
 //   pass 3  shading        -> RGB8, the only array that comes back to the host
 // The same kernels run over any intersector: brute force (the oracle), kd-tree or BVH.
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <string>
@@ -228,14 +229,20 @@ Image render_passes(Context& c, const Isect& isect, const TriangleArrays& tris, 
   c.synchronize();
   double shade_ms = render_ms_since(t0);
 
-  // Exact integer sum: deterministic on any backend.
-  uint64_t shadow_rays = job.lights.empty()
-                             ? 0
-                             : thrust::reduce(policy(c), ns_buf, ns_buf + npix, uint64_t(0), thrust::plus<uint64_t>());
-  uint64_t hits = 0;
-  if (plan.ao_samples > 0) {
-    hits = thrust::count_if(policy(c), prim_buf, prim_buf + npix, [] BT_HD(int32_t p) { return p >= 0; });
+  // Exact integer sums: deterministic on any backend. On the CPU the arrays are host memory
+  // (a plain loop; thrust::omp would draw scratch from the pool inside a parallel region).
+  uint64_t shadow_rays = 0, hits = 0;
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  if (!job.lights.empty())
+    shadow_rays = thrust::reduce(policy(c), ns_buf, ns_buf + npix, uint64_t(0), thrust::plus<uint64_t>());
+  if (plan.ao_samples > 0)
+    hits = uint64_t(thrust::count_if(policy(c), prim_buf, prim_buf + npix, [] BT_HD(int32_t p) { return p >= 0; }));
+#else
+  for (uint64_t i = 0; i < npix; ++i) {
+    shadow_rays += ns_buf[i];
+    hits += prim_buf[i] >= 0 ? 1u : 0u;
   }
+#endif
 
   Image img;
   img.width = plan.width;
@@ -350,7 +357,8 @@ constexpr double kRenderPi = 3.14159265358979323846;
 
 // The axis a scene stands on: the thinnest one when the scene is clearly flat (terrains,
 // piles on a floor), else y.
-int render_up_axis(const Aabb& b) {
+int render_up_axis(const Aabb& b, int forced) {
+  if (forced >= 0 && forced <= 2) return forced;
   Vec3 e = b.extent();
   int thin = (e.x <= e.y && e.x <= e.z) ? 0 : (e.y <= e.z ? 1 : 2);
   float widest = fmaxf(e.x, fmaxf(e.y, e.z));
@@ -378,9 +386,10 @@ RenderJob render_make_job(const Aabb& bounds_in, const RenderOptions& o) {
     throw Error("camera fov_deg must be in (0, 180), got " + std::to_string(o.camera.fov_deg));
   if (o.ambient_occlusion_samples > 1024) throw Error("ambient_occlusion_samples must be at most 1024");
   if (o.lights > 64 || o.light_positions.size() > 64) throw Error("at most 64 lights");
+  if (o.up_axis < -1 || o.up_axis > 2) throw Error("up_axis must be -1 (auto), 0, 1 or 2");
   Aabb bounds = bounds_in;
   if (bounds.is_empty()) bounds = {{-1, -1, -1}, {1, 1, 1}};  // empty mesh: background only
-  Camera cam = o.auto_camera ? auto_camera(bounds, o.width, o.height) : o.camera;
+  Camera cam = o.auto_camera ? auto_camera(bounds, o.width, o.height, o.up_axis) : o.camera;
   Vec3 fwd = cam.target - cam.eye;
   if (!(length(fwd) > 0.f)) throw Error("camera eye and target must differ");
   fwd = normalize(fwd);
@@ -400,7 +409,7 @@ RenderJob render_make_job(const Aabb& bounds_in, const RenderOptions& o) {
   p.forward = fwd;
   p.right = right * float(tan_half * aspect);
   p.up = up * float(tan_half);
-  int ua = render_up_axis(bounds);
+  int ua = render_up_axis(bounds, o.up_axis);
   p.lo = bounds.lo;
   p.up_axis = render_axis_vec(ua);
   float h = bounds.extent()[ua];
@@ -412,7 +421,7 @@ RenderJob render_make_job(const Aabb& bounds_in, const RenderOptions& o) {
   p.ambient = o.ambient;
   p.background = o.background;
   p.color_mode = int(o.color_mode);
-  job.lights = o.light_positions.empty() ? auto_lights(bounds, o.lights) : o.light_positions;
+  job.lights = o.light_positions.empty() ? auto_lights(bounds, o.lights, o.up_axis) : o.light_positions;
   p.num_lights = uint32_t(job.lights.size());
   p.headlight = job.lights.empty();
   return job;
@@ -435,9 +444,9 @@ void render_check_tree_size(uint64_t tree_tris, const MeshView& mesh) {
 
 }  // namespace
 
-Camera auto_camera(const Aabb& bounds, uint32_t width, uint32_t height) {
+Camera auto_camera(const Aabb& bounds, uint32_t width, uint32_t height, int up_axis) {
   Aabb b = bounds.is_empty() ? Aabb{{-1, -1, -1}, {1, 1, 1}} : bounds;
-  int ua = render_up_axis(b);
+  int ua = render_up_axis(b, up_axis);
   Vec3 upv = render_axis_vec(ua), h1, h2;
   render_horizontal_axes(ua, h1, h2);
   Vec3 c = b.center();
@@ -446,21 +455,32 @@ Camera auto_camera(const Aabb& bounds, uint32_t width, uint32_t height) {
   cam.fov_deg = 40.0f;
   cam.up = upv;
   // Three-quarter view from above, as in the paper's figures.
-  Vec3 dir = normalize(h1 * 0.62f + h2 * 0.78f + upv * 0.55f);
-  double tan_half = std::tan(double(cam.fov_deg) * kRenderPi / 360.0);
-  double aspect = double(width ? width : 1) / double(height ? height : 1);
-  double fit = tan_half * (aspect < 1.0 ? aspect : 1.0);  // the narrower half-angle
-  float dist = float(radius / std::sin(std::atan(fit))) * 1.02f;
-  cam.eye = c + dir * dist;
+  Vec3 dir = normalize(h1 * 0.45f + h2 * 0.85f + upv * 0.6f);
+  // Distance at which all eight corners of the box fall inside the view.
+  double tan_y = std::tan(double(cam.fov_deg) * kRenderPi / 360.0);
+  double tan_x = tan_y * double(width ? width : 1) / double(height ? height : 1);
+  Vec3 fwd = dir * -1.0f;
+  Vec3 right = normalize(cross(fwd, upv));
+  Vec3 up = cross(right, fwd);
+  double dist = 0.0;
+  for (int k = 0; k < 8; ++k) {
+    Vec3 p{(k & 1) ? b.hi.x : b.lo.x, (k & 2) ? b.hi.y : b.lo.y, (k & 4) ? b.hi.z : b.lo.z};
+    Vec3 q = p - c;
+    double z = dot(q, fwd);
+    dist = std::max(dist, std::fabs(dot(q, right)) / tan_x - z);
+    dist = std::max(dist, std::fabs(dot(q, up)) / tan_y - z);
+  }
+  dist = std::max(dist * 1.06, 0.05 * double(radius));
+  cam.eye = c + dir * float(dist);
   cam.target = c;
   return cam;
 }
 
-std::vector<PointLight> auto_lights(const Aabb& bounds, uint32_t count) {
+std::vector<PointLight> auto_lights(const Aabb& bounds, uint32_t count, int up_axis) {
   std::vector<PointLight> out;
   if (count == 0) return out;
   Aabb b = bounds.is_empty() ? Aabb{{-1, -1, -1}, {1, 1, 1}} : bounds;
-  int ua = render_up_axis(b);
+  int ua = render_up_axis(b, up_axis);
   Vec3 upv = render_axis_vec(ua), h1, h2;
   render_horizontal_axes(ua, h1, h2);
   Vec3 c = b.center();
@@ -469,9 +489,9 @@ std::vector<PointLight> auto_lights(const Aabb& bounds, uint32_t count) {
   // The first light high up and to the side (long, readable shadows), the others on a ring.
   for (uint32_t k = 0; k < count; ++k) {
     double a = 0.9 + 2.0 * kRenderPi * double(k) / double(count);
-    Vec3 off = h1 * float(std::cos(a) * 0.9 * radius) + h2 * float(std::sin(a) * 0.9 * radius);
+    Vec3 off = h1 * float(std::cos(a) * 1.1 * radius) + h2 * float(std::sin(a) * 1.1 * radius);
     PointLight l;
-    l.position = c + off + upv * (top + 1.2f * radius);
+    l.position = c + off + upv * (top + 0.7f * radius);
     l.intensity = (1.0f - 0.18f) / float(count) * 1.1f;
     out.push_back(l);
   }

@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <cstring>
+#include <cmath>
 #include <random>
 
 #include "core/clip.h"
@@ -78,6 +79,20 @@ void clip_to_box(Checker& ck, const Vec3 tv[3], const Aabb& box) {
   }
 }
 
+// A triangle in a plane through the unit cube's centre, near the (1,1,1) normal, sized so
+// that its edges and the cube's faces cut each other: gives every polygon size 3..9.
+void ring_triangle(std::mt19937& rng, Vec3 tv[3]) {
+  std::uniform_real_distribution<float> u(-1.f, 1.f);
+  Vec3 c{0.5f, 0.5f, 0.5f};
+  Vec3 nrm = normalize(Vec3{1 + 0.3f * u(rng), 1 + 0.3f * u(rng), 1 + 0.3f * u(rng)});
+  Vec3 a = normalize(cross(nrm, Vec3{0, 0, 1})), b = cross(nrm, a);
+  float rad = 0.75f + 0.3f * u(rng), ph = 3.14159f * u(rng);
+  for (int i = 0; i < 3; ++i) {
+    float t = ph + float(i) * 2.0944f;
+    tv[i] = c + a * (rad * std::cos(t)) + b * (rad * std::sin(t));
+  }
+}
+
 }  // namespace
 
 TEST(EdgeCode, LabelRoundTripAndBitBudget) {
@@ -116,6 +131,10 @@ TEST(EdgeCode, RandomClipsRoundTripExactly) {
     Aabb box{{c.x - h * (1.1f + u(rng)), c.y - h * (1.1f + u(rng)), c.z - h * (1.1f + u(rng))},
              {c.x + h * (1.1f + u(rng)), c.y + h * (1.1f + u(rng)), c.z + h * (1.1f + u(rng))}};
     clip_to_box(ck, tv, box);
+    if (HasFatalFailure()) return;
+    Vec3 rt[3];
+    ring_triangle(rng, rt);
+    clip_to_box(ck, rt, Aabb{{0.f, 0.f, 0.f}, {1.f, 1.f, 1.f}});
     if (HasFatalFailure()) return;
     // Random split sequences following random sides.
     KdRef r = initial_ref(tv);
@@ -159,18 +178,28 @@ TEST(EdgeCode, AxisAlignedAndInFaceTriangles) {
 }
 
 TEST(EdgeCode, NineGonFits32Bits) {
-  // A large triangle clipped by a small box around its centroid cutting all corners.
-  Vec3 tv[3] = {{-10.f, -9.f, -3.f}, {11.f, -2.f, 4.f}, {-1.f, 12.f, 1.5f}};
-  Vec3 c = (tv[0] + tv[1] + tv[2]) * (1.f / 3.f);
-  int best = 0;
+  std::mt19937 rng(7);
   Checker ck;
-  for (int i = 0; i < 2000 && best < 9; ++i) {
-    float a = 0.5f + 0.01f * i, b = 0.7f + 0.013f * (i % 97), e = 0.3f + 0.017f * (i % 53);
-    Aabb box{{c.x - a, c.y - b, c.z - e}, {c.x + a * 1.1f, c.y + b * 0.9f, c.z + e * 1.2f}};
-    Checker one;
-    clip_to_box(one, tv, box);
-    for (int n = 9; n >= 3; --n)
-      if (one.sizes[n]) { best = std::max(best, n); break; }
+  uint32_t nine_code = 0;
+  for (int i = 0; i < 2000; ++i) {
+    Vec3 tv[3];
+    ring_triangle(rng, tv);
+    KdRef r = initial_ref(tv);
+    for (int f = 0; f < 6; ++f) {
+      int k = f >> 1;
+      float s = (f & 1) ? 1.f : 0.f;
+      if (!(r.box.lo[k] < s && s < r.box.hi[k])) continue;
+      KdRef l, rr;
+      ck.clip_and_check(tv, r, k, s, l, rr);
+      if (HasFatalFailure()) return;
+      r = (f & 1) ? l : rr;
+    }
+    if ((r.code & 15u) == 9u) nine_code = r.code;
   }
-  EXPECT_EQ(best, 9);
+  ASSERT_GT(ck.sizes[9], 0);
+  // 9 labels: label 8 in bits [31:28], eight 3-bit labels, count 9: exactly 32 bits.
+  uint8_t l[9];
+  ASSERT_EQ(decode_labels(nine_code, l), 9);
+  EXPECT_EQ(nine_code >> 28, 8u);
+  EXPECT_EQ(encode_labels(l, 9), nine_code);
 }

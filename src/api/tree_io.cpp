@@ -1,0 +1,88 @@
+// Saving and loading kd-trees, and telling the kind of a saved tree.
+//
+// File = the shared header of src/api/tree_file.h (magic "boundtree-tree\0\0", format name
+// "boundtree-kdtree", u32 version, u64 body length), then the kd-tree body (version 1,
+// little endian):
+//   u64 num_triangles
+//   f32 x 6  bounds lo.xyz, hi.xyz
+//   options: str method, f32 traversal_cost, f32 intersection_cost, u32 large_node_threshold,
+//            f32 empty_space_ratio, u32 max_depth, f64 clipped_slot_factor, u64 memory_limit
+//   stats:   str backend, u32 count, count x (str name, f64 value)
+//   u64 num_nodes, num_nodes x (u32 word0, u32 word1)     (KdNode as in kdtree.h)
+//   u64 num_leaf_indices, num_leaf_indices x u32
+// Loading checks the header, every length against the bytes left, and the structure (child
+// and leaf ranges, triangle ids), so a damaged file is an Error, never a tree that crashes.
+#include "api/tree_file.h"
+#include "boundtree/errors.h"
+#include "boundtree/tree_io.h"
+
+namespace boundtree {
+
+void save_kdtree(const KdTree& tree, const std::string& path) {
+  tree_file::Writer w;
+  w.u64(tree.num_triangles);
+  for (int a = 0; a < 3; ++a) w.f32(tree.bounds.lo[a]);
+  for (int a = 0; a < 3; ++a) w.f32(tree.bounds.hi[a]);
+  const KdTreeOptions& o = tree.options;
+  w.str(o.method);
+  w.f32(o.traversal_cost);
+  w.f32(o.intersection_cost);
+  w.u32(o.large_node_threshold);
+  w.f32(o.empty_space_ratio);
+  w.u32(o.max_depth);
+  w.f64(o.clipped_slot_factor);
+  w.u64(o.memory_limit);
+  w.stats(tree.stats);
+  w.u64(tree.nodes.size());
+  static_assert(sizeof(KdNode) == 8, "KdNode is two u32 words");
+  w.u32_array(reinterpret_cast<const uint32_t*>(tree.nodes.data()), 2 * tree.nodes.size());
+  w.u64(tree.leaf_indices.size());
+  w.u32_array(tree.leaf_indices.data(), tree.leaf_indices.size());
+  w.finish(path, tree_file::kKdTreeName);
+}
+
+KdTree load_kdtree(const std::string& path) {
+  tree_file::Reader r(path);
+  r.header(tree_file::kKdTreeName);
+  KdTree t;
+  t.num_triangles = r.u64("num_triangles");
+  for (int a = 0; a < 3; ++a) t.bounds.lo[a] = r.f32("bounds");
+  for (int a = 0; a < 3; ++a) t.bounds.hi[a] = r.f32("bounds");
+  KdTreeOptions& o = t.options;
+  o.method = r.str("options.method");
+  o.traversal_cost = r.f32("options.traversal_cost");
+  o.intersection_cost = r.f32("options.intersection_cost");
+  o.large_node_threshold = r.u32("options.large_node_threshold");
+  o.empty_space_ratio = r.f32("options.empty_space_ratio");
+  o.max_depth = r.u32("options.max_depth");
+  o.clipped_slot_factor = r.f64("options.clipped_slot_factor");
+  o.memory_limit = r.u64("options.memory_limit");
+  t.stats = r.stats();
+  uint64_t nn = r.u64("num_nodes");
+  if (nn > r.left() / 8) throw Error(path + ": truncated or corrupt (" + std::to_string(nn) + " nodes)");
+  std::vector<uint32_t> words;
+  r.u32_array(words, 2 * nn, "nodes");
+  t.nodes.resize(nn);
+  for (uint64_t i = 0; i < nn; ++i) t.nodes[i] = KdNode{words[2 * i], words[2 * i + 1]};
+  uint64_t ni = r.u64("num_leaf_indices");
+  r.u32_array(t.leaf_indices, ni, "leaf_indices");
+  r.expect_end();
+  for (uint64_t i = 0; i < nn; ++i) {
+    const KdNode& n = t.nodes[i];
+    bool bad = n.is_leaf() ? uint64_t(n.first()) + n.count() > ni : (n.left() == 0 || uint64_t(n.left()) + 1 >= nn);
+    if (bad) throw Error(path + ": corrupt kd-tree (node " + std::to_string(i) + " points out of range)");
+  }
+  for (uint64_t i = 0; i < ni; ++i)
+    if (t.leaf_indices[i] >= t.num_triangles)
+      throw Error(path + ": corrupt kd-tree (leaf index " + std::to_string(t.leaf_indices[i]) + " >= " +
+                  std::to_string(t.num_triangles) + " triangles)");
+  return t;
+}
+
+std::string saved_tree_kind(const std::string& path) {
+  tree_file::Reader r(path);
+  tree_file::Header h = r.header();
+  return h.name == tree_file::kKdTreeName ? "kdtree" : "bvh";
+}
+
+}  // namespace boundtree

@@ -1,0 +1,397 @@
+// The hybrid BVH builder (Lauterbach et al. 2009) inside a memory bound, in core and out of
+// core (paper Sec. 4). Both paths run the same per-level passes of bvh_levels.h, so they build
+// the same tree; only node numbering differs (the digest is canonical).
+#include <algorithm>
+#include <chrono>
+#include <cstring>
+#include <vector>
+
+#include "api/backend_api.h"
+#include "boundtree/errors.h"
+#include "bvh/bvh_host.h"
+#include "bvh/bvh_levels.h"
+#include "bvh/bvh_out_of_core.h"
+#include "bvh/bvh_prepare.h"
+#include "core/triangle.h"
+#include "trace/ray_arrays.h"
+#include "exec/exec.h"
+
+namespace boundtree {
+namespace BT_BACKEND {
+
+namespace {
+
+using bvh_clock = std::chrono::steady_clock;
+inline double bvh_ms_since(bvh_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(bvh_clock::now() - t0).count();
+}
+
+constexpr uint64_t kBvhSlack = 1ull << 20;  // thrust/cub scratch and alignment
+
+// Worst-case bytes of one level's scratch over levels holding `n` primitives.
+uint64_t bvh_level_bytes(uint64_t n, uint32_t bins) {
+  uint64_t chunks = 2 * n / kBvhChunk + 1;
+  return bvh_align256(36 * n) + 12 * 256 + chunks * (bvh_chunk_bytes(bins) + 12);
+}
+
+// Upper bound of the pool bytes of an in-core build of nt triangles (nodes of the final tree
+// included): decides out_of_core=auto.
+uint64_t bvh_incore_bytes(uint64_t nt, uint32_t bins) {
+  uint64_t n = nt;
+  uint64_t build = bvh_align256(4 * n) + bvh_align256(24 * n) + bvh_align256(8 * n) + bvh_align256(32 * (2 * n)) +
+                   bvh_align256(24 * n) + bvh_align256(4 * n) + bvh_level_bytes(n, bins);
+  return std::max(bvh_prepare_bytes(nt), build) + kBvhSlack;
+}
+
+// Pool bytes of phase 1 on the backend (no final tree: levels go to the host as they finish).
+uint64_t bvh_phase1_bytes(uint64_t nt, uint64_t splitting_nodes, uint32_t bins) {
+  uint64_t n = nt;
+  uint64_t build = bvh_align256(4 * n) + bvh_align256(24 * n) + bvh_align256(8 * n) + bvh_align256(24 * n) +
+                   bvh_align256(4 * n) + bvh_level_bytes(n, bins) + bvh_align256(32 * n) +
+                   32 * splitting_nodes;
+  return std::max(bvh_prepare_bytes(nt), build) + kBvhSlack;
+}
+
+// Exact-size estimate of one phase 2 batch: R primitives (gaps included), k splitting nodes.
+uint64_t bvh_batch_bytes(uint64_t R, uint64_t k, uint32_t bins) {
+  return bvh_align256(24 * R) + bvh_align256(4 * R) + bvh_align256(24 * R) + bvh_align256(4 * R) +
+         bvh_align256(32 * (k + 2 * R)) + bvh_align256(8 * k) + bvh_level_bytes(R, bins) + kBvhSlack;
+}
+constexpr uint64_t kBvhPerPrimBatchBytes = 24 + 4 + 24 + 4 + 32 * 3 + 8 + 36;
+
+BvhParams bvh_params(const BvhOptions& o, uint64_t nt) {
+  BvhParams p;
+  p.ct = o.traversal_cost;
+  p.ci = o.intersection_cost;
+  p.bins = o.bins;
+  p.max_leaf = o.max_leaf_size;
+  p.morton_levels = o.morton_levels ? o.morton_levels : bvh_auto_morton_levels(nt);
+  return p;
+}
+
+Bvh bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, const BvhOptions& o,
+                     Timings* timings) {
+  Context c;
+  c.pool = &pool;
+  c.profile = o.profile;
+  c.timings = timings;
+  SceneArrays scene(c, mesh.vertices, mesh.num_vertices, mesh.indices, mesh.num_triangles);
+  TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
+  BvhSorted s;
+  bvh_prepare(c, tris, s);
+  Bvh t;
+  const uint64_t n = s.n;
+  if (n == 0) return t;
+  Buffer<BvhNode> nodes(c, 2 * n - 1, "bvh: nodes (2n-1)");
+  Buffer<Aabb> tmp_aabb(c, n, "bvh: partition scratch AABBs");
+  Buffer<uint32_t> tmp_ids(c, n, "bvh: partition scratch ids");
+  BvhPrims P{s.aabb.data(), s.ids.data(), s.morton.data(), tmp_aabb.data(), tmp_ids.data()};
+  BvhLevel lv;
+  lv.begin = Buffer<uint32_t>(c, 1, "bvh level: node begins");
+  lv.count = Buffer<uint32_t>(c, 1, "bvh level: node counts");
+  write_value(c, lv.begin.data(), 0u);
+  write_value(c, lv.count.data(), uint32_t(n));
+  lv.size = 1;
+  uint32_t levels = 0;
+  while (lv.size) {
+    if (lv.depth >= p.morton_levels && s.morton.data()) {
+      P.morton = nullptr;
+      s.morton.reset();  // the LBVH levels are done
+    }
+    BvhLevel next;
+    bvh_process_level(c, p, P, lv, nodes.data() + lv.first_id, next);
+    uint64_t total = next.first_id;
+    lv = std::move(next);
+    lv.first_id = total;
+    ++levels;
+  }
+  uint64_t num_nodes = lv.first_id;
+  t.nodes.resize(num_nodes);
+  t.prim_indices.resize(n);
+  copy_to_host(c, t.nodes.data(), nodes.data(), num_nodes * sizeof(BvhNode));
+  copy_to_host(c, t.prim_indices.data(), s.ids.data(), n * 4);
+  return t;
+}
+
+}  // namespace
+
+// Phase 1: bootstrap + SAH levels until about `splitting_nodes` nodes wait and each of them
+// fits a phase 2 batch; finished levels are downloaded as they complete.
+BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t splitting_nodes,
+                     uint64_t max_node_prims) {
+  Context c;
+  c.pool = &pool;
+  SceneArrays scene(c, mesh.vertices, mesh.num_vertices, mesh.indices, mesh.num_triangles);
+  TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
+  BvhPhase1 r;
+  BvhSorted s;
+  bvh_prepare(c, tris, s);
+  const uint64_t n = s.n;
+  r.n = n;
+  if (n == 0) return r;
+  Buffer<Aabb> tmp_aabb(c, n, "bvh: partition scratch AABBs");
+  Buffer<uint32_t> tmp_ids(c, n, "bvh: partition scratch ids");
+  BvhPrims P{s.aabb.data(), s.ids.data(), s.morton.data(), tmp_aabb.data(), tmp_ids.data()};
+  BvhLevel lv;
+  lv.begin = Buffer<uint32_t>(c, 1, "bvh level: node begins");
+  lv.count = Buffer<uint32_t>(c, 1, "bvh level: node counts");
+  write_value(c, lv.begin.data(), 0u);
+  write_value(c, lv.count.data(), uint32_t(n));
+  lv.size = 1;
+  while (lv.size) {
+    if (lv.depth >= p.morton_levels) {
+      if (s.morton.data()) { P.morton = nullptr; s.morton.reset(); }
+      if (lv.size >= splitting_nodes || lv.size * 2 > n) {
+        uint32_t biggest = reduce(c, "bvh/max_count", lv.count.data(), lv.size, 0u, thrust::maximum<uint32_t>());
+        if (biggest <= max_node_prims) break;
+      }
+    }
+    Buffer<BvhNode> out(c, lv.size, "bvh phase 1: level nodes");
+    BvhLevel next;
+    bvh_process_level(c, p, P, lv, out.data(), next);
+    r.nodes.resize(lv.first_id + lv.size);
+    copy_to_host(c, r.nodes.data() + lv.first_id, out.data(), lv.size * sizeof(BvhNode));
+    r.bytes_to_host += double(lv.size * sizeof(BvhNode));
+    lv = std::move(next);
+    ++r.levels;
+  }
+  r.depth = lv.depth;
+  r.split_first = lv.first_id;
+  r.nodes.resize(lv.first_id + lv.size);
+  r.split_begin.resize(lv.size);
+  r.split_count.resize(lv.size);
+  if (lv.size) {
+    copy_to_host(c, r.split_begin.data(), lv.begin.data(), lv.size * 4);
+    copy_to_host(c, r.split_count.data(), lv.count.data(), lv.size * 4);
+  }
+  r.aabb.resize(n);
+  r.ids.resize(n);
+  copy_to_host(c, r.aabb.data(), s.aabb.data(), n * sizeof(Aabb));
+  copy_to_host(c, r.ids.data(), s.ids.data(), n * 4);
+  r.bytes_to_host += double(n * (sizeof(Aabb) + 4) + lv.size * 8);
+  return r;
+}
+
+namespace {
+
+struct BvhBatch {
+  uint64_t j0, j1;  // splitting nodes [j0, j1) (relative to split_first)
+  uint64_t rb, re;  // primitive range, gaps of earlier leaves included
+};
+
+struct BvhBatchResult {
+  std::vector<BvhNode> nodes;  // local ids: 0..k-1 = the batch's splitting nodes
+};
+
+// One phase 2 worker. All workers of one device share its pool and run one after another;
+// the scheduler gives batches out in order and results are placed by batch index, so the
+// tree does not depend on the number of workers.
+struct BvhWorker {
+  MemoryPool* pool;
+  bool profile;
+};
+
+void bvh_run_batch(BvhWorker& w, const BvhParams& p, BvhPhase1& ph, const BvhBatch& bt, BvhBatchResult& res,
+                   Stats& st) {
+  Context c;
+  c.pool = w.pool;
+  c.profile = w.profile;
+  const uint64_t R = bt.re - bt.rb, k = bt.j1 - bt.j0;
+  auto t0 = bvh_clock::now();
+  Buffer<Aabb> aabb(c, R, "bvh batch: AABBs");
+  Buffer<uint32_t> ids(c, R, "bvh batch: ids");
+  Buffer<Aabb> tmp_aabb(c, R, "bvh batch: partition scratch AABBs");
+  Buffer<uint32_t> tmp_ids(c, R, "bvh batch: partition scratch ids");
+  Buffer<BvhNode> nodes(c, k + 2 * R, "bvh batch: nodes");
+  BvhLevel lv;
+  lv.begin = Buffer<uint32_t>(c, k, "bvh level: node begins");
+  lv.count = Buffer<uint32_t>(c, k, "bvh level: node counts");
+  std::vector<uint32_t> lb(k);
+  for (uint64_t j = 0; j < k; ++j) lb[j] = uint32_t(ph.split_begin[bt.j0 + j] - bt.rb);
+  copy_to_device(c, aabb.data(), ph.aabb.data() + bt.rb, R * sizeof(Aabb));
+  copy_to_device(c, ids.data(), ph.ids.data() + bt.rb, R * 4);
+  copy_to_device(c, lv.begin.data(), lb.data(), k * 4);
+  copy_to_device(c, lv.count.data(), ph.split_count.data() + bt.j0, k * 4);
+  st.add("bytes_to_device", double(R * (sizeof(Aabb) + 4) + 8 * k));
+  st.add("transfer_ms", bvh_ms_since(t0));
+  lv.size = k;
+  lv.depth = ph.depth;
+  lv.first_id = 0;
+  BvhPrims P{aabb.data(), ids.data(), nullptr, tmp_aabb.data(), tmp_ids.data()};
+  while (lv.size) {
+    BvhLevel next;
+    bvh_process_level(c, p, P, lv, nodes.data() + lv.first_id, next);
+    uint64_t total = next.first_id;
+    lv = std::move(next);
+    lv.first_id = total;
+  }
+  auto t1 = bvh_clock::now();
+  res.nodes.resize(lv.first_id);
+  copy_to_host(c, res.nodes.data(), nodes.data(), lv.first_id * sizeof(BvhNode));
+  copy_to_host(c, ph.ids.data() + bt.rb, ids.data(), R * 4);
+  st.add("bytes_to_host", double(lv.first_id * sizeof(BvhNode) + R * 4));
+  st.add("transfer_ms", bvh_ms_since(t1));
+}
+
+// Greedy contiguous runs of splitting nodes whose primitive range fits `max_prims`.
+std::vector<BvhBatch> bvh_plan_batches(const BvhPhase1& ph, uint64_t max_prims) {
+  std::vector<BvhBatch> out;
+  const uint64_t S = ph.split_begin.size();
+  uint64_t j = 0;
+  while (j < S) {
+    BvhBatch b{j, j + 1, ph.split_begin[j], uint64_t(ph.split_begin[j]) + ph.split_count[j]};
+    while (b.j1 < S && uint64_t(ph.split_begin[b.j1]) + ph.split_count[b.j1] - b.rb <= max_prims) {
+      b.re = uint64_t(ph.split_begin[b.j1]) + ph.split_count[b.j1];
+      ++b.j1;
+    }
+    out.push_back(b);
+    j = b.j1;
+  }
+  return out;
+}
+
+Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, const BvhOptions& o,
+                          Stats& st) {
+  const uint64_t bound = pool.capacity();
+  const uint64_t nt = mesh.num_triangles;
+  // The largest batch (in primitives) that fits the bound.
+  uint64_t max_prims = bound > kBvhSlack ? (bound - kBvhSlack) / kBvhPerPrimBatchBytes : 0;
+  while (max_prims > 0 && bvh_batch_bytes(max_prims, max_prims, p.bins) > bound) max_prims -= max_prims / 64 + 1;
+  const uint64_t min_batch = std::min<uint64_t>(std::max<uint64_t>(nt, 1), 4096);
+  if (max_prims < min_batch)
+    throw MemoryLimitError("memory_limit of " + format_bytes(bound) + " is too small for an out-of-core BVH build: " +
+                               "a batch of " + std::to_string(min_batch) + " primitives needs " +
+                               format_bytes(bvh_batch_bytes(min_batch, min_batch, p.bins)),
+                           bvh_batch_bytes(min_batch, min_batch, p.bins));
+  auto t0 = bvh_clock::now();
+  BvhPhase1 ph;
+  uint64_t sn = std::max<uint64_t>(1, o.splitting_nodes);
+  if (bvh_phase1_bytes(nt, sn, p.bins) <= bound) {
+    ph = bvh_phase1(mesh, p, pool, sn, max_prims);
+    st.set("phase1_on_host", 0);
+  } else {
+    // The primitives do not fit the bound: phase 1 runs on the host, in host memory outside
+    // the bound, with the CPU backend's passes (same code, same tree).
+    MemoryPool host_pool(reserve_host_memory(cpu::unbounded_bytes()));
+    ph = cpu::bvh_phase1(mesh, p, host_pool, sn, max_prims);
+    st.set("phase1_on_host", 1);
+    st.set("host_peak_bytes", double(host_pool.high_water()));
+  }
+  st.add("bytes_to_host", ph.bytes_to_host);
+  st.set("phase1_ms", bvh_ms_since(t0));
+  st.set("splitting_nodes", double(ph.split_begin.size()));
+  auto t1 = bvh_clock::now();
+  std::vector<BvhBatch> batches = bvh_plan_batches(ph, max_prims);
+  std::vector<BvhBatch> planned = std::move(batches);
+  batches.clear();
+  std::vector<BvhBatchResult> results;
+  int nw = std::max(1, o.workers);
+  std::vector<BvhWorker> workers(size_t(nw), BvhWorker{&pool, o.profile});
+  uint64_t done = 0;
+  for (size_t i = 0; i < planned.size(); ++i) {
+    BvhWorker& w = workers[i % size_t(nw)];
+    // A batch that does not fit after all (the estimate is exact up to library scratch) is
+    // split in two and retried, like the paper's rollback.
+    std::vector<BvhBatch> work{planned[i]};
+    while (!work.empty()) {
+      BvhBatch b = work.front();
+      work.erase(work.begin());
+      BvhBatchResult part;
+      try {
+        bvh_run_batch(w, p, ph, b, part, st);
+        batches.push_back(b);
+        results.push_back(std::move(part));
+      } catch (const PoolExhausted& e) {
+        if (e.injected || b.j1 - b.j0 < 2) throw;
+        st.add("rollbacks", 1);
+        uint64_t mid = (b.j0 + b.j1) / 2;
+        BvhBatch lo{b.j0, mid, b.rb, uint64_t(ph.split_begin[mid - 1]) + ph.split_count[mid - 1]};
+        BvhBatch hi{mid, b.j1, ph.split_begin[mid], b.re};
+        work.insert(work.begin(), hi);
+        work.insert(work.begin(), lo);
+      }
+    }
+    done += planned[i].re - planned[i].rb;
+    if (o.progress) o.progress("bvh", double(done) / double(std::max<uint64_t>(ph.n, 1)));
+  }
+  st.set("batches", double(batches.size()));
+  // Assemble: phase 1 nodes keep their ids; each batch's new nodes are appended in batch order.
+  Bvh t;
+  t.nodes = std::move(ph.nodes);
+  uint64_t base = t.nodes.size();
+  for (size_t i = 0; i < batches.size(); ++i) {
+    const BvhBatch& b = batches[i];
+    const uint64_t k = b.j1 - b.j0;
+    std::vector<BvhNode>& L = results[i].nodes;
+    auto map = [&](uint64_t local) { return local < k ? ph.split_first + b.j0 + local : base + local - k; };
+    t.nodes.resize(base + (L.size() - k));
+    for (uint64_t l = 0; l < L.size(); ++l) {
+      BvhNode nd = L[l];
+      if (nd.is_leaf()) nd.first += uint32_t(b.rb);
+      else nd.first = uint32_t(map(nd.first));
+      t.nodes[map(l)] = nd;
+    }
+    base += L.size() - k;
+  }
+  t.prim_indices = std::move(ph.ids);
+  st.set("phase2_ms", bvh_ms_since(t1));
+  return t;
+}
+
+}  // namespace
+
+Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
+  auto t0 = bvh_clock::now();
+  if (o.bins > kBvhMaxBins)
+    throw Error("bins must be at most " + std::to_string(kBvhMaxBins) + " for the BVH builder, got " +
+                std::to_string(o.bins));
+  if (!(o.traversal_cost >= 0) || !(o.intersection_cost > 0))
+    throw Error("traversal_cost must be >= 0 and intersection_cost > 0");
+  if (mesh.num_triangles >= (1ull << 31)) throw Error("the BVH builder supports fewer than 2^31 triangles");
+  const uint64_t nt = mesh.num_triangles;
+  BvhParams p = bvh_params(o, nt);
+  MemoryPool pool(reserve_backend_memory(o.memory_limit));
+  if (o.fail_allocation >= 0) pool.fail_allocation(o.fail_allocation);
+  Stats st;
+  Timings timings;
+  bool ooc = o.out_of_core == OutOfCore::On ||
+             (o.out_of_core == OutOfCore::Auto && o.memory_limit && bvh_incore_bytes(nt, p.bins) > o.memory_limit);
+  Bvh t;
+  if (!ooc) {
+    try {
+      t = bvh_build_incore(mesh, p, pool, o, &timings);
+    } catch (const PoolExhausted& e) {
+      if (e.injected || o.out_of_core != OutOfCore::Auto) {
+        if (e.injected) throw;
+        throw MemoryLimitError(std::string("in-core BVH build does not fit the memory limit (") + e.what() +
+                                   "); use out_of_core='auto' or True, or a bound of at least " +
+                                   format_bytes(bvh_incore_bytes(nt, p.bins)),
+                               bvh_incore_bytes(nt, p.bins));
+      }
+      ooc = true;  // estimate was short: fall back (same tree)
+    }
+  }
+  if (ooc) t = bvh_build_out_of_core(mesh, p, pool, o, st);
+  t.num_triangles = nt;
+  t.options = o;
+  t.options.progress = nullptr;
+  t.stats = st;
+  t.stats.backend = backend_label();
+  t.stats.set("triangles", double(nt));
+  bvh_fill_tree_stats(t);
+  t.stats.set("peak_bytes", double(pool.high_water()));
+  t.stats.set("memory_limit", double(o.memory_limit));
+  t.stats.set("out_of_core", ooc ? 1 : 0);
+  if (!ooc) t.stats.set("batches", 0);
+  for (const char* k : {"bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms", "transfer_ms"})
+    if (!t.stats.has(k)) t.stats.set(k, 0);
+  t.stats.set("morton_levels", p.morton_levels);
+  t.stats.set("build_ms", bvh_ms_since(t0));
+  if (o.profile)
+    for (auto& kv : timings.ms) t.stats.set("ms." + kv.first, kv.second);
+  if (o.progress) o.progress("bvh", 1.0);
+  return t;
+}
+
+}  // namespace BT_BACKEND
+}  // namespace boundtree

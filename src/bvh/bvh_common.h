@@ -1,0 +1,133 @@
+// Per-node decisions of the BVH builders, shared by every pass (in-core, out-of-core phase 1
+// on the backend or on the host, phase 2 batches) and by both backends.
+//
+// The out-of-core build equals the in-core build because a node's split is a pure function
+// of its own ordered primitives (their AABBs and Morton codes), its depth and the options:
+// binning uses the node's own centroid bounds, bin bounds are exact min/max, counts are
+// integers, and ties go to the lower axis / lower bin. Batching only changes the order in
+// which nodes are visited.
+#pragma once
+
+#include <cstdint>
+
+#include "boundtree/bvh.h"
+#include "boundtree/math.h"
+#include "core/morton.h"
+
+namespace boundtree {
+
+// Largest bin count the builder supports: per-thread bin arrays are fixed-size local memory.
+constexpr uint32_t kBvhMaxBins = 64;
+// Nodes above this many primitives use the LBVH (Morton) split while depth < morton_levels.
+constexpr uint32_t kBvhMortonMinCount = 256;
+constexpr uint32_t kBvhLeafMarker = 0xffffffffu;
+
+struct BvhParams {
+  float ct = 1.f, ci = 1.f;
+  uint32_t bins = 32, max_leaf = 8, morton_levels = 0;
+};
+
+struct BvhBin {
+  Aabb box;
+  uint32_t count;
+};
+
+// Automatic LBVH depth: the coarse levels are split by Morton prefixes until nodes hold
+// about 64K primitives (at most 10 levels: 1024 nodes), which gives the backend enough
+// parallel nodes; below that binned SAH decides. Scenes under 128K primitives skip it (measured: deeper LBVH costs SAH quality).
+inline uint32_t bvh_auto_morton_levels(uint64_t n) {
+  uint32_t levels = 0;
+  while (levels < 10 && (n >> (levels + 1)) >= (64u << 10)) ++levels;
+  return levels;
+}
+
+BT_INLINE Vec3 bvh_centroid(const Aabb& b) { return (b.lo + b.hi) * 0.5f; }
+
+// Bin of centroid coordinate c on an axis with lower bound lo and scale = bins / extent.
+BT_INLINE uint32_t bvh_bin_of(float c, float lo, float scale, uint32_t bins) {
+  float f = (c - lo) * scale;
+  int k = int(f);
+  if (!(f > 0.f)) k = 0;
+  if (k > int(bins) - 1) k = int(bins) - 1;
+  return uint32_t(k);
+}
+
+BT_INLINE float bvh_axis_scale(const Aabb& cbox, int axis, uint32_t bins) {
+  float e = cbox.hi[axis] - cbox.lo[axis];
+  return e > 0.f ? float(bins) / e : 0.f;
+}
+
+// SAH of a split relative to its node: ct + ci * (aL*nL + aR*nR) / a.
+BT_INLINE float bvh_split_cost(const BvhParams& p, float a, float al, uint32_t nl, float ar, uint32_t nr) {
+  float s = al * float(nl) + ar * float(nr);
+  return p.ct + p.ci * (a > 0.f ? s / a : 0.f);
+}
+
+// Best split so far of one node (axis -1: none found).
+struct BvhSplit {
+  int axis;
+  uint32_t bin;   // left side = bins 0..bin
+  uint32_t left;  // primitives on the left side
+  float cost;
+  BT_INLINE static BvhSplit none() { return {-1, 0u, 0u, INFINITY}; }
+  BT_INLINE void offer(int ax, uint32_t b, uint32_t nl, float c) {
+    if (c < cost || (c == cost && (axis < 0 || ax < axis || (ax == axis && b < bin)))) {
+      axis = ax; bin = b; left = nl; cost = c;
+    }
+  }
+};
+
+// Sweeps one axis's bins (already reduced over the node) and offers every split.
+// `right` is scratch of at least `bins` floats.
+BT_INLINE void bvh_sweep_axis(const BvhParams& p, float node_area, int axis, const BvhBin* bins, float* right_area,
+                              uint32_t* right_count, BvhSplit& best) {
+  uint32_t nb = p.bins;
+  Aabb acc = Aabb::empty();
+  uint32_t cnt = 0;
+  for (int i = int(nb) - 1; i >= 1; --i) {
+    acc.grow(bins[i].box);
+    cnt += bins[i].count;
+    right_area[i] = acc.half_area();
+    right_count[i] = cnt;
+  }
+  acc = Aabb::empty();
+  cnt = 0;
+  for (uint32_t i = 0; i + 1 < nb; ++i) {
+    acc.grow(bins[i].box);
+    cnt += bins[i].count;
+    uint32_t rc = right_count[i + 1];
+    if (cnt == 0 || rc == 0) continue;
+    best.offer(axis, i, cnt, bvh_split_cost(p, node_area, acc.half_area(), cnt, right_area[i + 1], rc));
+  }
+}
+
+// Leaf rule shared with the reference builder: one primitive is a leaf; up to max_leaf a
+// node stays a leaf unless a split is strictly cheaper than intersecting everything.
+BT_INLINE bool bvh_make_leaf(const BvhParams& p, uint32_t count, bool has_split, float split_cost) {
+  if (count <= 1) return true;
+  if (count > p.max_leaf) return false;
+  if (!has_split) return true;
+  return !(split_cost < p.ci * float(count));
+}
+
+// LBVH split of a Morton-sorted range [b, e): the first index whose code has the highest
+// bit in which the range's first and last code differ; returns 0 when all codes are equal.
+BT_INLINE uint32_t bvh_morton_split(const uint64_t* codes, uint32_t b, uint32_t e) {
+  uint64_t first = codes[b], last = codes[e - 1];
+  if (first == last) return 0;
+  int bit = 63 - morton_clz64(first ^ last);
+  uint64_t mask = 1ull << bit;
+  // codes in [b, e) share the bits above `bit`; find the first with `bit` set.
+  uint32_t lo = b, hi = e - 1;  // codes[hi] has the bit, codes[lo] does not
+  while (hi - lo > 1) {
+    uint32_t mid = lo + (hi - lo) / 2;
+    if (codes[mid] & mask) hi = mid; else lo = mid;
+  }
+  return hi;
+}
+
+BT_INLINE bool bvh_use_morton(const BvhParams& p, uint32_t depth, uint32_t count) {
+  return depth < p.morton_levels && count > kBvhMortonMinCount;
+}
+
+}  // namespace boundtree

@@ -1,0 +1,315 @@
+// One BFS level of the hybrid BVH builder (LBVH bootstrap + binned SAH), as flat passes.
+//
+// A level is a contiguous run of node ids whose primitive ranges [begin, begin+count) are
+// disjoint and increasing. Every node is decided by the rules of bvh_common.h from its own
+// primitives only. Nodes of at most kBvhChunk primitives are handled whole by one thread
+// (bounds, bins, sweep, stable partition). Larger nodes are cut into chunks of kBvhChunk
+// primitives: per-chunk bounds and bins, exact per-(node, axis, bin) reductions over the
+// chunks, one sweep per node, then a stable partition by an exclusive scan of per-chunk left
+// counts. The chunk size only changes how work is spread, never the tree.
+#pragma once
+
+#include <thrust/functional.h>
+#include <thrust/scan.h>
+
+#include "bvh/bvh_common.h"
+#include "exec/exec.h"
+
+namespace boundtree {
+namespace BT_BACKEND {
+
+constexpr uint32_t kBvhChunk = 256;
+constexpr uint32_t kBvhPending = 0xfffffffeu;  // split position not decided yet (large SAH node)
+constexpr uint32_t kBvhNoPartition = 0xffffffffu;
+
+struct BvhPrims {
+  Aabb* aabb = nullptr;
+  uint32_t* ids = nullptr;
+  const uint64_t* morton = nullptr;  // null once below the LBVH levels (or not available)
+  Aabb* tmp_aabb = nullptr;
+  uint32_t* tmp_ids = nullptr;
+};
+
+struct BvhLevel {
+  Buffer<uint32_t> begin, count;
+  uint64_t size = 0;
+  uint32_t depth = 0;
+  uint64_t first_id = 0;
+};
+
+// Bytes per node of one level's scratch, and per chunk of large nodes (for memory estimates).
+constexpr uint64_t kBvhLevelBytesPerNode = 6 * 4 + 2 * 2 * 4;
+inline uint64_t bvh_chunk_bytes(uint32_t bins) { return 2 * sizeof(Aabb) + 3 * 4 + 3ull * bins * sizeof(BvhBin); }
+
+// Whole small node in one thread. Writes the node's box and its split position
+// (kBvhLeafMarker for a leaf); partitions [b, b+c) stably through the tmp arrays.
+BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, uint32_t depth,
+                              BvhNode* out, uint32_t* split_pos) {
+  Aabb box = Aabb::empty(), cbox = Aabb::empty();
+  for (uint32_t i = b; i < b + c; ++i) {
+    box.grow(P.aabb[i]);
+    cbox.grow(bvh_centroid(P.aabb[i]));
+  }
+  out->box = box;
+  if (P.morton && bvh_use_morton(p, depth, c)) {
+    uint32_t m = bvh_morton_split(P.morton, b, b + c);
+    if (m) { *split_pos = m; return; }
+  }
+  BvhSplit best = BvhSplit::none();
+  float area = box.half_area();
+  BvhBin bins[kBvhMaxBins];
+  float ra[kBvhMaxBins];
+  uint32_t rc[kBvhMaxBins];
+  if (c > 1) {
+    for (int axis = 0; axis < 3; ++axis) {
+      float scale = bvh_axis_scale(cbox, axis, p.bins);
+      if (scale == 0.f) continue;
+      float lo = cbox.lo[axis];
+      for (uint32_t k = 0; k < p.bins; ++k) { bins[k].box = Aabb::empty(); bins[k].count = 0; }
+      for (uint32_t i = b; i < b + c; ++i) {
+        uint32_t k = bvh_bin_of(bvh_centroid(P.aabb[i])[axis], lo, scale, p.bins);
+        bins[k].box.grow(P.aabb[i]);
+        bins[k].count++;
+      }
+      bvh_sweep_axis(p, area, axis, bins, ra, rc, best);
+    }
+  }
+  if (bvh_make_leaf(p, c, best.axis >= 0, best.cost)) { *split_pos = kBvhLeafMarker; return; }
+  if (best.axis < 0) { *split_pos = b + c / 2; return; }  // all centroids equal: middle
+  float lo = cbox.lo[best.axis], scale = bvh_axis_scale(cbox, best.axis, p.bins);
+  uint32_t li = b, ri = b + best.left;
+  for (uint32_t i = b; i < b + c; ++i) {
+    bool left = bvh_bin_of(bvh_centroid(P.aabb[i])[best.axis], lo, scale, p.bins) <= best.bin;
+    uint32_t d = left ? li++ : ri++;
+    P.tmp_aabb[d] = P.aabb[i];
+    P.tmp_ids[d] = P.ids[i];
+  }
+  for (uint32_t i = b; i < b + c; ++i) { P.aabb[i] = P.tmp_aabb[i]; P.ids[i] = P.tmp_ids[i]; }
+  *split_pos = b + best.left;
+}
+
+inline void bvh_max_scan(Context& c, const uint32_t* in, uint32_t* out, uint64_t n) {
+  if (n == 0) return;
+  ScopedLabel l(c, "bvh/chunk_owner");
+  thrust::inclusive_scan(policy(c), in, in + n, out, thrust::maximum<uint32_t>());
+}
+
+// Processes level `lv`: writes its lv.size node records to out_nodes[0..) (children get ids
+// lv.first_id + lv.size + ...), reorders primitives in place, and fills `next`.
+inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P, BvhLevel& lv, BvhNode* out_nodes,
+                              BvhLevel& next) {
+  const uint64_t S = lv.size;
+  const uint32_t depth = lv.depth;
+  const uint32_t* nb = lv.begin.data();
+  const uint32_t* nc = lv.count.data();
+  Buffer<uint32_t> split_pos(c, S, "bvh level: split positions");
+  Buffer<uint32_t> nchunk(c, S, "bvh level: chunk counts");
+  uint32_t* sp = split_pos.data();
+  uint32_t* nch = nchunk.data();
+  const BvhParams prm = p;
+  const BvhPrims PP = P;
+  BvhNode* on = out_nodes;
+
+  // Small nodes, one thread each.
+  parallel_for(c, "bvh/small_nodes", S, [=] BT_HD(uint64_t s) {
+    uint32_t cnt = nc[s];
+    if (cnt <= kBvhChunk) {
+      nch[s] = 0;
+      bvh_small_node(prm, PP, nb[s], cnt, depth, &on[s], &sp[s]);
+    } else {
+      nch[s] = (cnt + kBvhChunk - 1) / kBvhChunk;
+      sp[s] = kBvhPending;
+    }
+  });
+
+  // Large nodes, chunk by chunk.
+  {
+    Buffer<uint32_t> choff(c, S, "bvh level: chunk offsets");
+    uint32_t* off = choff.data();
+    exclusive_scan(c, "bvh/chunk_scan", nch, off, S, uint32_t(0));
+    uint64_t K = uint64_t(read_value(c, off + S - 1)) + read_value(c, nch + S - 1);
+    if (K > 0) {
+      Buffer<uint32_t> owner(c, K, "bvh level: chunk owners");
+      uint32_t* own = owner.data();
+      fill(c, own, K, uint32_t(0));
+      parallel_for(c, "bvh/chunk_heads", S, [=] BT_HD(uint64_t s) {
+        if (nch[s]) own[off[s]] = uint32_t(s);
+      });
+      bvh_max_scan(c, own, own, K);
+      Buffer<Aabb> chbox(c, 2 * K, "bvh level: chunk bounds");
+      Aabb* cb = chbox.data();
+      parallel_for(c, "bvh/chunk_bounds", K, [=] BT_HD(uint64_t k) {
+        uint32_t s = own[k];
+        uint32_t b = nb[s], e = nb[s] + nc[s];
+        uint32_t cs = b + uint32_t(k - off[s]) * kBvhChunk;
+        uint32_t ce = cs + kBvhChunk < e ? cs + kBvhChunk : e;
+        Aabb box = Aabb::empty(), cbox = Aabb::empty();
+        for (uint32_t i = cs; i < ce; ++i) {
+          box.grow(PP.aabb[i]);
+          cbox.grow(bvh_centroid(PP.aabb[i]));
+        }
+        cb[2 * k] = box;
+        cb[2 * k + 1] = cbox;
+      });
+      // Node bounds (exact min/max over chunks) into the node and the first chunk's slot;
+      // LBVH split where it applies.
+      parallel_for(c, "bvh/large_bounds", S, [=] BT_HD(uint64_t s) {
+        uint32_t n = nch[s];
+        if (!n) return;
+        uint32_t k0 = off[s];
+        Aabb box = Aabb::empty(), cbox = Aabb::empty();
+        for (uint32_t k = k0; k < k0 + n; ++k) { box.grow(cb[2 * k]); cbox.grow(cb[2 * k + 1]); }
+        cb[2 * k0] = box;
+        cb[2 * k0 + 1] = cbox;
+        on[s].box = box;
+        if (PP.morton && bvh_use_morton(prm, depth, nc[s])) {
+          uint32_t m = bvh_morton_split(PP.morton, nb[s], nb[s] + nc[s]);
+          if (m) sp[s] = m;
+        }
+      });
+      const uint32_t NB = prm.bins;
+      Buffer<BvhBin> chbins(c, K * 3 * NB, "bvh level: chunk bins");
+      BvhBin* bins = chbins.data();
+      parallel_for(c, "bvh/chunk_bins", K, [=] BT_HD(uint64_t k) {
+        uint32_t s = own[k];
+        if (sp[s] != kBvhPending) return;
+        uint32_t b = nb[s], e = nb[s] + nc[s];
+        uint32_t cs = b + uint32_t(k - off[s]) * kBvhChunk;
+        uint32_t ce = cs + kBvhChunk < e ? cs + kBvhChunk : e;
+        Aabb cbox = cb[2 * off[s] + 1];
+        BvhBin local[kBvhMaxBins];
+        for (int axis = 0; axis < 3; ++axis) {
+          for (uint32_t j = 0; j < NB; ++j) { local[j].box = Aabb::empty(); local[j].count = 0; }
+          float scale = bvh_axis_scale(cbox, axis, NB);
+          if (scale != 0.f) {
+            float lo = cbox.lo[axis];
+            for (uint32_t i = cs; i < ce; ++i) {
+              uint32_t j = bvh_bin_of(bvh_centroid(PP.aabb[i])[axis], lo, scale, NB);
+              local[j].box.grow(PP.aabb[i]);
+              local[j].count++;
+            }
+          }
+          for (uint32_t j = 0; j < NB; ++j) bins[(k * 3 + axis) * NB + j] = local[j];
+        }
+      });
+      // Exact per-(node, axis, bin) reduction into the node's first chunk.
+      parallel_for(c, "bvh/bin_reduce", K * 3 * NB, [=] BT_HD(uint64_t t) {
+        uint64_t k0 = t / (3 * NB);
+        uint32_t s = own[k0];
+        if (off[s] != k0 || sp[s] != kBvhPending) return;
+        uint64_t r = t - k0 * 3 * NB;
+        BvhBin acc = bins[t];
+        for (uint64_t k = k0 + 1; k < k0 + nch[s]; ++k) {
+          const BvhBin& o = bins[k * 3 * NB + r];
+          acc.box.grow(o.box);
+          acc.count += o.count;
+        }
+        bins[t] = acc;
+      });
+      Buffer<uint32_t> splitab(c, S, "bvh level: split planes");
+      uint32_t* sab = splitab.data();
+      parallel_for(c, "bvh/large_sweep", S, [=] BT_HD(uint64_t s) {
+        sab[s] = kBvhNoPartition;
+        if (!nch[s] || sp[s] != kBvhPending) return;
+        uint32_t k0 = off[s];
+        float area = cb[2 * k0].half_area();
+        float ra[kBvhMaxBins];
+        uint32_t rc[kBvhMaxBins];
+        BvhSplit best = BvhSplit::none();
+        for (int axis = 0; axis < 3; ++axis)
+          bvh_sweep_axis(prm, area, axis, bins + (uint64_t(k0) * 3 + axis) * NB, ra, rc, best);
+        uint32_t cnt = nc[s];
+        if (bvh_make_leaf(prm, cnt, best.axis >= 0, best.cost)) { sp[s] = kBvhLeafMarker; return; }
+        if (best.axis < 0) { sp[s] = nb[s] + cnt / 2; return; }
+        sp[s] = nb[s] + best.left;
+        sab[s] = (uint32_t(best.axis) << 16) | best.bin;
+      });
+      Buffer<uint32_t> chleft(c, K, "bvh level: chunk left counts");
+      Buffer<uint32_t> chloff(c, K, "bvh level: chunk left offsets");
+      uint32_t* cl = chleft.data();
+      uint32_t* clo = chloff.data();
+      parallel_for(c, "bvh/chunk_left", K, [=] BT_HD(uint64_t k) {
+        uint32_t s = own[k];
+        cl[k] = 0;
+        if (sab[s] == kBvhNoPartition) return;
+        int axis = int(sab[s] >> 16);
+        uint32_t bin = sab[s] & 0xffffu;
+        Aabb cbox = cb[2 * off[s] + 1];
+        float lo = cbox.lo[axis], scale = bvh_axis_scale(cbox, axis, NB);
+        uint32_t b = nb[s], e = nb[s] + nc[s];
+        uint32_t cs = b + uint32_t(k - off[s]) * kBvhChunk;
+        uint32_t ce = cs + kBvhChunk < e ? cs + kBvhChunk : e;
+        uint32_t n = 0;
+        for (uint32_t i = cs; i < ce; ++i) n += bvh_bin_of(bvh_centroid(PP.aabb[i])[axis], lo, scale, NB) <= bin;
+        cl[k] = n;
+      });
+      exclusive_scan(c, "bvh/left_scan", cl, clo, K, uint32_t(0));
+      parallel_for(c, "bvh/chunk_scatter", K, [=] BT_HD(uint64_t k) {
+        uint32_t s = own[k];
+        if (sab[s] == kBvhNoPartition) return;
+        int axis = int(sab[s] >> 16);
+        uint32_t bin = sab[s] & 0xffffu;
+        Aabb cbox = cb[2 * off[s] + 1];
+        float lo = cbox.lo[axis], scale = bvh_axis_scale(cbox, axis, NB);
+        uint32_t b = nb[s], e = nb[s] + nc[s];
+        uint32_t cs = b + uint32_t(k - off[s]) * kBvhChunk;
+        uint32_t ce = cs + kBvhChunk < e ? cs + kBvhChunk : e;
+        uint32_t left_before = clo[k] - clo[off[s]];
+        uint32_t nl = sp[s] - b;
+        uint32_t li = b + left_before, ri = b + nl + (cs - b - left_before);
+        for (uint32_t i = cs; i < ce; ++i) {
+          bool left = bvh_bin_of(bvh_centroid(PP.aabb[i])[axis], lo, scale, NB) <= bin;
+          uint32_t d = left ? li++ : ri++;
+          PP.tmp_aabb[d] = PP.aabb[i];
+          PP.tmp_ids[d] = PP.ids[i];
+        }
+      });
+      parallel_for(c, "bvh/chunk_copy_back", K, [=] BT_HD(uint64_t k) {
+        uint32_t s = own[k];
+        if (sab[s] == kBvhNoPartition) return;
+        uint32_t b = nb[s], e = nb[s] + nc[s];
+        uint32_t cs = b + uint32_t(k - off[s]) * kBvhChunk;
+        uint32_t ce = cs + kBvhChunk < e ? cs + kBvhChunk : e;
+        for (uint32_t i = cs; i < ce; ++i) { PP.aabb[i] = PP.tmp_aabb[i]; PP.ids[i] = PP.tmp_ids[i]; }
+      });
+    }
+  }
+
+  // Node records and the next level.
+  Buffer<uint32_t> rank(c, S, "bvh level: split ranks");
+  uint32_t* rk = rank.data();
+  parallel_for(c, "bvh/split_flags", S, [=] BT_HD(uint64_t s) { nch[s] = sp[s] != kBvhLeafMarker ? 1u : 0u; });
+  exclusive_scan(c, "bvh/split_scan", nch, rk, S, uint32_t(0));
+  uint64_t T = uint64_t(read_value(c, rk + S - 1)) + read_value(c, nch + S - 1);
+  next.size = 2 * T;
+  next.depth = depth + 1;
+  next.first_id = lv.first_id + S;
+  next.begin = Buffer<uint32_t>();
+  next.count = Buffer<uint32_t>();
+  if (T) {
+    next.begin = Buffer<uint32_t>(c, 2 * T, "bvh level: node begins");
+    next.count = Buffer<uint32_t>(c, 2 * T, "bvh level: node counts");
+  }
+  uint32_t* xb = next.begin.data();
+  uint32_t* xc = next.count.data();
+  const uint32_t child0 = uint32_t(lv.first_id + S);
+  parallel_for(c, "bvh/emit_nodes", S, [=] BT_HD(uint64_t s) {
+    uint32_t b = nb[s], cnt = nc[s], m = sp[s];
+    if (m == kBvhLeafMarker) {
+      on[s].first = b;
+      on[s].count = cnt;
+      return;
+    }
+    uint32_t r = rk[s];
+    on[s].first = child0 + 2 * r;
+    on[s].count = 0;
+    xb[2 * r] = b;
+    xc[2 * r] = m - b;
+    xb[2 * r + 1] = m;
+    xc[2 * r + 1] = b + cnt - m;
+  });
+  c.synchronize();
+}
+
+}  // namespace BT_BACKEND
+}  // namespace boundtree

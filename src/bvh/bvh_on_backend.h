@@ -1,0 +1,39 @@
+// A Bvh made traversable on the backend: nodes and primitive ids uploaded once (CUDA, outside
+// any build pool) or used in place (CPU), with the POD view kernels take by value.
+#pragma once
+
+#include "boundtree/bvh.h"
+#include "exec/exec.h"
+
+namespace boundtree {
+namespace BT_BACKEND {
+
+class BvhOnBackend {
+ public:
+  BvhOnBackend(Context& c, const Bvh& tree) {
+    view_.num_nodes = uint32_t(tree.nodes.size());
+#if defined(BOUNDTREE_CUDA_BACKEND)
+    nodes_ = UnpooledArray<BvhNode>(c, tree.nodes.data(), tree.nodes.size());
+    prims_ = UnpooledArray<uint32_t>(c, tree.prim_indices.data(), tree.prim_indices.size());
+    view_.nodes = nodes_.data();
+    view_.prim_indices = prims_.data();
+#else
+    (void)c;
+    view_.nodes = tree.nodes.data();
+    view_.prim_indices = tree.prim_indices.data();
+#endif
+  }
+  BvhOnBackend(const BvhOnBackend&) = delete;
+  BvhOnBackend& operator=(const BvhOnBackend&) = delete;
+  const BvhView& view() const { return view_; }
+  // Backend bytes this upload holds (0 on the CPU, where the host arrays are used in place).
+  uint64_t bytes() const { return nodes_.size() * sizeof(BvhNode) + prims_.size() * sizeof(uint32_t); }
+
+ private:
+  UnpooledArray<BvhNode> nodes_;
+  UnpooledArray<uint32_t> prims_;
+  BvhView view_{};
+};
+
+}  // namespace BT_BACKEND
+}  // namespace boundtree

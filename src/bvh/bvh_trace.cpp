@@ -1,0 +1,80 @@
+// Rays through a BVH on the backend.
+#include <chrono>
+#include <string>
+
+#include "api/backend_api.h"
+#include "boundtree/errors.h"
+#include "bvh/bvh_on_backend.h"
+#include "bvh/bvh_traverse.h"
+#include "trace/ray_arrays.h"
+
+namespace boundtree {
+namespace BT_BACKEND {
+
+namespace {
+uint32_t bvh_trace_depth(const Bvh& t) {
+  if (t.nodes.empty()) return 0;
+  uint32_t depth = 0;
+  std::vector<std::pair<uint32_t, uint32_t>> st{{0u, 1u}};
+  while (!st.empty()) {
+    auto [id, d] = st.back();
+    st.pop_back();
+    if (id >= t.nodes.size()) throw Error("BVH node " + std::to_string(id) + " out of range");
+    depth = d > depth ? d : depth;
+    if (!t.nodes[id].is_leaf()) { st.push_back({t.nodes[id].first, d + 1}); st.push_back({t.nodes[id].first + 1, d + 1}); }
+  }
+  return depth;
+}
+}  // namespace
+
+Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays) {
+  auto t0 = std::chrono::steady_clock::now();
+  uint32_t depth = bvh_trace_depth(tree);
+  if (depth > uint32_t(kBvhStackSize))
+    throw Error("BVH of depth " + std::to_string(depth) + " is deeper than the traversal stack (" +
+                std::to_string(kBvhStackSize) + ")");
+  Context c;
+  Hits h;
+  uint64_t tree_bytes = tree.nodes.size() * sizeof(BvhNode) + tree.prim_indices.size() * 4;
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  size_t free_b = 0, total_b = 0;
+  if (cudaMemGetInfo(&free_b, &total_b) == cudaSuccess && tree_bytes > free_b)
+    throw MemoryLimitError("the BVH (" + format_bytes(tree_bytes) + ") does not fit the device's free memory (" +
+                               format_bytes(free_b) + ")",
+                           tree_bytes);
+#endif
+  RayArrays io(c, rays);
+  SceneArrays scene(c, mesh.vertices, mesh.num_vertices, mesh.indices, mesh.num_triangles);
+  BvhOnBackend bvh(c, tree);
+  TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
+  BvhView view = bvh.view();
+  const float* org = io.origins;
+  const float* dir = io.directions;
+  float* out_t = io.t.data();
+  int32_t* out_prim = io.prim.data();
+  float tmin = rays.tmin, tmax = rays.tmax;
+  bool any_hit = rays.any_hit;
+  auto t1 = std::chrono::steady_clock::now();
+  parallel_for(c, "bvh_trace", io.n, [=] BT_HD(uint64_t i) {
+    Ray r = load_ray(org, dir, i, tmin, tmax);
+    float t;
+    int32_t p;
+    bvh_intersect(view, tris, r, any_hit, t, p);
+    out_t[i] = t;
+    out_prim[i] = p;
+  });
+  c.synchronize();
+  double trace_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t1).count();
+  h = io.download(c);
+  h.stats.backend = backend_label();
+  h.stats.set("rays", double(rays.count));
+  h.stats.set("ms", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  h.stats.set("trace_ms", trace_ms);
+  h.stats.set("mrays_per_s", trace_ms > 0 ? double(rays.count) / (trace_ms * 1e3) : 0.0);
+  h.stats.set("tree_bytes", double(tree_bytes));
+  h.stats.set("depth", double(depth));
+  return h;
+}
+
+}  // namespace BT_BACKEND
+}  // namespace boundtree

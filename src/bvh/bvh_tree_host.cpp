@@ -1,0 +1,189 @@
+// Bvh host code: canonical digest, SAH cost, statistics, invariant checker.
+#include <algorithm>
+#include <cstdio>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "boundtree/errors.h"
+#include "bvh/bvh_host.h"
+#include "core/triangle.h"
+
+namespace boundtree {
+
+namespace {
+
+// Two independent 64-bit FNV-1a streams, finished with a splitmix64 mix: a 128-bit digest.
+struct BvhHasher {
+  uint64_t a = 0xcbf29ce484222325ull, b = 0x84222325cbf29ce4ull;
+  void byte(uint8_t v) {
+    a = (a ^ v) * 0x100000001b3ull;
+    b = (b ^ uint8_t(v + 0x5b)) * 0x100000001b3ull;
+  }
+  void u32(uint32_t v) { for (int i = 0; i < 4; ++i) byte(uint8_t(v >> (8 * i))); }
+  static uint64_t mix(uint64_t z) {
+    z += 0x9e3779b97f4a7c15ull;
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    return z ^ (z >> 31);
+  }
+  std::string hex() const {
+    char buf[40];
+    std::snprintf(buf, sizeof buf, "%016llx%016llx", (unsigned long long)mix(a), (unsigned long long)mix(b ^ a));
+    return buf;
+  }
+};
+
+void bvh_box_bits(BvhHasher& h, const Aabb& b) {
+  for (int i = 0; i < 3; ++i) h.u32(float_as_bits(b.lo[i]));
+  for (int i = 0; i < 3; ++i) h.u32(float_as_bits(b.hi[i]));
+}
+
+}  // namespace
+
+std::string Bvh::digest() const {
+  // Pre-order: 'I' box | 'L' box count sorted-ids. Independent of node numbering and of the
+  // order of ids inside a leaf.
+  BvhHasher h;
+  h.u32(uint32_t(nodes.size()));
+  if (!nodes.empty()) {
+    std::vector<uint32_t> stack{0u};
+    std::vector<uint32_t> ids;
+    while (!stack.empty()) {
+      uint32_t id = stack.back();
+      stack.pop_back();
+      if (id >= nodes.size()) throw Error("BVH node " + std::to_string(id) + " out of range");
+      const BvhNode& n = nodes[id];
+      if (n.is_leaf()) {
+        h.byte('L');
+        bvh_box_bits(h, n.box);
+        h.u32(n.count);
+        if (uint64_t(n.first) + n.count > prim_indices.size()) throw Error("BVH leaf range out of range");
+        ids.assign(prim_indices.begin() + n.first, prim_indices.begin() + n.first + n.count);
+        std::sort(ids.begin(), ids.end());
+        for (uint32_t v : ids) h.u32(v);
+      } else {
+        h.byte('I');
+        bvh_box_bits(h, n.box);
+        stack.push_back(n.first + 1);
+        stack.push_back(n.first);
+      }
+    }
+  }
+  return h.hex();
+}
+
+double Bvh::sah_cost() const {
+  if (nodes.empty()) return 0.0;
+  double root = nodes[0].box.half_area();
+  if (!(root > 0.0)) return 0.0;
+  double ct = options.traversal_cost, ci = options.intersection_cost;
+  double inner = 0.0, leaf = 0.0;
+  std::vector<uint32_t> stack{0u};
+  while (!stack.empty()) {
+    uint32_t id = stack.back();
+    stack.pop_back();
+    const BvhNode& n = nodes[id];
+    double a = n.box.half_area();
+    if (n.is_leaf()) {
+      leaf += double(n.count) * a;
+    } else {
+      inner += a;
+      stack.push_back(n.first + 1);
+      stack.push_back(n.first);
+    }
+  }
+  return (ct * inner + ci * leaf) / root;
+}
+
+void bvh_fill_tree_stats(Bvh& t) {
+  uint64_t leaves = 0;
+  uint32_t depth = 0;
+  if (!t.nodes.empty()) {
+    std::vector<std::pair<uint32_t, uint32_t>> stack{{0u, 1u}};
+    while (!stack.empty()) {
+      auto [id, d] = stack.back();
+      stack.pop_back();
+      depth = std::max(depth, d);
+      const BvhNode& n = t.nodes[id];
+      if (n.is_leaf()) { ++leaves; continue; }
+      stack.push_back({n.first, d + 1});
+      stack.push_back({n.first + 1, d + 1});
+    }
+  }
+  t.stats.set("nodes", double(t.nodes.size()));
+  t.stats.set("leaves", double(leaves));
+  t.stats.set("depth", double(depth));
+  t.stats.set("sah_cost", t.sah_cost());
+}
+
+namespace {
+bool bvh_box_contains(const Aabb& outer, const Aabb& inner) {
+  return outer.lo.x <= inner.lo.x && outer.lo.y <= inner.lo.y && outer.lo.z <= inner.lo.z &&
+         outer.hi.x >= inner.hi.x && outer.hi.y >= inner.hi.y && outer.hi.z >= inner.hi.z;
+}
+}  // namespace
+
+BvhCheckReport check_bvh(const Bvh& t, const MeshView& mesh) {
+  BvhCheckReport r;
+  auto fail = [&](const std::string& m) {
+    r.ok = false;
+    if (r.errors.size() < 20) r.errors.push_back(m);
+  };
+  TriangleArrays tris{mesh.vertices, mesh.indices, mesh.num_triangles};
+  std::vector<uint8_t> degenerate(mesh.num_triangles, 0);
+  for (uint64_t i = 0; i < mesh.num_triangles; ++i) {
+    Vec3 a, b, c;
+    tris.get(i, a, b, c);
+    degenerate[i] = triangle_is_degenerate(a, b, c);
+    if (!degenerate[i]) ++r.expected_prims;
+  }
+  r.nodes = t.nodes.size();
+  if (t.nodes.empty()) {
+    if (r.expected_prims) fail("empty tree but " + std::to_string(r.expected_prims) + " non-degenerate triangles");
+    return r;
+  }
+  std::vector<uint32_t> seen_tri(mesh.num_triangles, 0);
+  std::vector<uint8_t> seen_node(t.nodes.size(), 0);
+  std::vector<uint8_t> seen_slot(t.prim_indices.size(), 0);
+  std::vector<std::pair<uint32_t, uint32_t>> stack{{0u, 1u}};
+  while (!stack.empty()) {
+    auto [id, d] = stack.back();
+    stack.pop_back();
+    if (id >= t.nodes.size()) { fail("node id " + std::to_string(id) + " out of range"); continue; }
+    if (seen_node[id]++) { fail("node " + std::to_string(id) + " reached twice"); continue; }
+    ++r.reached_nodes;
+    r.depth = std::max<uint64_t>(r.depth, d);
+    const BvhNode& n = t.nodes[id];
+    if (n.is_leaf()) {
+      ++r.leaves;
+      r.max_leaf = std::max<uint64_t>(r.max_leaf, n.count);
+      if (uint64_t(n.first) + n.count > t.prim_indices.size()) { fail("leaf " + std::to_string(id) + " range out of range"); continue; }
+      for (uint32_t k = n.first; k < n.first + n.count; ++k) {
+        if (seen_slot[k]++) fail("prim slot " + std::to_string(k) + " used by two leaves");
+        uint32_t tri = t.prim_indices[k];
+        if (tri >= mesh.num_triangles) { fail("leaf " + std::to_string(id) + " has triangle id out of range"); continue; }
+        if (degenerate[tri]) fail("degenerate triangle " + std::to_string(tri) + " in leaf " + std::to_string(id));
+        if (seen_tri[tri]++) fail("triangle " + std::to_string(tri) + " reachable more than once");
+        ++r.reachable_prims;
+        if (!bvh_box_contains(n.box, tris.bounds(tri)))
+          fail("leaf " + std::to_string(id) + " box does not contain triangle " + std::to_string(tri));
+      }
+    } else {
+      for (uint32_t ch = n.first; ch <= n.first + 1; ++ch) {
+        if (ch >= t.nodes.size()) { fail("child of node " + std::to_string(id) + " out of range"); continue; }
+        if (ch <= id) fail("child " + std::to_string(ch) + " of node " + std::to_string(id) + " precedes it");
+        if (!bvh_box_contains(n.box, t.nodes[ch].box))
+          fail("child " + std::to_string(ch) + " box not inside parent " + std::to_string(id));
+        stack.push_back({ch, d + 1});
+      }
+    }
+  }
+  if (r.reached_nodes != t.nodes.size())
+    fail(std::to_string(t.nodes.size() - r.reached_nodes) + " nodes are unreachable");
+  if (r.reachable_prims != r.expected_prims)
+    fail(std::to_string(r.reachable_prims) + " triangles reachable, expected " + std::to_string(r.expected_prims));
+  return r;
+}
+
+}  // namespace boundtree

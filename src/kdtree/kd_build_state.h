@@ -1,0 +1,143 @@
+// State shared by the stages of the GPU kd-tree builder (Zhou et al. 2008 + PBFS).
+//
+// Everything a build holds on the device lives in the build's MemoryPool:
+//   static, low end:  clipped-triangle slots (KdRef, 32 B) + free-slot stack, block tables
+//   high end:         constructed nodes and leaf indices in fixed blocks (allocate_block)
+//   low end, dynamic: active large nodes, pending small roots, per-stage temporaries.
+// Host-side bookkeeping is O(1) per block / per pending small root (their ref counts, for
+// the scheduler's fit computation).
+#pragma once
+
+#include <deque>
+#include <vector>
+
+#include "boundtree/kdtree.h"
+#include "core/clip.h"
+#include "core/triangle.h"
+#include "exec/exec.h"
+
+namespace boundtree {
+namespace BT_BACKEND {
+
+BT_INLINE int kd_popc(uint64_t x) {
+#if defined(__CUDA_ARCH__)
+  return __popcll(x);
+#else
+  return __builtin_popcountll(x);
+#endif
+}
+BT_INLINE int kd_ctz(uint64_t x) {
+#if defined(__CUDA_ARCH__)
+  return __ffsll((long long)x) - 1;
+#else
+  return __builtin_ctzll(x);
+#endif
+}
+
+// A node waiting to be split: an active large node or a pending small root.
+struct KdTask {
+  Aabb cell;
+  uint32_t node;       // its index in the output (already reserved by its parent)
+  uint32_t depth;
+  uint32_t ref_off;    // first ref in the owning ref array
+  uint32_t ref_count;
+};
+
+// Clipped-triangle slots: a static chunk of factor*n slots, plus chunks grown from the pool's
+// dynamic region when it is not enough. Slot ids are global; chunks are few.
+constexpr int kKdMaxSlotChunks = 24;
+struct KdSlotView {
+  KdRef* chunk[kKdMaxSlotChunks];
+  uint32_t base[kKdMaxSlotChunks];
+  int nchunks;
+  BT_INLINE KdRef& operator[](uint32_t id) const {
+    int c = nchunks - 1;
+    while (c > 0 && id < base[c]) --c;
+    return chunk[c][id - base[c]];
+  }
+};
+
+// Output in blocks: element k lives in block k / per_block.
+struct KdOutView {
+  KdNode* const* node_table;
+  uint32_t* const* leaf_table;
+  uint64_t nodes_per_block, leaves_per_block;
+  BT_INLINE KdNode& node(uint64_t k) const { return node_table[k / nodes_per_block][k % nodes_per_block]; }
+  BT_INLINE uint32_t& leaf(uint64_t k) const { return leaf_table[k / leaves_per_block][k % leaves_per_block]; }
+};
+
+// Bytes of a small root's exactly sized precomputed data: 6 candidates (24 B) per ref, the
+// ref's box, triangle id and owner, and its level-0 node.
+constexpr uint64_t kKdSmallBytesPerRef = 6 * 24 + 24 + 4 + 4;
+constexpr uint64_t kKdSmallBytesPerRoot = 48;
+
+struct KdBuild {
+  Context& ctx;
+  MemoryPool& pool;
+  const KdTreeOptions& opt;
+  TriangleArrays tris;
+  uint32_t threshold = 64, max_depth = 60;
+  bool frugal = false;  // one small root per stage, flushed after every large iteration
+
+  // Clipped-triangle slots and free stack.
+  std::vector<Buffer<KdRef>> slot_chunks;
+  KdSlotView slots{};
+  uint64_t slot_capacity = 0;
+  Buffer<uint32_t> free_stack;
+  uint64_t free_top = 0;
+
+  // Output blocks.
+  Buffer<KdNode*> node_table;
+  Buffer<uint32_t*> leaf_table;
+  std::vector<void*> node_blocks, leaf_blocks;
+  uint64_t nodes_per_block = 0, leaves_per_block = 0;
+  uint64_t node_count = 0, leaf_count = 0;
+
+  // Active large nodes.
+  uint64_t large_count = 0, large_ref_count = 0;
+  Buffer<KdTask> large_tasks;
+  Buffer<uint32_t> large_slots, large_owner;
+
+  // Pending small roots (FIFO, creation order) and their refs (slot ids).
+  Buffer<KdTask> pend_roots;
+  Buffer<uint32_t> pend_refs;
+  uint64_t pend_head = 0, pend_tail = 0, pref_head = 0, pref_tail = 0;
+  std::deque<uint32_t> pend_counts;  // ref count of each pending root (host mirror)
+
+  // Estimator (bytes per small root beyond its exact data).
+  double factor = 0;
+
+  // Stats.
+  uint64_t peak_seen = 0;  // high water before per-stage resets
+  uint64_t small_stages = 0, rollbacks = 0, small_roots = 0, large_iterations = 0, forced_leaves = 0;
+  uint64_t clipped = 0, slots_peak = 0, slot_grows = 0;
+  double large_ms = 0, small_ms = 0;
+
+  KdBuild(Context& c, MemoryPool& p, const KdTreeOptions& o) : ctx(c), pool(p), opt(o) {}
+
+  KdOutView out_view() const {
+    return {node_table.data(), leaf_table.data(), nodes_per_block, leaves_per_block};
+  }
+  uint64_t pending() const { return pend_tail - pend_head; }
+  uint64_t pool_peak() const { return peak_seen > pool.high_water() ? peak_seen : pool.high_water(); }
+};
+
+// Output blocks: make room for `count` nodes / leaf indices (allocates blocks).
+void kd_ensure_nodes(KdBuild& b, uint64_t count);
+void kd_ensure_leaves(KdBuild& b, uint64_t count);
+
+// One BFS iteration over the active large nodes. Returns false (nothing changed) when it
+// needs more free clipped-triangle slots than there are; `slots_needed` then says how many.
+// Throws PoolExhausted with nothing changed but the output blocks' capacity.
+bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed);
+
+// Small node stage on the first `roots` pending small roots (holding `refs` refs). On
+// PoolExhausted the caller rolls back the output (its counts and blocks); the pending queue
+// and the slots are only changed on success.
+void kd_small_stage(KdBuild& b, uint64_t roots, uint64_t refs);
+
+// Makes room in the pending queue for `roots` more roots and `refs` more refs.
+void kd_pending_reserve(KdBuild& b, uint64_t roots, uint64_t refs);
+
+}  // namespace BT_BACKEND
+}  // namespace boundtree

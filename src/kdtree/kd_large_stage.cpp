@@ -1,0 +1,306 @@
+// Large node stage (Zhou et al. 2008): one BFS iteration over all active large nodes.
+//
+// Per node: tight box of its refs (segmented min/max over the flat ref array, exact), then
+// "empty space maximizing" (cut off an empty side wider than empty_space_ratio of the cell)
+// or the spatial median of the cell's longest axis. Straddling refs are clipped (their left
+// half stays in the slot, the right half takes a free slot). Child ref lists keep parent
+// order (scans), so every decision depends on the node's own refs and cell only.
+//
+// Phase A computes everything and allocates every buffer; phase B (plain kernels, no
+// allocation) commits: a PoolExhausted thrown in phase A leaves the build unchanged.
+#include "kdtree/kd_build_state.h"
+
+namespace boundtree {
+namespace BT_BACKEND {
+
+// kind: 0 median split, 1 empty low side (all refs right), 2 empty high side (all refs
+// left), 3 leaf (depth limit or unsplittable cell).
+struct KdLargeSplit {
+  float s;
+  uint32_t axis;
+  uint32_t kind;
+};
+
+void kd_pending_reserve(KdBuild& b, uint64_t roots, uint64_t refs) {
+  Context& c = b.ctx;
+  bool roots_ok = b.pend_tail + roots <= b.pend_roots.size();
+  bool refs_ok = b.pref_tail + refs <= b.pend_refs.size();
+  if (roots_ok && refs_ok) return;
+  // Relocate the live part to the front of new, larger buffers (allocate first: a failure
+  // leaves the queue as it was).
+  uint64_t live_roots = b.pend_tail - b.pend_head, live_refs = b.pref_tail - b.pref_head;
+  uint64_t cap_roots = std::max<uint64_t>(2 * (live_roots + roots), 256);
+  uint64_t cap_refs = std::max<uint64_t>(2 * (live_refs + refs), 4096);
+  Buffer<KdTask> nr(c, cap_roots, "kd pending small roots");
+  Buffer<uint32_t> nf(c, cap_refs, "kd pending small-root refs");
+  copy_on_device(c, nr.data(), b.pend_roots.data() + b.pend_head, live_roots * sizeof(KdTask));
+  copy_on_device(c, nf.data(), b.pend_refs.data() + b.pref_head, live_refs * sizeof(uint32_t));
+  KdTask* rp = nr.data();
+  uint32_t shift = uint32_t(b.pref_head);
+  parallel_for(c, "kd pending: rebase", live_roots, [=] BT_HD(uint64_t i) { rp[i].ref_off -= shift; });
+  c.synchronize();
+  b.pend_roots = std::move(nr);
+  b.pend_refs = std::move(nf);
+  b.pend_tail = live_roots;
+  b.pend_head = 0;
+  b.pref_tail = live_refs;
+  b.pref_head = 0;
+}
+
+bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
+  Context& c = b.ctx;
+  const uint64_t k = b.large_count, m = b.large_ref_count;
+  const KdSlotView slots = b.slots;
+  const TriangleArrays tris = b.tris;
+  const uint32_t* S = b.large_slots.data();
+  const uint32_t* O = b.large_owner.data();
+  const KdTask* T = b.large_tasks.data();
+  const uint32_t maxd = b.max_depth, thr = b.threshold;
+  const float ratio = b.opt.empty_space_ratio;
+
+  // ---- phase A ---------------------------------------------------------------------------
+  Buffer<Aabb> boxes(c, m, "kd large: ref boxes");
+  Aabb* bx = boxes.data();
+  parallel_for(c, "kd large: gather boxes", m, [=] BT_HD(uint64_t i) { bx[i] = slots[S[i]].box; });
+  Buffer<uint32_t> keys(c, k, "kd large: node keys");
+  Buffer<Aabb> tight(c, k, "kd large: tight boxes");
+  reduce_by_key(c, "kd large: tight boxes", O, bx, m, keys.data(), tight.data(), AabbMerge());
+
+  Buffer<KdLargeSplit> split(c, k, "kd large: splits");
+  KdLargeSplit* D = split.data();
+  const Aabb* TB = tight.data();
+  parallel_for(c, "kd large: choose split", k, [=] BT_HD(uint64_t j) {
+    KdTask t = T[j];
+    Aabb cell = t.cell;
+    Aabb tb = intersect(TB[j], cell);
+    KdLargeSplit d;
+    d.s = 0.f;
+    d.axis = 0;
+    d.kind = 3;
+    if (t.depth < maxd) {
+      float best = 0.f;
+      int bf = -1;
+      for (int a = 0; a < 3; ++a) {
+        float ext = cell.hi[a] - cell.lo[a];
+        if (!(ext > 0.f)) continue;
+        float gl = tb.lo[a] - cell.lo[a], gh = cell.hi[a] - tb.hi[a];
+        if (gl > ratio * ext && gl / ext > best) { best = gl / ext; bf = 2 * a; }
+        if (gh > ratio * ext && gh / ext > best) { best = gh / ext; bf = 2 * a + 1; }
+      }
+      if (bf >= 0) {
+        int a = bf >> 1;
+        d.axis = uint32_t(a);
+        d.kind = (bf & 1) ? 2u : 1u;
+        d.s = (bf & 1) ? tb.hi[a] : tb.lo[a];
+      } else {
+        int a = cell.longest_axis();
+        float lo = cell.lo[a], hi = cell.hi[a];
+        float s = canon0(lo + (hi - lo) * 0.5f);
+        if (lo < s && s < hi) {
+          d.axis = uint32_t(a);
+          d.kind = 0;
+          d.s = s;
+        }
+      }
+    }
+    D[j] = d;
+  });
+
+  // Per-ref flags, scanned in place (m + 1 entries: the last gives the total).
+  Buffer<uint32_t> fl_b(c, m + 1, "kd large: left flags"), fr_b(c, m + 1, "kd large: right flags");
+  Buffer<uint32_t> fs_b(c, m + 1, "kd large: straddle flags"), fo_b(c, m + 1, "kd large: leaf flags");
+  uint32_t *fl = fl_b.data(), *fr = fr_b.data(), *fs = fs_b.data(), *fo = fo_b.data();
+  parallel_for(c, "kd large: classify", m + 1, [=] BT_HD(uint64_t i) {
+    uint32_t l = 0, r = 0, o = 0;
+    if (i < m) {
+      KdLargeSplit d = D[O[i]];
+      if (d.kind == 3) o = 1;
+      else if (d.kind == 1) r = 1;
+      else if (d.kind == 2) l = 1;
+      else {
+        float lo = bx[i].lo[d.axis], hi = bx[i].hi[d.axis];
+        if (hi <= d.s) l = 1;        // planar refs at s go left
+        else if (lo >= d.s) r = 1;
+        else l = r = 1;              // straddles: clipped
+      }
+    }
+    fl[i] = l; fr[i] = r; fs[i] = l & r; fo[i] = o;
+  });
+  exclusive_scan(c, "kd large: scan", fl, fl, m + 1, 0u);
+  exclusive_scan(c, "kd large: scan", fr, fr, m + 1, 0u);
+  exclusive_scan(c, "kd large: scan", fs, fs, m + 1, 0u);
+  exclusive_scan(c, "kd large: scan", fo, fo, m + 1, 0u);
+  const uint64_t K = read_value(c, fs + m), Lout = read_value(c, fo + m);
+  if (K > b.free_top) {
+    slots_needed = K;
+    return false;
+  }
+
+  // Per child (2 per node, +1 for totals): large / small flags and their ref counts.
+  const uint64_t nc = 2 * k;
+  Buffer<uint32_t> cl_b(c, nc + 1, "kd large: child large"), cs_b(c, nc + 1, "kd large: child small");
+  Buffer<uint32_t> crl_b(c, nc + 1, "kd large: child large refs"), crs_b(c, nc + 1, "kd large: child small refs");
+  Buffer<uint32_t> sp_b(c, k + 1, "kd large: split flags");
+  uint32_t *cl = cl_b.data(), *cs = cs_b.data(), *crl = crl_b.data(), *crs = crs_b.data(), *sp = sp_b.data();
+  parallel_for(c, "kd large: children", k + 1, [=] BT_HD(uint64_t j) {
+    if (j == k) {
+      cl[nc] = cs[nc] = crl[nc] = crs[nc] = 0;
+      sp[k] = 0;
+      return;
+    }
+    KdTask t = T[j];
+    uint32_t o = t.ref_off, e = t.ref_off + t.ref_count;
+    bool splits = D[j].kind != 3;
+    sp[j] = splits ? 1u : 0u;
+    for (int side = 0; side < 2; ++side) {
+      uint32_t n = splits ? (side ? fr[e] - fr[o] : fl[e] - fl[o]) : 0u;
+      uint64_t ch = 2 * j + side;
+      bool large = n > thr, small = n > 0 && n <= thr;
+      cl[ch] = large ? 1u : 0u;
+      cs[ch] = small ? 1u : 0u;
+      crl[ch] = large ? n : 0u;
+      crs[ch] = small ? n : 0u;
+    }
+  });
+  exclusive_scan(c, "kd large: scan", cl, cl, nc + 1, 0u);
+  exclusive_scan(c, "kd large: scan", cs, cs, nc + 1, 0u);
+  exclusive_scan(c, "kd large: scan", crl, crl, nc + 1, 0u);
+  exclusive_scan(c, "kd large: scan", crs, crs, nc + 1, 0u);
+  exclusive_scan(c, "kd large: scan", sp, sp, k + 1, 0u);
+  const uint64_t NL = read_value(c, cl + nc), NS = read_value(c, cs + nc);
+  const uint64_t ML = read_value(c, crl + nc), MS = read_value(c, crs + nc);
+  const uint64_t nsplit = read_value(c, sp + k);
+
+  // Allocations for the commit.
+  Buffer<KdTask> next_tasks(c, NL, "kd large: active nodes");
+  Buffer<uint32_t> next_slots(c, ML, "kd large: active refs");
+  Buffer<uint32_t> next_owner(c, ML, "kd large: active ref owners");
+  kd_pending_reserve(b, NS, MS);
+  kd_ensure_nodes(b, b.node_count + 2 * nsplit);
+  kd_ensure_leaves(b, b.leaf_count + Lout);
+  std::vector<uint32_t> new_counts(NS);
+  if (NS) {
+    Buffer<uint32_t> counts(c, NS, "kd large: small root sizes");
+    uint32_t* cnt = counts.data();
+    parallel_for(c, "kd large: small root sizes", nc, [=] BT_HD(uint64_t ch) {
+      if (cs[ch + 1] != cs[ch]) cnt[cs[ch]] = crs[ch + 1] - crs[ch];
+    });
+    copy_to_host(c, new_counts.data(), cnt, NS * sizeof(uint32_t));
+  }
+
+  // ---- phase B: commit (kernels only) ----------------------------------------------------
+  const KdOutView out = b.out_view();
+  uint32_t* FS = b.free_stack.data();
+  const uint64_t pop_base = b.free_top - K;
+  const uint64_t node_base = b.node_count, leaf_base = b.leaf_count;
+  KdTask* NT = next_tasks.data();
+  uint32_t* NSl = next_slots.data();
+  uint32_t* NO = next_owner.data();
+  KdTask* PR = b.pend_roots.data();
+  uint32_t* PF = b.pend_refs.data();
+  const uint64_t pend_tail = b.pend_tail, pref_tail = b.pref_tail;
+
+  parallel_for(c, "kd large: clip and scatter", m, [=] BT_HD(uint64_t i) {
+    uint32_t j = O[i];
+    uint32_t slot = S[i];
+    if (fo[i + 1] != fo[i]) {
+      out.leaf(leaf_base + fo[i]) = slots[slot].tri;
+      return;
+    }
+    KdLargeSplit d = D[j];
+    uint32_t start = T[j].ref_off;
+    uint32_t rslot = slot;
+    if (fs[i + 1] != fs[i]) {
+      rslot = FS[pop_base + fs[i]];
+      KdRef r = slots[slot], L, R;
+      Vec3 tv[3];
+      tris.get(r.tri, tv[0], tv[1], tv[2]);
+      for (int q = 0; q < 3; ++q) {
+        tv[q].x = canon0(tv[q].x); tv[q].y = canon0(tv[q].y); tv[q].z = canon0(tv[q].z);
+      }
+      clip_ref(tv, r, int(d.axis), d.s, L, R);
+      slots[slot] = L;
+      slots[rslot] = R;
+    }
+    for (int side = 0; side < 2; ++side) {
+      const uint32_t* f = side ? fr : fl;
+      if (f[i + 1] == f[i]) continue;
+      uint64_t ch = 2 * uint64_t(j) + side;
+      uint32_t rank = f[i] - f[start];
+      uint32_t s = side ? rslot : slot;
+      if (cl[ch + 1] != cl[ch]) {
+        uint64_t p = crl[ch] + rank;
+        NSl[p] = s;
+        NO[p] = cl[ch];
+      } else {
+        PF[pref_tail + crs[ch] + rank] = s;
+      }
+    }
+  });
+
+  parallel_for(c, "kd large: nodes", k, [=] BT_HD(uint64_t j) {
+    KdTask t = T[j];
+    KdLargeSplit d = D[j];
+    if (d.kind == 3) {
+      out.node(t.node) = KdNode::leaf(uint32_t(leaf_base + fo[t.ref_off]), t.ref_count);
+      return;
+    }
+    uint64_t left = node_base + 2 * uint64_t(sp[j]);
+    out.node(t.node) = KdNode::inner(int(d.axis), d.s, uint32_t(left));
+    for (int side = 0; side < 2; ++side) {
+      uint64_t ch = 2 * j + side;
+      KdTask nt;
+      nt.cell = t.cell;
+      if (side == 0) nt.cell.hi[d.axis] = d.s; else nt.cell.lo[d.axis] = d.s;
+      nt.node = uint32_t(left + side);
+      nt.depth = t.depth + 1;
+      if (cl[ch + 1] != cl[ch]) {
+        nt.ref_off = crl[ch];
+        nt.ref_count = crl[ch + 1] - crl[ch];
+        NT[cl[ch]] = nt;
+      } else if (cs[ch + 1] != cs[ch]) {
+        nt.ref_off = uint32_t(pref_tail + crs[ch]);
+        nt.ref_count = crs[ch + 1] - crs[ch];
+        PR[pend_tail + cs[ch]] = nt;
+      } else {
+        out.node(left + side) = KdNode::leaf(0, 0);
+      }
+    }
+  });
+
+  // Slots of refs that went into depth-limit leaves are free again (after the pops above).
+  if (Lout) {
+    parallel_for(c, "kd large: free leaf slots", m, [=] BT_HD(uint64_t i) {
+      if (fo[i + 1] != fo[i]) FS[pop_base + fo[i]] = S[i];
+    });
+  }
+  c.synchronize();
+
+  // Host bookkeeping.
+  uint64_t forced = 0;
+  if (Lout) {
+    std::vector<KdLargeSplit> hd(k);
+    copy_to_host(c, hd.data(), D, k * sizeof(KdLargeSplit));
+    for (auto& d : hd) forced += d.kind == 3;
+  }
+  b.forced_leaves += forced;
+  b.clipped += K;
+  b.slots_peak = std::max<uint64_t>(b.slots_peak, b.slot_capacity - pop_base);
+  b.free_top = pop_base + Lout;
+  b.node_count += 2 * nsplit;
+  b.leaf_count += Lout;
+  b.pend_tail += NS;
+  b.pref_tail += MS;
+  for (uint32_t n : new_counts) b.pend_counts.push_back(n);
+  b.small_roots += NS;
+  b.large_tasks = std::move(next_tasks);
+  b.large_slots = std::move(next_slots);
+  b.large_owner = std::move(next_owner);
+  b.large_count = NL;
+  b.large_ref_count = ML;
+  b.large_iterations++;
+  return true;
+}
+
+}  // namespace BT_BACKEND
+}  // namespace boundtree

@@ -1,0 +1,455 @@
+// PBFS scheduler (paper Sec. 3.2) and the kd-tree build entry point.
+//
+// Large and small node stages alternate. A small node stage runs on the oldest pending small
+// roots whenever (a) their estimated need plus the next large iteration's would not fit the
+// pool, (b) a large iteration ran out of pool memory or of clipped-triangle slots, or (c) the
+// large stage is done. The number of roots per stage comes from their exact precomputed size
+// plus `factor` bytes per root, a factor that starts conservative and is set from the
+// measured pool usage after each stage. A stage that exhausts the pool is rolled back and
+// retried with half the roots. PBFS only reorders work: every node's decision depends on its
+// own refs (in canonical parent order) and cell, so the tree is the one unbounded BFS builds.
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <string>
+
+#include "api/backend_api.h"
+#include "kdtree/kd_build_state.h"
+
+namespace boundtree {
+namespace BT_BACKEND {
+
+namespace {
+using kd_clock = std::chrono::steady_clock;
+double kd_ms_since(kd_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(kd_clock::now() - t0).count();
+}
+constexpr double kKdDefaultRootOverhead = 16384;  // bytes per small root: conservative start
+}  // namespace
+
+// The block tables grow by doubling (they are tiny next to the blocks themselves).
+template <class T>
+void kd_table_grow(Context& c, Buffer<T*>& table, size_t used) {
+  if (used < table.size()) return;
+  Buffer<T*> t(c, std::max<uint64_t>(64, 2 * table.size()), "kd block table");
+  copy_on_device(c, t.data(), table.data(), used * sizeof(T*));
+  c.synchronize();
+  table = std::move(t);
+}
+
+void kd_ensure_nodes(KdBuild& b, uint64_t count) {
+  while (b.node_blocks.size() * b.nodes_per_block < count) {
+    kd_table_grow(b.ctx, b.node_table, b.node_blocks.size());
+    void* p = b.pool.allocate_block("kd-tree nodes");
+    b.node_blocks.push_back(p);
+    write_value(b.ctx, b.node_table.data() + (b.node_blocks.size() - 1), static_cast<KdNode*>(p));
+  }
+}
+
+void kd_ensure_leaves(KdBuild& b, uint64_t count) {
+  while (b.leaf_blocks.size() * b.leaves_per_block < count) {
+    kd_table_grow(b.ctx, b.leaf_table, b.leaf_blocks.size());
+    void* p = b.pool.allocate_block("kd-tree leaf indices");
+    b.leaf_blocks.push_back(p);
+    write_value(b.ctx, b.leaf_table.data() + (b.leaf_blocks.size() - 1), static_cast<uint32_t*>(p));
+  }
+}
+
+// Adds a chunk of clipped-triangle slots from the pool's dynamic region.
+void kd_grow_slots(KdBuild& b, uint64_t needed) {
+  if (b.slot_chunks.size() >= size_t(kKdMaxSlotChunks)) throw Error("kd-tree: too many clipped-slot chunks");
+  uint64_t add = std::max<uint64_t>(needed - b.free_top, b.slot_capacity / 2 + 1);
+  if (b.slot_capacity + add > 0xFFFFFFF0ull) throw Error("kd-tree: more than 2^32 clipped triangles");
+  Context& c = b.ctx;
+  Buffer<KdRef> chunk(c, add, "kd clipped slots (grown)");
+  Buffer<uint32_t> stack(c, b.slot_capacity + add, "kd free-slot stack");
+  copy_on_device(c, stack.data(), b.free_stack.data(), b.free_top * sizeof(uint32_t));
+  uint32_t* st = stack.data();
+  uint64_t top = b.free_top, first = b.slot_capacity;
+  parallel_for(c, "kd slots: push grown", add, [=] BT_HD(uint64_t i) { st[top + i] = uint32_t(first + i); });
+  c.synchronize();
+  int ci = b.slots.nchunks;
+  b.slots.chunk[ci] = chunk.data();
+  b.slots.base[ci] = uint32_t(first);
+  b.slots.nchunks = ci + 1;
+  b.slot_chunks.push_back(std::move(chunk));
+  b.free_stack = std::move(stack);
+  b.free_top += add;
+  b.slot_capacity += add;
+  b.slot_grows++;
+}
+
+namespace {
+
+uint64_t kd_avail(const KdBuild& b) { return b.pool.capacity() - b.pool.footprint(); }
+
+uint64_t kd_root_exact(uint32_t refs) { return uint64_t(refs) * kKdSmallBytesPerRef + kKdSmallBytesPerRoot; }
+
+// Rough need of the next large iteration: per ref the boxes, flags and child lists, per node
+// the split and child records, plus room for new pending roots.
+uint64_t kd_large_need(const KdBuild& b) {
+  return b.large_ref_count * (24 + 16 + 2 * 8 + 2 * 4) + b.large_count * (12 + 8 + 2 * 16 + 8 + 2 * 40) + 65536;
+}
+
+// Runs one small node stage on as many pending roots as fit (at least one); rolls back and
+// halves on PoolExhausted.
+void kd_run_small_stage(KdBuild& b) {
+  uint64_t avail = kd_avail(b);
+  uint64_t R = 0, MR = 0;
+  double need = 0;
+  for (uint32_t n : b.pend_counts) {
+    double add = double(kd_root_exact(n)) + b.factor;
+    if (R > 0 && (b.frugal || need + add > double(avail))) break;
+    need += add;
+    MR += n;
+    ++R;
+  }
+  while (true) {
+    const uint64_t nodes0 = b.node_count, leaves0 = b.leaf_count;
+    const size_t nb0 = b.node_blocks.size(), lb0 = b.leaf_blocks.size(), pb0 = b.pool.block_count();
+    const uint64_t fp0 = b.pool.footprint();
+    b.peak_seen = b.pool_peak();
+    b.pool.reset_high_water();
+    auto t0 = kd_clock::now();
+    try {
+      kd_small_stage(b, R, MR);
+    } catch (const PoolExhausted& e) {
+      b.small_ms += kd_ms_since(t0);
+      b.peak_seen = b.pool_peak();
+      b.node_count = nodes0;
+      b.leaf_count = leaves0;
+      b.node_blocks.resize(nb0);
+      b.leaf_blocks.resize(lb0);
+      b.pool.release_blocks_to(pb0);
+      if (e.injected || R == 1) throw;
+      b.rollbacks++;
+      // Retry with the first half of the roots.
+      uint64_t R2 = R / 2, MR2 = 0;
+      for (uint64_t i = 0; i < R2; ++i) MR2 += b.pend_counts[i];
+      R = R2;
+      MR = MR2;
+      continue;
+    }
+    b.small_ms += kd_ms_since(t0);
+    b.small_stages++;
+    uint64_t used = b.pool.high_water() - fp0;
+    b.peak_seen = b.pool_peak();
+    uint64_t exact = MR * kKdSmallBytesPerRef + R * kKdSmallBytesPerRoot;
+    if (!b.opt.freeze_estimator) {
+      double per_root = used > exact ? double(used - exact) / double(R) : 0.0;
+      b.factor = per_root * 1.25 + 256;  // margin for stages whose roots differ
+    }
+    return;
+  }
+}
+
+void kd_progress(const KdBuild& b, uint64_t total_refs) {
+  if (!b.opt.progress || total_refs == 0) return;
+  double remaining = double(b.large_ref_count + (b.pref_tail - b.pref_head));
+  double f = 1.0 - remaining / std::max(remaining, double(total_refs));
+  b.opt.progress("kd-tree", std::min(1.0, std::max(0.0, f)));
+}
+
+void kd_schedule(KdBuild& b, uint64_t total_refs) {
+  while (true) {
+    if (b.large_count > 0) {
+      if (b.pending() > 0) {
+        double est = 0;
+        for (uint32_t n : b.pend_counts) est += double(kd_root_exact(n)) + b.factor;
+        if (b.frugal) {
+          while (b.pending() > 0) kd_run_small_stage(b);
+        } else if (est + double(kd_large_need(b)) > double(kd_avail(b))) {
+          kd_run_small_stage(b);
+        }
+      }
+      uint64_t needed = 0;
+      bool done;
+      auto t0 = kd_clock::now();
+      try {
+        done = kd_large_iteration(b, needed);
+      } catch (const PoolExhausted& e) {
+        b.large_ms += kd_ms_since(t0);
+        if (e.injected || b.pending() == 0) throw;
+        kd_run_small_stage(b);  // frees slots and memory; then retry the iteration
+        continue;
+      }
+      b.large_ms += kd_ms_since(t0);
+      if (!done) {
+        if (b.pending() > 0) kd_run_small_stage(b);
+        else kd_grow_slots(b, needed);
+        continue;
+      }
+      kd_progress(b, total_refs);
+    } else if (b.pending() > 0) {
+      kd_run_small_stage(b);
+      kd_progress(b, total_refs);
+    } else {
+      break;
+    }
+  }
+}
+
+uint32_t kd_default_max_depth(uint64_t n) {
+  double d = 8.0 + 1.3 * std::log2(double(std::max<uint64_t>(n, 1)));
+  return uint32_t(std::min(60.0, std::floor(d + 0.5)));
+}
+
+// Block size: 4 MB as in the paper, smaller for small scenes so that one block is not most
+// of the footprint (at least 64 KB, about 4 bytes per triangle).
+uint64_t kd_block_bytes(uint64_t n) {
+  uint64_t b = 64 << 10;
+  while (b < (4ull << 20) && b < n * 4) b <<= 1;
+  return b;
+}
+
+double kd_half_area_d(const Aabb& b) {
+  double ex = double(b.hi.x) - double(b.lo.x), ey = double(b.hi.y) - double(b.lo.y), ez = double(b.hi.z) - double(b.lo.z);
+  if (ex < 0 || ey < 0 || ez < 0) return 0.0;
+  return ex * ey + ey * ez + ez * ex;
+}
+
+// SAH cost and depth of the finished tree: pre-order walk with cells, areas in double, the
+// same formula and summation order as KdTree::sah_cost().
+void kd_tree_measures(const KdTree& t, double& sah, uint32_t& depth, uint64_t& leaves, uint64_t& empty) {
+  depth = 0;
+  leaves = empty = 0;
+  struct Item { uint32_t node; uint32_t depth; Aabb cell; };
+  std::vector<Item> stack{{0u, 0u, t.bounds}};
+  double inner_area = 0, leaf_area = 0;
+  while (!stack.empty()) {
+    Item it = stack.back();
+    stack.pop_back();
+    const KdNode& n = t.nodes[it.node];
+    depth = std::max(depth, it.depth);
+    double a = kd_half_area_d(it.cell);
+    if (n.is_leaf()) {
+      ++leaves;
+      if (n.count() == 0) ++empty;
+      leaf_area += double(n.count()) * a;
+      continue;
+    }
+    inner_area += a;
+    Aabb l = it.cell, r = it.cell;
+    l.hi[n.axis()] = n.split();
+    r.lo[n.axis()] = n.split();
+    stack.push_back({n.left() + 1, it.depth + 1, r});
+    stack.push_back({n.left(), it.depth + 1, l});
+  }
+  double root = kd_half_area_d(t.bounds);
+  double cost = double(t.options.traversal_cost) * inner_area + double(t.options.intersection_cost) * leaf_area;
+  sah = root > 0 ? cost / root : 0.0;
+}
+
+KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t limit, bool frugal, uint64_t* peak_out) {
+  auto t_start = kd_clock::now();
+  Context ctx;
+  Timings timings;
+  ctx.timings = &timings;
+  ctx.profile = opt.profile;
+  const uint64_t n = mesh.num_triangles;
+  MemoryPool pool(reserve_backend_memory(limit), kd_block_bytes(n));
+  ctx.pool = &pool;
+  if (opt.fail_allocation >= 0) pool.fail_allocation(opt.fail_allocation);
+  SceneArrays scene(ctx, mesh.vertices, mesh.num_vertices, mesh.indices, n);
+  KdBuild b(ctx, pool, opt);
+  b.tris = TriangleArrays{scene.vertices(), scene.indices(), n};
+  b.threshold = opt.large_node_threshold;
+  b.frugal = frugal;
+  b.factor = opt.small_root_overhead_bytes > 0 ? opt.small_root_overhead_bytes : kKdDefaultRootOverhead;
+  const TriangleArrays tris = b.tris;
+
+  // Valid (non-degenerate) triangles, in id order.
+  uint64_t nv = 0;
+  {
+    Buffer<uint32_t> flags(ctx, n + 1, "kd init: valid flags");
+    uint32_t* fl = flags.data();
+    parallel_for(ctx, "kd init: degenerate", n + 1, [=] BT_HD(uint64_t i) {
+      if (i == n) { fl[i] = 0; return; }
+      Vec3 a, bb, cc;
+      tris.get(i, a, bb, cc);
+      fl[i] = triangle_is_degenerate(a, bb, cc) ? 0u : 1u;
+    });
+    exclusive_scan(ctx, "kd init: scan", fl, fl, n + 1, 0u);
+    nv = read_value(ctx, fl + n);
+    b.max_depth = opt.max_depth ? std::min<uint32_t>(opt.max_depth, 60) : kd_default_max_depth(nv);
+
+    // Static buffers at the low end: slots, free stack, block tables.
+    double f = std::max(1.0, opt.clipped_slot_factor);
+    uint64_t cap = std::max<uint64_t>(uint64_t(std::ceil(f * double(nv))), nv + 1);
+    if (cap > 0xFFFFFFF0ull) throw Error("kd-tree: scene too large for 32-bit slot ids");
+    b.slot_chunks.emplace_back(ctx, cap, "kd clipped slots (static)");
+    b.slots.chunk[0] = b.slot_chunks[0].data();
+    b.slots.base[0] = 0;
+    b.slots.nchunks = 1;
+    b.slot_capacity = cap;
+    b.free_stack = Buffer<uint32_t>(ctx, cap, "kd free-slot stack");
+    b.node_table = Buffer<KdNode*>(ctx, 64, "kd node block table");
+    b.leaf_table = Buffer<uint32_t*>(ctx, 64, "kd leaf block table");
+    b.nodes_per_block = pool.block_bytes() / sizeof(KdNode);
+    b.leaves_per_block = pool.block_bytes() / sizeof(uint32_t);
+
+    // Initial refs: slot j holds the j-th valid triangle, unclipped.
+    const KdSlotView slots = b.slots;
+    const uint32_t code = triangle_code();
+    parallel_for(ctx, "kd init: refs", n, [=] BT_HD(uint64_t i) {
+      if (fl[i + 1] == fl[i]) return;
+      Vec3 v[3];
+      tris.get(i, v[0], v[1], v[2]);
+      KdRef r;
+      r.box = Aabb::empty();
+      for (int q = 0; q < 3; ++q) {
+        Vec3 p{canon0(v[q].x), canon0(v[q].y), canon0(v[q].z)};
+        r.box.grow(p);
+      }
+      r.tri = uint32_t(i);
+      r.code = code;
+      slots[fl[i]] = r;
+    });
+    uint32_t* fs = b.free_stack.data();
+    const uint64_t nfree = cap - nv;
+    parallel_for(ctx, "kd init: free slots", nfree, [=] BT_HD(uint64_t i) { fs[i] = uint32_t(cap - 1 - i); });
+    b.free_top = nfree;
+    b.slots_peak = nv;
+  }
+
+  KdTree tree;
+  tree.num_triangles = n;
+  tree.options = opt;
+  tree.options.progress = nullptr;
+  Aabb root = Aabb::empty();
+  if (nv > 0) {
+    Buffer<Aabb> boxes(ctx, nv, "kd init: boxes");
+    Aabb* bx = boxes.data();
+    const KdSlotView slots = b.slots;
+    parallel_for(ctx, "kd init: gather boxes", nv, [=] BT_HD(uint64_t i) { bx[i] = slots[uint32_t(i)].box; });
+    root = reduce(ctx, "kd init: root box", bx, nv, Aabb::empty(), AabbMerge());
+  }
+  tree.bounds = root;
+  kd_ensure_nodes(b, 1);
+  if (nv == 0) {
+    write_value(ctx, static_cast<KdNode*>(b.node_blocks[0]), KdNode::leaf(0, 0));
+    b.node_count = 1;
+  } else {
+    b.node_count = 1;
+    KdTask t;
+    t.cell = root;
+    t.node = 0;
+    t.depth = 0;
+    t.ref_off = 0;
+    t.ref_count = uint32_t(nv);
+    if (nv > b.threshold) {
+      b.large_tasks = Buffer<KdTask>(ctx, 1, "kd large: active nodes");
+      b.large_slots = Buffer<uint32_t>(ctx, nv, "kd large: active refs");
+      b.large_owner = Buffer<uint32_t>(ctx, nv, "kd large: active ref owners");
+      write_value(ctx, b.large_tasks.data(), t);
+      uint32_t* s = b.large_slots.data();
+      uint32_t* o = b.large_owner.data();
+      parallel_for(ctx, "kd init: root refs", nv, [=] BT_HD(uint64_t i) { s[i] = uint32_t(i); o[i] = 0; });
+      b.large_count = 1;
+      b.large_ref_count = nv;
+    } else {
+      kd_pending_reserve(b, 1, nv);
+      write_value(ctx, b.pend_roots.data(), t);
+      uint32_t* s = b.pend_refs.data();
+      parallel_for(ctx, "kd init: root refs", nv, [=] BT_HD(uint64_t i) { s[i] = uint32_t(i); });
+      b.pend_tail = 1;
+      b.pref_tail = nv;
+      b.pend_counts.push_back(uint32_t(nv));
+      b.small_roots = 1;
+    }
+    ctx.synchronize();
+    kd_schedule(b, nv);
+  }
+
+  // The tree is complete in the pool (its peak includes it): copy it out of the blocks.
+  tree.nodes.resize(b.node_count);
+  tree.leaf_indices.resize(b.leaf_count);
+  for (size_t i = 0; i < b.node_blocks.size(); ++i) {
+    uint64_t first = i * b.nodes_per_block;
+    if (first >= b.node_count) break;
+    uint64_t cnt = std::min(b.nodes_per_block, b.node_count - first);
+    copy_to_host(ctx, tree.nodes.data() + first, b.node_blocks[i], cnt * sizeof(KdNode));
+  }
+  for (size_t i = 0; i < b.leaf_blocks.size(); ++i) {
+    uint64_t first = i * b.leaves_per_block;
+    if (first >= b.leaf_count) break;
+    uint64_t cnt = std::min(b.leaves_per_block, b.leaf_count - first);
+    copy_to_host(ctx, tree.leaf_indices.data() + first, b.leaf_blocks[i], cnt * sizeof(uint32_t));
+  }
+  uint64_t peak = b.pool_peak();
+  if (peak_out) *peak_out = peak;
+
+  double sah;
+  uint32_t depth;
+  uint64_t leaves, empty;
+  kd_tree_measures(tree, sah, depth, leaves, empty);
+  Stats& st = tree.stats;
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  st.backend = "cuda";
+#else
+  st.backend = "cpu";
+#endif
+  st.set("triangles", double(n));
+  st.set("degenerate", double(n - nv));
+  st.set("nodes", double(tree.nodes.size()));
+  st.set("leaves", double(leaves));
+  st.set("empty_leaves", double(empty));
+  st.set("depth", double(depth));
+  st.set("max_depth", double(b.max_depth));
+  st.set("references", double(tree.leaf_indices.size()));
+  st.set("sah_cost", sah);
+  st.set("build_ms", kd_ms_since(t_start));
+  st.set("large_stage_ms", b.large_ms);
+  st.set("small_stage_ms", b.small_ms);
+  st.set("peak_bytes", double(peak));
+  st.set("memory_limit", double(pool.capacity()));
+  st.set("small_node_stages", double(b.small_stages));
+  st.set("rollbacks", double(b.rollbacks));
+  st.set("small_roots", double(b.small_roots));
+  st.set("large_iterations", double(b.large_iterations));
+  st.set("forced_leaves", double(b.forced_leaves));
+  st.set("clipped_slots", double(b.clipped));
+  st.set("clipped_slots_used", double(nv + b.clipped));
+  st.set("clipped_slots_peak", double(b.slots_peak));
+  st.set("clipped_slot_capacity", double(b.slot_capacity));
+  st.set("clipped_slot_grows", double(b.slot_grows));
+  st.set("estimator_factor", b.factor);
+  st.set("block_bytes", double(pool.block_bytes()));
+  st.set("pool_allocations", double(pool.allocation_count()));
+  if (opt.profile)
+    for (auto& kv : timings.ms) st.set("ms." + kv.first, kv.second);
+  if (opt.progress) opt.progress("kd-tree", 1.0);
+  return tree;
+}
+
+}  // namespace
+
+KdTree build_kdtree(const MeshView& mesh, const KdTreeOptions& options) {
+  try {
+    return kd_build_once(mesh, options, options.memory_limit, false, nullptr);
+  } catch (const PoolExhausted& e) {
+    if (e.injected) throw;
+    // Not recoverable by rollback: find the smallest bound this schedule can justify by
+    // rerunning in its most frugal mode (one small root per stage) with an unlimited pool.
+    uint64_t need = 0;
+    std::string how;
+    try {
+      KdTreeOptions o = options;
+      o.fail_allocation = -1;
+      o.progress = nullptr;
+      kd_build_once(mesh, o, 0, true, &need);
+      how = "measured by a frugal rerun (one small root per stage); a bound of that size builds, "
+            "the true minimum may be slightly lower";
+    } catch (const Error&) {
+      need = 0;
+      how = "the frugal rerun failed too, so no bound is known";
+    }
+    std::string limit = options.memory_limit ? format_bytes(options.memory_limit) : std::string("unbounded");
+    throw MemoryLimitError("kd-tree build does not fit a memory bound of " + limit + " (" + e.what() +
+                               "); it needs " + format_bytes(need) + ", " + how,
+                           need);
+  }
+}
+
+}  // namespace BT_BACKEND
+}  // namespace boundtree

@@ -1,0 +1,117 @@
+// BVH builder tests: oracle hits, in-core == out-of-core, workers, bounds, faults, edges.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <vector>
+
+#include "boundtree/bvh.h"
+#include "boundtree/errors.h"
+#include "boundtree/trace.h"
+#include "bvh/bvh_host.h"
+
+using namespace boundtree;
+
+namespace {
+
+Mesh bvh_test_soup(uint32_t n, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(0.f, 1.f);
+  Mesh m;
+  for (uint32_t t = 0; t < n; ++t) {
+    float cx = u(rng) * 10, cy = u(rng) * 10, cz = u(rng) * 10;
+    for (int k = 0; k < 3; ++k) {
+      m.vertices.push_back(cx + (u(rng) - 0.5f) * 0.5f);
+      m.vertices.push_back(cy + (u(rng) - 0.5f) * 0.5f);
+      m.vertices.push_back(cz + (u(rng) - 0.5f) * 0.5f);
+      m.indices.push_back(3 * t + k);
+    }
+  }
+  return m;
+}
+
+void bvh_test_rays(uint32_t n, uint32_t seed, std::vector<float>& o, std::vector<float>& d) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(0.f, 1.f);
+  for (uint32_t i = 0; i < n; ++i) {
+    float ox = u(rng) * 14 - 2, oy = u(rng) * 14 - 2, oz = u(rng) * 14 - 2;
+    float tx = u(rng) * 10, ty = u(rng) * 10, tz = u(rng) * 10;
+    o.insert(o.end(), {ox, oy, oz});
+    d.insert(d.end(), {tx - ox, ty - oy, tz - oz});
+  }
+}
+
+void bvh_expect_oracle(const Bvh& t, const Mesh& m, bool any_hit) {
+  std::vector<float> o, d;
+  bvh_test_rays(300, 7, o, d);
+  RayBatch rb{o.data(), d.data(), 300, 0.f, INFINITY, any_hit};
+  Hits a = trace_bvh(t, m.view(), rb, Device::CPU);
+  Hits b = trace_bruteforce(m.view(), rb, Device::CPU);
+  for (size_t i = 0; i < 300; ++i) {
+    if (any_hit) {
+      EXPECT_EQ(a.prim[i] >= 0, b.prim[i] >= 0) << i;
+    } else {
+      EXPECT_EQ(a.prim[i], b.prim[i]) << i;
+      if (a.prim[i] >= 0) EXPECT_EQ(a.t[i], b.t[i]) << i;
+    }
+  }
+}
+
+}  // namespace
+
+TEST(Bvh, InCoreMatchesBruteForceAndInvariants) {
+  Mesh m = bvh_test_soup(3000, 1);
+  BvhOptions o;
+  o.device = Device::CPU;
+  Bvh t = build_bvh(m.view(), o);
+  BvhCheckReport r = check_bvh(t, m.view());
+  EXPECT_TRUE(r.ok) << (r.errors.empty() ? "" : r.errors[0]);
+  EXPECT_NEAR(t.stats.get("sah_cost"), t.sah_cost(), 1e-9);
+  bvh_expect_oracle(t, m, false);
+  bvh_expect_oracle(t, m, true);
+}
+
+TEST(Bvh, OutOfCoreEqualsInCore) {
+  Mesh m = bvh_test_soup(40000, 2);
+  BvhOptions o;
+  o.device = Device::CPU;
+  o.morton_levels = 3;
+  Bvh a = build_bvh(m.view(), o);
+  o.out_of_core = OutOfCore::On;
+  o.splitting_nodes = 64;
+  o.memory_limit = 4ull << 20;
+  Bvh b = build_bvh(m.view(), o);
+  EXPECT_EQ(a.digest(), b.digest());
+  EXPECT_GT(b.stats.get("batches"), 1);
+  EXPECT_LE(b.stats.get("peak_bytes"), double(o.memory_limit));
+  EXPECT_TRUE(check_bvh(b, m.view()).ok);
+  o.workers = 3;
+  EXPECT_EQ(build_bvh(m.view(), o).digest(), a.digest());
+}
+
+TEST(Bvh, EmptyAndSingle) {
+  Mesh e;
+  BvhOptions o;
+  o.device = Device::CPU;
+  Bvh t = build_bvh(e.view(), o);
+  EXPECT_EQ(t.nodes.size(), 0u);
+  Mesh one;
+  one.vertices = {0, 0, 0, 1, 0, 0, 0, 1, 0};
+  one.indices = {0, 1, 2};
+  Bvh s = build_bvh(one.view(), o);
+  EXPECT_EQ(s.nodes.size(), 1u);
+  EXPECT_TRUE(check_bvh(s, one.view()).ok);
+}
+
+TEST(Bvh, FaultInjectionIsTypedError) {
+  Mesh m = bvh_test_soup(2000, 3);
+  for (int k = 0; k < 40; k += 3) {
+    BvhOptions o;
+    o.device = Device::CPU;
+    o.fail_allocation = k;
+    try {
+      build_bvh(m.view(), o);
+    } catch (const Error&) {
+    }
+  }
+}

@@ -1,0 +1,250 @@
+"""BVH: oracle hits, in-core == out-of-core, workers, memory bound, faults, edge cases."""
+import os
+
+import numpy as np
+import pytest
+
+import boundtree as bt
+from boundtree import _core
+from conftest import devices, random_rays, shared_scenes, SCENES_DIR
+
+
+def soup(n, seed=0, spread=10.0, size=0.3):
+    rng = np.random.default_rng(seed)
+    c = rng.random((n, 1, 3), dtype=np.float32) * spread
+    v = (c + (rng.random((n, 3, 3), dtype=np.float32) - 0.5) * size).reshape(-1, 3)
+    return bt.Mesh(v, np.arange(3 * n, dtype=np.uint32).reshape(-1, 3), name="soup")
+
+
+def grid(n_side, z=0.0):
+    """A flat (all coplanar) grid of 2*n_side^2 triangles at height z."""
+    xs = np.linspace(0, 1, n_side + 1, dtype=np.float32)
+    X, Y = np.meshgrid(xs, xs, indexing="ij")
+    v = np.stack([X.ravel(), Y.ravel(), np.full(X.size, z, np.float32)], 1)
+    idx = []
+    for i in range(n_side):
+        for j in range(n_side):
+            a = i * (n_side + 1) + j
+            b, c, d = a + 1, a + n_side + 1, a + n_side + 2
+            idx += [(a, c, b), (b, c, d)]
+    return bt.Mesh(v, np.array(idx, np.uint32), name="grid")
+
+
+def check(tree, mesh):
+    r = _core.check_bvh(tree._native, mesh.vertices, mesh.indices)
+    assert r["ok"], r["errors"]
+    return r
+
+
+def assert_hits_equal(tree, mesh, o, d, device="cpu", any_hit=False):
+    t1, p1 = tree.trace(o, d, device=device, any_hit=any_hit)
+    t2, p2 = bt.trace_bruteforce(mesh, o, d, device="cpu", any_hit=any_hit)
+    assert np.array_equal(p1 >= 0, p2 >= 0)
+    if any_hit:
+        hit = p1 >= 0
+        assert np.all(np.isfinite(t1[hit]))
+        return
+    same = p1 == p2
+    # Equal-t ties resolve to the lower id in both, so ids should match; allow tie t within 1e-5.
+    diff = ~same
+    assert np.allclose(t1[diff], t2[diff], rtol=1e-5), (np.nonzero(diff)[0][:5])
+    assert np.array_equal(t1[same & (p1 >= 0)], t2[same & (p1 >= 0)])
+
+
+@pytest.fixture(scope="module")
+def soup20k():
+    return soup(20000, seed=1)
+
+
+@pytest.mark.parametrize("device", devices())
+@pytest.mark.parametrize("any_hit", [False, True])
+def test_in_core_matches_bruteforce(soup20k, device, any_hit):
+    t = bt.build_bvh(soup20k, device=device)
+    check(t, soup20k)
+    o, d = random_rays(soup20k, 400 if device == "cpu" else 100_000, seed=3)
+    if device != "cpu":
+        o, d = o[:2000], d[:2000]
+    assert_hits_equal(t, soup20k, o, d, device=device, any_hit=any_hit)
+    assert t.stats.sah_cost == pytest.approx(t.sah_cost(), rel=1e-12)
+    assert t.stats.out_of_core == 0
+
+
+@pytest.mark.parametrize("any_hit", [False, True])
+def test_out_of_core_equals_in_core_and_oracle(soup20k, any_hit):
+    a = bt.build_bvh(soup20k, device="cpu", morton_levels=3)
+    b = bt.build_bvh(soup20k, device="cpu", morton_levels=3, memory_limit="3MB", out_of_core=True, splitting_nodes=64)
+    assert b.stats.out_of_core == 1 and b.stats.batches > 1
+    assert b.stats.peak_bytes <= 3 * 2**20
+    assert a.digest() == b.digest()
+    assert a.stats.sah_cost == pytest.approx(b.stats.sah_cost, rel=1e-12)
+    check(b, soup20k)
+    o, d = random_rays(soup20k, 300, seed=5)
+    assert_hits_equal(b, soup20k, o, d, any_hit=any_hit)
+
+
+def test_workers_identical(soup20k):
+    kw = dict(device="cpu", memory_limit="3MB", out_of_core=True, splitting_nodes=128)
+    digests = {bt.build_bvh(soup20k, workers=w, **kw).digest() for w in (1, 2, 3)}
+    assert len(digests) == 1
+
+
+def test_auto_goes_out_of_core_under_small_bound(soup20k):
+    a = bt.build_bvh(soup20k, device="cpu")
+    b = bt.build_bvh(soup20k, device="cpu", memory_limit="3MB")
+    assert b.stats.out_of_core == 1 and b.stats.peak_bytes <= 3 * 2**20
+    assert a.digest() == b.digest()
+
+
+def test_progress_reported(soup20k):
+    seen = []
+    bt.build_bvh(soup20k, device="cpu", memory_limit="3MB", out_of_core=True, splitting_nodes=64,
+                 progress=lambda phase, f: seen.append((phase, f)))
+    assert seen and seen[-1] == ("bvh", 1.0) and all(p == "bvh" for p, _ in seen)
+
+
+@pytest.mark.parametrize("limit", ["2MB", "4MB", "16MB"])
+def test_peak_within_bound(limit):
+    m = soup(30000, seed=2)
+    t = bt.build_bvh(m, device="cpu", memory_limit=limit)
+    assert t.stats.peak_bytes <= bt.parse_memory(limit)
+    check(t, m)
+
+
+def test_in_core_forced_too_small_is_memory_error():
+    m = soup(30000, seed=2)
+    with pytest.raises(bt.MemoryLimitError):
+        bt.build_bvh(m, device="cpu", memory_limit="1MB", out_of_core=False)
+
+
+@pytest.mark.parametrize("ooc", [False, True])
+def test_fault_injection_typed_error(ooc):
+    m = soup(5000, seed=4)
+    kw = dict(device="cpu", memory_limit="2MB", out_of_core=ooc, splitting_nodes=32)
+    ok = bt.build_bvh(m, **kw).digest()
+    failures = 0
+    for k in range(0, 400, 7):
+        try:
+            t = bt.build_bvh(m, fail_allocation=k, **kw)
+            assert t.digest() == ok  # k past the last allocation: no failure
+        except bt.MemoryLimitError:
+            failures += 1
+    assert failures > 0
+
+
+def test_reference_quality_and_invariants(soup20k):
+    r = bt.build_bvh(soup20k, method="reference")
+    g = bt.build_bvh(soup20k, device="cpu")
+    check(r, soup20k)
+    assert g.sah_cost() <= 1.10 * r.sah_cost()
+    o, d = random_rays(soup20k, 200, seed=9)
+    assert_hits_equal(r, soup20k, o, d)
+
+
+def test_empty_mesh():
+    m = bt.Mesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32))
+    t = bt.build_bvh(m, device="cpu")
+    assert t.stats.nodes == 0
+    tt, p = t.trace(np.zeros((3, 3), np.float32), np.ones((3, 3), np.float32), device="cpu")
+    assert np.all(p == -1) and np.all(np.isinf(tt))
+
+
+def test_one_triangle_and_degenerates():
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [2, 2, 2]], np.float32)
+    i = np.array([[0, 1, 2], [0, 0, 1], [3, 3, 3]], np.uint32)
+    m = bt.Mesh(v, i)
+    t = bt.build_bvh(m, device="cpu")
+    r = check(t, m)
+    assert r["reachable_prims"] == 1 and t.stats.nodes == 1
+    tt, p = t.trace(np.array([[0.2, 0.2, 1]], np.float32), np.array([[0, 0, -1]], np.float32), device="cpu")
+    assert p[0] == 0 and tt[0] == pytest.approx(1.0)
+
+
+def test_coplanar_and_axis_aligned_rays():
+    m = grid(40)
+    t = bt.build_bvh(m, device="cpu")
+    check(t, m)
+    rng = np.random.default_rng(0)
+    o = np.concatenate([rng.random((200, 2), dtype=np.float32), np.ones((200, 1), np.float32)], 1)
+    d = np.tile(np.array([[0, 0, -1]], np.float32), (200, 1))
+    assert_hits_equal(t, m, o, d)
+    # rays in the plane along x (zero y and z direction components)
+    o2 = np.stack([np.full(100, -1, np.float32), rng.random(100, dtype=np.float32), np.zeros(100, np.float32)], 1)
+    d2 = np.tile(np.array([[1, 0, 0]], np.float32), (100, 1))
+    assert_hits_equal(t, m, o2, d2)
+
+
+def test_rays_from_inside(soup20k):
+    rng = np.random.default_rng(1)
+    o = (rng.random((300, 3), dtype=np.float32) * 10).astype(np.float32)
+    d = rng.normal(size=(300, 3)).astype(np.float32)
+    t = bt.build_bvh(soup20k, device="cpu")
+    assert_hits_equal(t, soup20k, o, d)
+
+
+def test_all_equal_centroids():
+    # 50 identical triangles: no SAH split exists, forced middle splits.
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    i = np.zeros((50, 3), np.uint32) + np.array([0, 1, 2], np.uint32)
+    m = bt.Mesh(v, i)
+    t = bt.build_bvh(m, device="cpu", max_leaf_size=4)
+    r = check(t, m)
+    assert r["max_leaf"] <= 4
+    tt, p = t.trace(np.array([[0.2, 0.2, 1]], np.float32), np.array([[0, 0, -1]], np.float32), device="cpu")
+    assert p[0] == 0
+
+
+def test_save_load_roundtrip(tmp_path, soup20k):
+    t = bt.build_bvh(soup20k, device="cpu")
+    path = tmp_path / "t.bvh"
+    t.save(path)
+    u = bt.load_tree(path, mesh=soup20k)
+    assert isinstance(u, bt.Bvh) and u.digest() == t.digest()
+    assert u.sah_cost() == pytest.approx(t.sah_cost())
+
+
+def test_bad_options(soup20k):
+    with pytest.raises(bt.Error):
+        bt.build_bvh(soup20k, device="cpu", bins=100)
+    with pytest.raises(bt.Error):
+        bt.build_bvh(soup20k, device="cpu", method="nope")
+
+
+@pytest.mark.parametrize("name", shared_scenes()[:4])
+def test_shared_scenes(name):
+    try:
+        m = bt.load_mesh(os.path.join(SCENES_DIR, name))
+    except Exception as e:  # loaders are written concurrently
+        pytest.skip(f"loader: {e}")
+    a = bt.build_bvh(m, device="cpu")
+    check(a, m)
+    b = bt.build_bvh(m, device="cpu", out_of_core=True, memory_limit="8MB", splitting_nodes=256)
+    assert a.digest() == b.digest()
+    o, d = random_rays(m, 200, seed=11)
+    assert_hits_equal(a, m, o, d)
+
+
+@pytest.mark.parametrize("kind", ["soup", "terrain", "instances"])
+def test_procedural_scenes(kind):
+    try:
+        m = bt.scene(kind, 20000)
+    except Exception as e:
+        pytest.skip(f"scene generator: {e}")
+    a = bt.build_bvh(m, device="cpu")
+    check(a, m)
+    b = bt.build_bvh(m, device="cpu", memory_limit="3MB", out_of_core=True, splitting_nodes=128)
+    assert a.digest() == b.digest()
+    o, d = random_rays(m, 200, seed=12)
+    assert_hits_equal(a, m, o, d)
+
+
+# Runs in CI (the 2M-triangle out-of-core case the brief asks for): about 30-60 s on 2 cores.
+def test_two_million_out_of_core_under_tenth_of_aabbs():
+    n = 2_000_000
+    m = soup(n, seed=7, spread=100.0, size=0.5)
+    limit = n * 24 // 12  # < 1/10 of the AABB bytes (24 B each)
+    t = bt.build_bvh(m, device="cpu", memory_limit=limit)
+    assert t.stats.out_of_core == 1
+    assert t.stats.peak_bytes <= limit
+    assert t.stats.nodes > n // 8
+    o, d = random_rays(m, 50, seed=13)
+    assert_hits_equal(t, m, o, d)

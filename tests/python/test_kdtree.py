@@ -1,0 +1,187 @@
+"""Kd-trees through Python: traced hits == brute force, invariants, SAH, digest, save/load."""
+
+import os
+
+import numpy as np
+import pytest
+
+import boundtree as bt
+from boundtree.trees import _core
+from conftest import SCENES_DIR, devices, random_rays, shared_scenes
+
+
+def random_mesh(n, seed=0, size=0.08):
+    rng = np.random.default_rng(seed)
+    c = rng.random((n, 1, 3), dtype=np.float32)
+    v = (c + (rng.random((n, 3, 3), dtype=np.float32) - 0.5) * 2 * size).reshape(-1, 3)
+    return bt.Mesh(v, np.arange(3 * n, dtype=np.uint32).reshape(-1, 3), name=f"random{n}")
+
+
+def grid_mesh(n):
+    xs = np.linspace(0, 1, n + 1, dtype=np.float32)
+    X, Y = np.meshgrid(xs, xs, indexing="ij")
+    v = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size, np.float32)], 1)
+    idx = lambda i, j: i * (n + 1) + j
+    tris = []
+    for i in range(n):
+        for j in range(n):
+            tris += [(idx(i, j), idx(i + 1, j), idx(i + 1, j + 1)), (idx(i, j), idx(i + 1, j + 1), idx(i, j + 1))]
+    return bt.Mesh(v, np.array(tris, np.uint32), name="grid")
+
+
+def gpu_builder_ready():
+    """None when method='gpu' builds; else the reason to skip."""
+    try:
+        bt.build_kdtree(random_mesh(50), device="cpu")
+        return None
+    except bt.Error as e:
+        if "not built yet" in str(e):
+            return "GPU-method kd-tree builder not built yet (build_kdtree(method='gpu') raises 'not built yet')"
+        raise
+
+
+def load_scene(name):
+    try:
+        return bt.load_mesh(os.path.join(SCENES_DIR, name))
+    except bt.Error as e:
+        if "not built yet" in str(e):
+            pytest.skip("mesh loaders not built yet")
+        raise
+
+
+def assert_hits_match(tree, mesh, o, d, device, tmin=0.0, tmax=np.inf):
+    for any_hit in (False, True):
+        t, prim = tree.trace(o, d, tmin=tmin, tmax=tmax, any_hit=any_hit, device=device)
+        bt_t, bt_p = bt.trace_bruteforce(mesh, o, d, tmin=tmin, tmax=tmax, device=device, any_hit=any_hit)
+        if not any_hit:
+            same = prim == bt_p
+            with np.errstate(invalid="ignore"):
+                tie = (prim >= 0) & (bt_p >= 0) & (np.abs(t - bt_t) <= 1e-5 * np.abs(bt_t))
+            bad = np.flatnonzero(~(same | tie))
+            assert bad.size == 0, f"{bad.size}/{len(o)} closest-hit mismatches, first ray {bad[0]}: kd {prim[bad[0]]}@{t[bad[0]]} vs oracle {bt_p[bad[0]]}@{bt_t[bad[0]]}"
+            assert np.array_equal(t[same], bt_t[same])
+        else:
+            bad = np.flatnonzero((prim >= 0) != (bt_p >= 0))
+            assert bad.size == 0, f"{bad.size}/{len(o)} any-hit hit/miss mismatches"
+
+
+def assert_invariants(tree, mesh, allow_box_only=False):
+    r = _core.check_kdtree(tree._native, mesh.vertices, mesh.indices)
+    bad = r["bad_references"] - (r["box_only_references"] if allow_box_only else 0)
+    assert r["structure_errors"] == 0 and r["unreachable_nodes"] == 0, r["examples"]
+    assert bad == 0 and r["degenerate_references"] == 0, r["examples"]
+    assert r["missing_references"] == 0 and r["unreachable_triangles"] == 0, r["examples"]
+    assert r["sah_cost"] == pytest.approx(tree.sah_cost(), rel=1e-12)
+    return r
+
+
+# ---- reference builder -----------------------------------------------------------------------
+
+@pytest.mark.parametrize("device", devices())
+def test_reference_random_matches_bruteforce(device):
+    mesh = random_mesh(3000, seed=1)
+    kd = bt.build_kdtree(mesh, method="reference")
+    o, d = random_rays(mesh, 4000 if device == "cpu" else 100_000, seed=2)
+    assert_hits_match(kd, mesh, o, d, device)
+    assert_hits_match(kd, mesh, o, d, device, tmin=0.3, tmax=0.9)
+    assert kd.last_trace_stats["backend"] == device
+    assert kd.last_trace_stats["mrays_per_s"] >= 0
+
+
+def test_reference_stats_and_invariants():
+    mesh = random_mesh(5000, seed=3)
+    kd = bt.build_kdtree(mesh, method="reference")
+    s = kd.stats
+    assert s.backend == "reference"
+    assert s["nodes"] == len(kd.nodes()) and s["references"] == len(kd.leaf_indices())
+    assert s["peak_bytes"] == 0 and s["depth"] <= s["max_depth"]
+    assert s["sah_cost"] == pytest.approx(kd.sah_cost(), rel=1e-9)
+    r = assert_invariants(kd, mesh)
+    assert r["ok"] and r["leaves"] + r["inner_nodes"] == s["nodes"]
+
+
+def test_coplanar_grid_and_axis_rays():
+    mesh = grid_mesh(20)
+    kd = bt.build_kdtree(mesh, method="reference")
+    assert_invariants(kd, mesh)
+    rng = np.random.default_rng(4)
+    g = rng.integers(0, 21, (500, 2)).astype(np.float32) / 20
+    o = np.concatenate([np.c_[g, np.ones(500, np.float32)],                       # down through vertices
+                        np.c_[rng.random((500, 2), dtype=np.float32), np.zeros(500, np.float32)]])  # in the plane
+    d = np.concatenate([np.tile(np.float32([0, 0, -1]), (500, 1)),
+                        np.c_[rng.random((500, 2), dtype=np.float32) - 0.5, np.zeros(500, np.float32)]])
+    assert_hits_match(kd, mesh, o.astype(np.float32), d.astype(np.float32), "cpu")
+
+
+def test_empty_mesh_and_degenerates():
+    empty = bt.Mesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32))
+    kd = bt.build_kdtree(empty, method="reference")
+    t, prim = kd.trace(np.zeros((4, 3), np.float32), np.ones((4, 3), np.float32), device="cpu")
+    assert (prim == -1).all() and np.isinf(t).all()
+    m = random_mesh(200, seed=5)
+    v = np.concatenate([m.vertices, np.float32([[0, 0, 0], [1, 1, 1], [2, 2, 2]])])
+    i = np.concatenate([m.indices, np.uint32([[600, 601, 602], [0, 0, 1]])])
+    mesh = bt.Mesh(v, i)
+    kd = bt.build_kdtree(mesh, method="reference")
+    assert kd.leaf_indices().max() < 200
+    assert_invariants(kd, mesh)
+
+
+def test_digest_and_save_load(tmp_path):
+    mesh = random_mesh(2000, seed=6)
+    a = bt.build_kdtree(mesh, method="reference")
+    b = bt.build_kdtree(mesh, method="reference")
+    assert a.digest() == b.digest()
+    assert a.digest() != bt.build_kdtree(mesh, method="reference", intersection_cost=0.5).digest()
+    p = tmp_path / "tree.bt"
+    a.save(p)
+    assert _core.saved_tree_kind(str(p)) == "kdtree"
+    c = bt.load_tree(p, mesh)
+    assert isinstance(c, bt.KdTree) and c.digest() == a.digest()
+    assert c.stats.as_dict() == a.stats.as_dict()
+    o, d = random_rays(mesh, 500, seed=7)
+    assert np.array_equal(c.trace(o, d, device="cpu")[1], a.trace(o, d, device="cpu")[1])
+    data = p.read_bytes()
+    (tmp_path / "short.bt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(bt.Error, match="truncated"):
+        bt.load_tree(tmp_path / "short.bt")
+    (tmp_path / "junk.bt").write_bytes(b"solid cube\n")
+    with pytest.raises(bt.Error, match="not a boundtree tree file"):
+        bt.load_tree(tmp_path / "junk.bt")
+
+
+# ---- shared scenes, both builders --------------------------------------------------------------
+
+SMALL_SCENES = [s for s in shared_scenes() if s.startswith(("c3d_suzanne", "c3d_teapot", "cgal_pig", "of_bullet"))]
+BIG_SCENES = [s for s in shared_scenes() if s.startswith(("cgal_armadillo", "c3d_stanford-bunny", "flightgear"))]
+
+
+@pytest.mark.parametrize("scene", SMALL_SCENES + BIG_SCENES)
+@pytest.mark.parametrize("method", ["reference", "gpu"])
+def test_scene_traced_hits_match_bruteforce(scene, method):
+    if method == "gpu" and (why := gpu_builder_ready()):
+        pytest.skip(why)
+    if method == "gpu" and scene.startswith(("of_bullet", "flightgear", "c3d_stanford")) and "cuda" not in devices():
+        pytest.skip("GPU-method build of this scene is slow on the CPU backend (run on a GPU machine)")
+    mesh = load_scene(scene)
+    kd = bt.build_kdtree(mesh, method=method)
+    for device in devices():
+        n = 100_000 if device == "cuda" else (3000 if scene in SMALL_SCENES else 400)
+        o, d = random_rays(mesh, n, seed=11)
+        assert_hits_match(kd, mesh, o, d, device)
+    assert kd.stats["sah_cost"] == pytest.approx(kd.sah_cost(), rel=1e-9)
+
+
+@pytest.mark.parametrize("scene", SMALL_SCENES + BIG_SCENES[:1])
+def test_scene_invariants_and_sah_quality(scene):
+    mesh = load_scene(scene)
+    ref = bt.build_kdtree(mesh, method="reference")
+    assert_invariants(ref, mesh)
+    if why := gpu_builder_ready():
+        pytest.skip(why)
+    gpu = bt.build_kdtree(mesh, device="cpu")
+    assert_invariants(gpu, mesh, allow_box_only=True)  # small node stage classifies by boxes
+    assert gpu.stats["sah_cost"] == pytest.approx(gpu.sah_cost(), rel=1e-9)
+    ratio = gpu.sah_cost() / ref.sah_cost()
+    print(f"{scene}: SAH gpu/reference = {ratio:.3f}")
+    assert ratio < 2.0

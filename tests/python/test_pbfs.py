@@ -1,0 +1,124 @@
+"""PBFS kd-tree builds through the Python API: tree == unbounded tree under any admissible
+bound, Mpeak <= Mbound, rollback, clipped-slot reuse and growth, typed memory errors."""
+
+import numpy as np
+import pytest
+
+import boundtree as bt
+
+
+def soup(n, seed=0, size=0.03, slivers=0):
+    rng = np.random.default_rng(seed)
+    c = rng.random((n, 1, 3), dtype=np.float32)
+    v = c + size * rng.random((n, 3, 3), dtype=np.float32)
+    v[:, 0] = c[:, 0]
+    if slivers:
+        a = rng.random((slivers, 3), dtype=np.float32)
+        b = rng.random((slivers, 3), dtype=np.float32)
+        s = np.stack([a, b, b + np.float32([0.002, 0.002, 0.0])], axis=1)
+        v = np.concatenate([v, s])
+    v = v.reshape(-1, 3)
+    return bt.Mesh(v, np.arange(len(v), dtype=np.uint32).reshape(-1, 3))
+
+
+def scene_or_soup(name, n, seed=0):
+    try:
+        return bt.scene(name, triangles=n, seed=seed)
+    except Exception:
+        return soup(n, seed, slivers=n // 50)
+
+
+def build(mesh, limit=None, **kw):
+    return bt.build_kdtree(mesh, memory_limit=limit, device="cpu", **kw)
+
+
+@pytest.fixture(scope="module")
+def mesh():
+    return scene_or_soup("soup", 5000, seed=1)
+
+
+@pytest.fixture(scope="module")
+def full(mesh):
+    return build(mesh)
+
+
+def test_deterministic(mesh, full):
+    assert build(mesh).digest() == full.digest()
+    assert full.stats.backend == "cpu"
+    assert full.stats.peak_bytes <= full.stats.memory_limit
+    assert abs(full.sah_cost() - full.stats.sah_cost) <= 1e-9 * full.sah_cost()
+
+
+def test_bound_sweep_same_tree(mesh, full):
+    peak = full.stats.peak_bytes
+    # Smallest bound that works, by bisection.
+    lo, hi = peak // 20, peak
+    while hi - lo > peak // 32:
+        mid = (lo + hi) // 2
+        try:
+            t = build(mesh, mid)
+            assert t.digest() == full.digest()
+            hi = mid
+        except bt.MemoryLimitError:
+            lo = mid
+    stages = []
+    for bound in [peak * 3 // 4, peak // 2, peak // 3, hi]:
+        if bound < hi:
+            continue
+        t = build(mesh, bound)
+        assert t.digest() == full.digest(), bound
+        assert t.stats.peak_bytes <= bound
+        stages.append(t.stats.small_node_stages)
+    assert stages == sorted(stages)
+    assert stages[-1] > full.stats.small_node_stages
+
+
+def test_rollback_forced(mesh, full):
+    bound = full.stats.peak_bytes * 2 // 3
+    t = build(mesh, bound, freeze_estimator=True, small_root_overhead_bytes=1)
+    assert t.stats.rollbacks > 0
+    assert t.digest() == full.digest()
+    assert t.stats.peak_bytes <= bound
+
+
+def test_slot_reuse_and_growth():
+    m = soup(4000, seed=3, slivers=800)
+    ref = build(m)
+    bounded = build(m, int(ref.stats.peak_bytes * 0.6))
+    assert bounded.digest() == ref.digest()
+    assert bounded.stats.clipped_slots_peak < bounded.stats.clipped_slots_used
+    grown = build(m, clipped_slot_factor=1.0)
+    assert grown.stats.clipped_slot_grows > 0
+    assert grown.digest() == ref.digest()
+
+
+def test_bound_too_small_reports_what_works():
+    m = soup(600, seed=4, slivers=20)
+    with pytest.raises(bt.MemoryLimitError) as e:
+        build(m, 64 * 1024)
+    need = e.value.required_bytes
+    assert need > 64 * 1024
+    assert build(m, need).digest() == build(m).digest()
+
+
+def test_fault_injection_typed_errors():
+    m = soup(400, seed=5, slivers=10)
+    n = build(m).stats.pool_allocations
+    for k in range(0, n, 9):  # every index: tests/cpp/test_kd_build.cpp
+        with pytest.raises(bt.MemoryLimitError):
+            build(m, fail_allocation=k)
+
+
+def test_empty_and_degenerate():
+    t = build(bt.Mesh(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32)))
+    assert len(t.nodes()) == 1
+    v = np.float32([[0, 0, 0], [1, 1, 1], [2, 2, 2]])
+    t = build(bt.Mesh(v, np.uint32([[0, 1, 2]])))
+    assert len(t.nodes()) == 1 and t.stats.degenerate == 1
+
+
+def test_progress_reported(mesh):
+    seen = []
+    build(mesh, progress=lambda phase, f: seen.append((phase, f)))
+    assert seen and seen[-1] == ("kd-tree", 1.0)
+    assert all(0.0 <= f <= 1.0 for _, f in seen)
