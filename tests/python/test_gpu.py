@@ -1,0 +1,121 @@
+"""GPU checks (run by scripts/gpu-check; skipped without a CUDA device).
+
+CUDA trees are bit-identical to CPU trees, PBFS keeps the tree under any bound on the GPU,
+the bound holds by the device's own free-memory readings, and traces match brute force.
+"""
+
+import os
+
+import numpy as np
+import pytest
+
+import boundtree as bt
+from conftest import SCENES_DIR, devices, random_rays, shared_scenes
+
+pytestmark = pytest.mark.skipif("cuda" not in devices(), reason="no CUDA device")
+
+SCENES = shared_scenes()
+
+
+def _mesh(name):
+    return bt.load_mesh(os.path.join(SCENES_DIR, name))
+
+
+def _device_free_bytes():
+    try:
+        import cupy
+
+        return cupy.cuda.runtime.memGetInfo()[0]
+    except Exception:  # pragma: no cover - cupy missing
+        return None
+
+
+def _hits_match(t, p, tb, pb):
+    same = p == pb
+    tie = (~same) & np.isclose(t, tb, rtol=1e-5, atol=0) & (p >= 0) & (pb >= 0)
+    return int(np.count_nonzero(~(same | tie)))
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_kdtree_cuda_equals_cpu_and_bruteforce(scene):
+    m = _mesh(scene)
+    g = bt.build_kdtree(m, device="cuda")
+    c = bt.build_kdtree(m, device="cpu")
+    assert g.digest() == c.digest(), f"{scene}: CUDA kd-tree differs from CPU kd-tree"
+    assert g.stats.backend == "cuda"
+    assert g.stats.sah_cost == pytest.approx(c.stats.sah_cost, rel=1e-12)
+    org, d = random_rays(m, 100_000, seed=7)
+    tb, pb = bt.trace_bruteforce(m, org, d, device="cuda")
+    for any_hit in (False, True):
+        t, p = g.trace(org, d, device="cuda", any_hit=any_hit)
+        if any_hit:
+            assert np.array_equal(p >= 0, pb >= 0), f"{scene}: any-hit disagreement"
+        else:
+            assert _hits_match(t, p, tb, pb) == 0, f"{scene}: kd-tree hits differ from brute force"
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_bvh_cuda_equals_cpu_and_bruteforce(scene):
+    m = _mesh(scene)
+    g = bt.build_bvh(m, device="cuda")
+    c = bt.build_bvh(m, device="cpu")
+    assert g.digest() == c.digest(), f"{scene}: CUDA BVH differs from CPU BVH"
+    org, d = random_rays(m, 100_000, seed=8)
+    tb, pb = bt.trace_bruteforce(m, org, d, device="cuda")
+    t, p = g.trace(org, d, device="cuda")
+    assert _hits_match(t, p, tb, pb) == 0
+    ta, pa = g.trace(org, d, device="cuda", any_hit=True)
+    assert np.array_equal(pa >= 0, pb >= 0)
+
+
+@pytest.mark.parametrize("name,tris", [("terrain", 400_000), ("instances", 600_000)])
+def test_pbfs_sweep_on_gpu_same_tree_and_bound_holds(name, tris):
+    m = bt.scene(name, tris, seed=3)
+    free0 = _device_free_bytes()
+    unb = bt.build_kdtree(m, device="cuda")
+    peak = unb.stats.peak_bytes
+    ref = unb.digest()
+    scene_bytes = m.vertices.nbytes + m.indices.nbytes
+    for frac in (0.75, 0.5, 1 / 3):
+        limit = int(peak * frac)
+        lows = []
+
+        def progress(phase, fraction, lows=lows):
+            f = _device_free_bytes()
+            if f is not None:
+                lows.append(f)
+
+        try:
+            t = bt.build_kdtree(m, memory_limit=limit, device="cuda", progress=progress)
+        except bt.MemoryLimitError as e:
+            assert e.required_bytes > limit
+            t = bt.build_kdtree(m, memory_limit=e.required_bytes, device="cuda")
+            limit = e.required_bytes
+        assert t.digest() == ref, f"tree under {limit} B differs from the unbounded tree"
+        assert t.stats.peak_bytes <= limit
+        if free0 is not None and lows:
+            used = free0 - min(lows)
+            # The device's own view: the pool (= the bound), the scene arrays, and slack for
+            # the CUDA runtime's own small allocations.
+            assert used <= limit + scene_bytes + (64 << 20), (used, limit)
+
+
+def test_pbfs_rollback_on_gpu():
+    m = bt.scene("soup", 200_000, seed=1)
+    unb = bt.build_kdtree(m, device="cuda")
+    t = bt.build_kdtree(m, memory_limit=int(unb.stats.peak_bytes * 0.5), device="cuda",
+                        small_root_overhead_bytes=1, freeze_estimator=True)
+    assert t.stats.rollbacks > 0
+    assert t.digest() == unb.digest()
+
+
+def test_bvh_out_of_core_on_gpu_equals_in_core():
+    m = bt.scene("instances", 2_000_000, seed=2)
+    inc = bt.build_bvh(m, device="cuda", out_of_core=False)
+    bound = 2_000_000 * 24 // 12
+    ooc = bt.build_bvh(m, device="cuda", memory_limit=bound, out_of_core=True)
+    assert ooc.stats.out_of_core == 1
+    assert ooc.stats.peak_bytes <= bound
+    assert ooc.digest() == inc.digest()
+    cpu = bt.build_bvh(m, device="cpu", out_of_core=False)
+    assert cpu.digest() == inc.digest()
