@@ -50,14 +50,14 @@ def _resolve(device):
     return "cuda" if device in ("cuda", "gpu", "cuda:0") else device
 
 
-def demo(out="boundtree-demo.png", device="auto", triangles=None, memory_limit="64MB", size=None, lights=1,
+def demo(out="boundtree-demo.png", device="auto", triangles=None, memory_limit="default", size=None, lights=1,
          quiet=False):
     """Builds a kd-tree and a BVH of a procedural scene under `memory_limit`, renders the
     kd-tree (and the BVH, checking both images agree), writes `out` and prints a table.
 
     triangles: scene size (default 200,000 on the CPU, 2,000,000 on CUDA).
     size: image side (default 512 on the CPU, 1024 on CUDA). memory_limit: the build bound
-        for both trees (None: unbounded). out: PNG path (None: no file); checked before work.
+        for both trees (None: unbounded; "default": 64MB on the CPU, 768MB on CUDA). out: PNG path (None: no file); checked before work.
     Returns a dict: device, triangles, width, height, png, images_equal, rows (one per tree:
     backend, tree, triangles, build_ms, peak_bytes, sah_cost, mrays_per_s, shadow_mrays_per_s,
     render_ms, error), total_s.
@@ -71,6 +71,8 @@ def demo(out="boundtree-demo.png", device="auto", triangles=None, memory_limit="
     on_gpu = dev == "cuda"
     triangles = int(triangles or (2_000_000 if on_gpu else 200_000))
     side = int(size or (1024 if on_gpu else 512))
+    if memory_limit == "default":
+        memory_limit = "768MB" if on_gpu else "64MB"
     bound = parse_memory(memory_limit)
     mesh = demo_scene(triangles)
     rows, images = [], {}
