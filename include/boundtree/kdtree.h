@@ -32,6 +32,10 @@ struct KdTreeOptions {
   // Estimator: bytes per small root beyond its exact precomputed data. 0 = default start.
   double small_root_overhead_bytes = 0;
   bool freeze_estimator = false;       // keep the starting factor (tests: forced underestimate)
+  // Small node stage workers: each stage's batch of small roots is cut into `workers`
+  // contiguous shares, one per worker (GPU); each share must fit the bound on its own. On one
+  // device the workers run one after another. The tree does not depend on it.
+  uint32_t workers = 1;
   int64_t fail_allocation = -1;        // fault injection: the k-th pool allocation fails
   bool profile = false;                // synchronised per-kernel timings in stats
   ProgressFn progress;

@@ -142,30 +142,51 @@ class Bvh(_Tree):
         return self._native.prim_indices()
 
 
+def _device_string(device) -> str:
+    """'auto', 'cpu', 'cuda', 'cuda:all', 'cuda:0,cuda:1' or a list/tuple of such names."""
+    if isinstance(device, (list, tuple)):
+        if not device or not all(isinstance(d, str) for d in device):
+            raise Error(f"device must be a string or a non-empty list of strings, got {device!r}")
+        return ",".join(device)
+    if not isinstance(device, str):
+        raise Error(f"device must be a string such as 'cpu', 'cuda' or 'cuda:all', got {type(device).__name__}")
+    return device
+
+
 def build_kdtree(mesh: Mesh, memory_limit=None, device="auto", **options) -> KdTree:
     """Builds an SAH kd-tree inside ``memory_limit`` (None: unbounded).
 
+    ``device``: 'auto', 'cpu', 'cuda', or several GPUs: 'cuda:all', 'cuda:0,cuda:1' (or a
+    list of names); several devices set ``workers`` to their number (docs/multi-gpu.md).
+
     Options: method ('gpu' | 'reference'), traversal_cost, intersection_cost,
     large_node_threshold, empty_space_ratio, max_depth, clipped_slot_factor,
-    small_root_overhead_bytes, freeze_estimator, fail_allocation, profile, progress.
+    small_root_overhead_bytes, freeze_estimator, fail_allocation, profile, progress,
+    workers (small node stage workers, default 1: each stage's batch of small roots is cut
+    into that many contiguous shares, each fitting ``memory_limit`` on its own; on one device
+    they run one after another; the tree is the same for any number).
     """
     mesh.validate()
     kw = dict(options)
     kw["memory_limit"] = parse_memory(memory_limit)
-    kw["device"] = device
+    kw["device"] = _device_string(device)
     return KdTree(_core.build_kdtree(mesh.vertices, mesh.indices, kw), mesh)
 
 
 def build_bvh(mesh: Mesh, memory_limit=None, device="auto", out_of_core="auto", **options) -> Bvh:
     """Builds a BVH (hybrid LBVH + binned SAH), out of core when the scene does not fit.
 
+    ``device``: 'auto', 'cpu', 'cuda', or several GPUs: 'cuda:all', 'cuda:0,cuda:1' (or a
+    list of names); several devices set ``workers`` to their number (docs/multi-gpu.md).
+
     Options: method ('gpu' | 'reference'), bins, max_leaf_size, traversal_cost,
-    intersection_cost, morton_levels, splitting_nodes, workers, fail_allocation, profile, progress.
+    intersection_cost, morton_levels, splitting_nodes, workers (out-of-core phase 2 workers,
+    default 1; the tree is the same for any number), fail_allocation, profile, progress.
     """
     mesh.validate()
     kw = dict(options)
     kw["memory_limit"] = parse_memory(memory_limit)
-    kw["device"] = device
+    kw["device"] = _device_string(device)
     kw["out_of_core"] = {True: "on", False: "off"}.get(out_of_core, str(out_of_core))
     return Bvh(_core.build_bvh(mesh.vertices, mesh.indices, kw), mesh)
 

@@ -28,11 +28,41 @@ ProgressFn progress_from(nb::handle f) {
   };
 }
 
+// Worker counts: at least 1 (nb::cast of a negative number to unsigned is no clear error).
+int64_t worker_count(nb::handle v) {
+  int64_t w = nb::cast<int64_t>(v);
+  if (w < 1 || w > 4096) throw Error("workers must be in 1..4096, got " + std::to_string(w));
+  return w;
+}
+
+// device=: "cuda:all" and lists such as "cuda:0,cuda:1" choose CUDA with one worker per
+// device (parse_device_list throws BackendError where there is no CUDA device, as 'cuda' does).
+// Returns the worker count the string implies, 0 when it implies none.
+int64_t device_option(nb::handle v, Device& dev, std::string& name) {
+  name = nb::cast<std::string>(v);
+  dev = parse_device(name);
+  if (!is_device_list(name)) return 0;
+  return int64_t(parse_device_list(name).size());
+}
+
+// An explicit workers= must agree with a device list.
+int64_t merge_workers(int64_t explicit_workers, int64_t list_workers, const std::string& device) {
+  if (list_workers == 0) return explicit_workers;
+  if (explicit_workers && explicit_workers != list_workers)
+    throw Error("workers=" + std::to_string(explicit_workers) + " contradicts device='" + device + "' (" +
+                std::to_string(list_workers) + " device" + (list_workers == 1 ? "" : "s") +
+                "; one worker per device)");
+  return list_workers;
+}
+
 KdTreeOptions kd_options(const nb::dict& kw) {
   KdTreeOptions o;
+  int64_t workers = 0, list_workers = 0;
+  std::string device;
   for (auto [k, v] : kw) {
     std::string key = nb::cast<std::string>(k);
-    if (key == "device") o.device = parse_device(nb::cast<std::string>(v));
+    if (key == "device") list_workers = device_option(v, o.device, device);
+    else if (key == "workers") workers = worker_count(v);
     else if (key == "memory_limit") o.memory_limit = nb::cast<uint64_t>(v);
     else if (key == "method") o.method = nb::cast<std::string>(v);
     else if (key == "traversal_cost") o.traversal_cost = nb::cast<float>(v);
@@ -48,14 +78,18 @@ KdTreeOptions kd_options(const nb::dict& kw) {
     else if (key == "progress") o.progress = progress_from(v);
     else unknown_option("kd-tree", key);
   }
+  workers = merge_workers(workers, list_workers, device);
+  if (workers) o.workers = uint32_t(workers);
   return o;
 }
 
 BvhOptions bvh_options(const nb::dict& kw) {
   BvhOptions o;
+  int64_t workers = 0, list_workers = 0;
+  std::string device;
   for (auto [k, v] : kw) {
     std::string key = nb::cast<std::string>(k);
-    if (key == "device") o.device = parse_device(nb::cast<std::string>(v));
+    if (key == "device") list_workers = device_option(v, o.device, device);
     else if (key == "memory_limit") o.memory_limit = nb::cast<uint64_t>(v);
     else if (key == "method") o.method = nb::cast<std::string>(v);
     else if (key == "out_of_core") {
@@ -71,12 +105,14 @@ BvhOptions bvh_options(const nb::dict& kw) {
     else if (key == "max_leaf_size") o.max_leaf_size = nb::cast<uint32_t>(v);
     else if (key == "morton_levels") o.morton_levels = nb::cast<uint32_t>(v);
     else if (key == "splitting_nodes") o.splitting_nodes = nb::cast<uint32_t>(v);
-    else if (key == "workers") o.workers = nb::cast<int>(v);
+    else if (key == "workers") workers = worker_count(v);
     else if (key == "fail_allocation") o.fail_allocation = nb::cast<int64_t>(v);
     else if (key == "profile") o.profile = nb::cast<bool>(v);
     else if (key == "progress") o.progress = progress_from(v);
     else unknown_option("BVH", key);
   }
+  workers = merge_workers(workers, list_workers, device);
+  if (workers) o.workers = int(workers);
   return o;
 }
 

@@ -1,5 +1,12 @@
 // Public entry points: validate, pick a backend, dispatch.
+#include <algorithm>
 #include <cmath>
+#include <string>
+#include <vector>
+
+#if defined(BOUNDTREE_HAS_CUDA)
+#include <cuda_runtime_api.h>
+#endif
 
 #include "api/backend_api.h"
 #include "boundtree/errors.h"
@@ -24,11 +31,91 @@ bool cuda_device_available() {
 #endif
 }
 
+int cuda_device_count() {
+#if defined(BOUNDTREE_HAS_CUDA)
+  if (!cuda_device_available()) return 0;
+  int n = 0;
+  if (cudaGetDeviceCount(&n) != cudaSuccess) { cudaGetLastError(); return 0; }
+  return n;
+#else
+  return 0;
+#endif
+}
+
+namespace {
+
+[[noreturn]] void bad_device(const std::string& name, const std::string& why) {
+  throw Error("unknown device '" + name + "'" + (why.empty() ? "" : " (" + why + ")") +
+              " (use auto, cpu, cuda, cuda:all or a list such as cuda:0,cuda:1)");
+}
+
+// Syntax only. Returns false for "auto"/"cpu"; true for a CUDA string, with `all` set for
+// "cuda:all" and `ordinals` holding the listed devices otherwise.
+bool parse_cuda_spec(const std::string& name, bool& all, std::vector<int>& ordinals) {
+  all = false;
+  ordinals.clear();
+  if (name == "auto" || name.empty() || name == "cpu") return false;
+  if (name == "cuda" || name == "gpu") { ordinals.push_back(0); return true; }
+  if (name == "cuda:all") { all = true; return true; }
+  size_t pos = 0;
+  while (true) {
+    size_t comma = name.find(',', pos);
+    std::string item = name.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
+    // Spaces around list items are harmless ("cuda:0, cuda:1").
+    size_t a = item.find_first_not_of(' '), b = item.find_last_not_of(' ');
+    item = a == std::string::npos ? std::string() : item.substr(a, b - a + 1);
+    if (item.size() < 6 || item.compare(0, 5, "cuda:") != 0) bad_device(name, item.empty() ? "empty list item" : "");
+    std::string num = item.substr(5);
+    if (num.size() > 4 || num.find_first_not_of("0123456789") != std::string::npos)
+      bad_device(name, "'" + item + "' is not cuda:<ordinal>");
+    int k = std::stoi(num);
+    if (std::find(ordinals.begin(), ordinals.end(), k) != ordinals.end())
+      bad_device(name, "cuda:" + std::to_string(k) + " is listed twice");
+    ordinals.push_back(k);
+    if (comma == std::string::npos) break;
+    pos = comma + 1;
+  }
+  // Builds take their devices by worker index (worker w on device w): a list must be a
+  // permutation of 0..k-1, else it would silently run on other GPUs than it names.
+  for (int k : ordinals)
+    if (k >= int(ordinals.size()))
+      bad_device(name, "device lists must name cuda:0..cuda:" + std::to_string(ordinals.size() - 1) +
+                           "; choose other GPUs with CUDA_VISIBLE_DEVICES");
+  return true;
+}
+
+}  // namespace
+
 Device parse_device(const std::string& name) {
-  if (name == "auto" || name.empty()) return Device::Auto;
+  bool all;
+  std::vector<int> ord;
   if (name == "cpu") return Device::CPU;
-  if (name == "cuda" || name == "gpu" || name == "cuda:0") return Device::CUDA;
-  throw Error("unknown device '" + name + "' (use auto, cpu or cuda)");
+  return parse_cuda_spec(name, all, ord) ? Device::CUDA : Device::Auto;
+}
+
+bool is_device_list(const std::string& name) {
+  return name == "cuda:all" || name.find(',') != std::string::npos;
+}
+
+std::vector<int> parse_device_list(const std::string& name) {
+  bool all;
+  std::vector<int> ord;
+  if (!parse_cuda_spec(name, all, ord)) return {};
+  if (!cuda_backend_compiled())
+    throw BackendError("device '" + name + "' asked for, but this build of boundtree has no CUDA backend "
+                       "(rebuild with nvcc on PATH, or use device='cpu')");
+  const int n = cuda_device_count();
+  if (n == 0)
+    throw BackendError("device '" + name + "' asked for, but no CUDA device is present (use device='cpu')");
+  if (all) {
+    for (int k = 0; k < n; ++k) ord.push_back(k);
+    return ord;
+  }
+  for (int k : ord)
+    if (k >= n)
+      throw BackendError("device '" + name + "' names cuda:" + std::to_string(k) + ", but only " +
+                         std::to_string(n) + " CUDA device" + (n == 1 ? " is" : "s are") + " visible");
+  return ord;
 }
 
 Device resolve_device(Device d) {

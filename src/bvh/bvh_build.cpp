@@ -5,6 +5,13 @@
 #include <chrono>
 #include <cstring>
 #include <vector>
+#if defined(BOUNDTREE_CUDA_BACKEND)
+#include <atomic>
+#include <exception>
+#include <memory>
+#include <mutex>
+#include <thread>
+#endif
 
 #include "api/backend_api.h"
 #include "boundtree/errors.h"
@@ -250,6 +257,102 @@ std::vector<BvhBatch> bvh_plan_batches(const BvhPhase1& ph, uint64_t max_prims) 
   return out;
 }
 
+// One planned batch on one worker. A batch that does not fit after all (the estimate is
+// exact up to library scratch) is split in two and retried, like the paper's rollback; the
+// parts are appended to `batches`/`results` in primitive order.
+void bvh_run_planned(BvhWorker& w, const BvhParams& p, BvhPhase1& ph, const BvhBatch& planned,
+                     std::vector<BvhBatch>& batches, std::vector<BvhBatchResult>& results, Stats& st) {
+  std::vector<BvhBatch> work{planned};
+  while (!work.empty()) {
+    BvhBatch b = work.front();
+    work.erase(work.begin());
+    BvhBatchResult part;
+    try {
+      bvh_run_batch(w, p, ph, b, part, st);
+      batches.push_back(b);
+      results.push_back(std::move(part));
+    } catch (const PoolExhausted& e) {
+      if (e.injected || b.j1 - b.j0 < 2) throw;
+      st.add("rollbacks", 1);
+      uint64_t mid = (b.j0 + b.j1) / 2;
+      BvhBatch lo{b.j0, mid, b.rb, uint64_t(ph.split_begin[mid - 1]) + ph.split_count[mid - 1]};
+      BvhBatch hi{mid, b.j1, ph.split_begin[mid], b.re};
+      work.insert(work.begin(), hi);
+      work.insert(work.begin(), lo);
+    }
+  }
+}
+
+#if defined(BOUNDTREE_CUDA_BACKEND)
+int bvh_visible_devices() {
+  int n = 0;
+  if (cudaGetDeviceCount(&n) != cudaSuccess) { cudaGetLastError(); return 0; }
+  return n;
+}
+
+// Phase 2 on several GPUs (not run: no multi-GPU machine was available; see docs/multi-gpu.md).
+// Worker w runs on device w and takes the planned batches i with i % workers == w, as the
+// one-device scheduler hands them out; the worker on the calling thread's device uses the
+// build's pool, the others reserve a pool of the same bound on their own device. Workers
+// read the phase 1 arrays and write disjoint ranges of `ph.ids`; their results are stored
+// per planned batch and concatenated in batch order, so the tree is the one-device tree.
+void bvh_phase2_multi_gpu(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, const BvhOptions& o,
+                          const std::vector<BvhBatch>& planned, std::vector<BvhBatch>& batches,
+                          std::vector<BvhBatchResult>& results, Stats& st) {
+  const size_t nw = size_t(std::max(1, o.workers));
+  int home = 0;
+  BT_CUDA_CHECK(cudaGetDevice(&home));
+  std::vector<std::vector<BvhBatch>> part_b(planned.size());
+  std::vector<std::vector<BvhBatchResult>> part_r(planned.size());
+  std::vector<Stats> wst(nw);
+  std::vector<uint64_t> wpeak(nw, 0);
+  std::vector<std::exception_ptr> errors(nw);
+  std::atomic<bool> failed{false};
+  std::mutex progress_mu;
+  uint64_t done = 0;
+  std::vector<std::thread> threads;
+  threads.reserve(nw);
+  for (size_t w = 0; w < nw; ++w) {
+    threads.emplace_back([&, w] {
+      try {
+        BT_CUDA_CHECK(cudaSetDevice(int(w)));
+        std::unique_ptr<MemoryPool> own;
+        MemoryPool* wp = &pool;
+        if (int(w) != home) {
+          own.reset(new MemoryPool(reserve_backend_memory(pool.capacity())));
+          wp = own.get();
+        }
+        BvhWorker wk{wp, o.profile};
+        for (size_t i = w; i < planned.size() && !failed.load(); i += nw) {
+          bvh_run_planned(wk, p, ph, planned[i], part_b[i], part_r[i], wst[w]);
+          if (o.progress) {
+            std::lock_guard<std::mutex> lock(progress_mu);
+            done += planned[i].re - planned[i].rb;
+            o.progress("bvh", double(done) / double(std::max<uint64_t>(ph.n, 1)));
+          }
+        }
+        if (own) wpeak[w] = own->high_water();
+      } catch (...) {
+        errors[w] = std::current_exception();
+        failed.store(true);
+      }
+    });
+  }
+  for (auto& t : threads) t.join();
+  BT_CUDA_CHECK(cudaSetDevice(home));
+  for (auto& e : errors)
+    if (e) std::rethrow_exception(e);
+  for (size_t i = 0; i < planned.size(); ++i) {
+    for (auto& b : part_b[i]) batches.push_back(b);
+    for (auto& r : part_r[i]) results.push_back(std::move(r));
+  }
+  for (const Stats& s : wst)
+    for (const auto& kv : s.values) st.add(kv.first, kv.second);
+  st.set("phase2_devices", double(nw));
+  st.set("phase2_other_devices_peak_bytes", double(*std::max_element(wpeak.begin(), wpeak.end())));
+}
+#endif
+
 Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, const BvhOptions& o,
                           Stats& st) {
   const uint64_t bound = pool.capacity();
@@ -286,34 +389,26 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   batches.clear();
   std::vector<BvhBatchResult> results;
   int nw = std::max(1, o.workers);
-  std::vector<BvhWorker> workers(size_t(nw), BvhWorker{&pool, o.profile});
-  uint64_t done = 0;
-  for (size_t i = 0; i < planned.size(); ++i) {
-    BvhWorker& w = workers[i % size_t(nw)];
-    // A batch that does not fit after all (the estimate is exact up to library scratch) is
-    // split in two and retried, like the paper's rollback.
-    std::vector<BvhBatch> work{planned[i]};
-    while (!work.empty()) {
-      BvhBatch b = work.front();
-      work.erase(work.begin());
-      BvhBatchResult part;
-      try {
-        bvh_run_batch(w, p, ph, b, part, st);
-        batches.push_back(b);
-        results.push_back(std::move(part));
-      } catch (const PoolExhausted& e) {
-        if (e.injected || b.j1 - b.j0 < 2) throw;
-        st.add("rollbacks", 1);
-        uint64_t mid = (b.j0 + b.j1) / 2;
-        BvhBatch lo{b.j0, mid, b.rb, uint64_t(ph.split_begin[mid - 1]) + ph.split_count[mid - 1]};
-        BvhBatch hi{mid, b.j1, ph.split_begin[mid], b.re};
-        work.insert(work.begin(), hi);
-        work.insert(work.begin(), lo);
-      }
-    }
-    done += planned[i].re - planned[i].rb;
-    if (o.progress) o.progress("bvh", double(done) / double(std::max<uint64_t>(ph.n, 1)));
+  bool phase2_done = false;
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  // Several GPUs: one host thread per worker, worker w on device w with a pool of its own.
+  // Only where every worker has a device; otherwise the workers share this device below.
+  if (nw > 1 && bvh_visible_devices() >= nw) {
+    bvh_phase2_multi_gpu(p, ph, pool, o, planned, batches, results, st);
+    phase2_done = true;
   }
+#endif
+  if (!phase2_done) {
+    std::vector<BvhWorker> workers(size_t(nw), BvhWorker{&pool, o.profile});
+    uint64_t done = 0;
+    for (size_t i = 0; i < planned.size(); ++i) {
+      BvhWorker& w = workers[i % size_t(nw)];
+      bvh_run_planned(w, p, ph, planned[i], batches, results, st);
+      done += planned[i].re - planned[i].rb;
+      if (o.progress) o.progress("bvh", double(done) / double(std::max<uint64_t>(ph.n, 1)));
+    }
+  }
+  st.set("workers", double(nw));
   st.set("batches", double(batches.size()));
   // Assemble: phase 1 nodes keep their ids; each batch's new nodes are appended in batch order.
   Bvh t;

@@ -44,12 +44,13 @@ inline uint32_t bvh_auto_morton_levels(uint64_t n) {
 BT_INLINE Vec3 bvh_centroid(const Aabb& b) { return (b.lo + b.hi) * 0.5f; }
 
 // Bin of centroid coordinate c on an axis with lower bound lo and scale = bins / extent.
+// Clamped in float before the conversion: float-to-int of an out-of-range value (inf, when
+// bins / extent overflows) is undefined and differs between the CPU and the GPU.
 BT_INLINE uint32_t bvh_bin_of(float c, float lo, float scale, uint32_t bins) {
   float f = (c - lo) * scale;
-  int k = int(f);
-  if (!(f > 0.f)) k = 0;
-  if (k > int(bins) - 1) k = int(bins) - 1;
-  return uint32_t(k);
+  if (!(f > 0.f)) return 0u;
+  if (f >= float(bins - 1)) return bins - 1;
+  return uint32_t(f);
 }
 
 BT_INLINE float bvh_axis_scale(const Aabb& cbox, int axis, uint32_t bins) {

@@ -90,6 +90,7 @@ struct KdBuild {
   Buffer<KdNode*> node_table;
   Buffer<uint32_t*> leaf_table;
   std::vector<void*> node_blocks, leaf_blocks;
+  std::vector<void*> low_blocks;  // output blocks that had to come from low-end holes
   uint64_t nodes_per_block = 0, leaves_per_block = 0;
   uint64_t node_count = 0, leaf_count = 0;
 

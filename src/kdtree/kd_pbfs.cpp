@@ -12,6 +12,7 @@
 #include <chrono>
 #include <cmath>
 #include <string>
+#include <vector>
 
 #include "api/backend_api.h"
 #include "kdtree/kd_build_state.h"
@@ -37,10 +38,25 @@ void kd_table_grow(Context& c, Buffer<T*>& table, size_t used) {
   table = std::move(t);
 }
 
+// One output block: from the high end (paper Sec. 3.3); when the gap below the blocks is
+// too small but a hole at the low end fits, from that hole instead. Blocks are reached through
+// the block tables, so their addresses need not be contiguous, and a build never fails for
+// fragmentation while the pool has a hole of one block.
+void* kd_take_block(KdBuild& b, const char* what) {
+  try {
+    return b.pool.allocate_block(what);
+  } catch (const PoolExhausted& e) {
+    if (e.injected) throw;
+    void* p = b.pool.allocate(b.pool.block_bytes(), what);
+    b.low_blocks.push_back(p);
+    return p;
+  }
+}
+
 void kd_ensure_nodes(KdBuild& b, uint64_t count) {
   while (b.node_blocks.size() * b.nodes_per_block < count) {
     kd_table_grow(b.ctx, b.node_table, b.node_blocks.size());
-    void* p = b.pool.allocate_block("kd-tree nodes");
+    void* p = kd_take_block(b, "kd-tree nodes");
     b.node_blocks.push_back(p);
     write_value(b.ctx, b.node_table.data() + (b.node_blocks.size() - 1), static_cast<KdNode*>(p));
   }
@@ -49,7 +65,7 @@ void kd_ensure_nodes(KdBuild& b, uint64_t count) {
 void kd_ensure_leaves(KdBuild& b, uint64_t count) {
   while (b.leaf_blocks.size() * b.leaves_per_block < count) {
     kd_table_grow(b.ctx, b.leaf_table, b.leaf_blocks.size());
-    void* p = b.pool.allocate_block("kd-tree leaf indices");
+    void* p = kd_take_block(b, "kd-tree leaf indices");
     b.leaf_blocks.push_back(p);
     write_value(b.ctx, b.leaf_table.data() + (b.leaf_blocks.size() - 1), static_cast<uint32_t*>(p));
   }
@@ -91,22 +107,28 @@ uint64_t kd_large_need(const KdBuild& b) {
   return b.large_ref_count * (24 + 16 + 2 * 8 + 2 * 4) + b.large_count * (12 + 8 + 2 * 16 + 8 + 2 * 40) + 65536;
 }
 
-// Runs one small node stage on as many pending roots as fit (at least one); rolls back and
-// halves on PoolExhausted.
-void kd_run_small_stage(KdBuild& b) {
-  uint64_t avail = kd_avail(b);
-  uint64_t R = 0, MR = 0;
-  double need = 0;
-  for (uint32_t n : b.pend_counts) {
-    double add = double(kd_root_exact(n)) + b.factor;
-    if (R > 0 && (b.frugal || need + add > double(avail))) break;
-    need += add;
-    MR += n;
-    ++R;
-  }
+// Small node stage workers (KdTreeOptions::workers). A stage's batch is cut into contiguous
+// shares, one per worker; on one device (or the CPU backend) the workers run one after
+// another in share order, each through kd_small_stage on the front of the pending queue, so
+// the pool is shared and the shares are simply consecutive calls. The tree does not depend
+// on the cut: every root's subtree depends only on the root (see the file comment).
+struct KdWorkers {
+  uint64_t count = 1;
+  uint64_t shares = 0;           // shares run (successfully)
+  uint64_t max_share_roots = 0;  // the largest share, in roots
+  uint64_t stopped_shares = 0;   // later shares left for the next stage after a rollback
+};
+
+// Runs one share: the first R pending roots (MR refs). On PoolExhausted the share is rolled
+// back and halved. Returns the roots it processed; fewer than R after a rollback (the rest
+// stays pending). A one-root share that does not fit throws, unless `may_stop` (an earlier
+// share of the stage made progress): then it is rolled back and 0 is returned.
+uint64_t kd_run_share(KdBuild& b, KdWorkers& w, uint64_t R, uint64_t MR, bool may_stop) {
+  const uint64_t asked = R;
   while (true) {
     const uint64_t nodes0 = b.node_count, leaves0 = b.leaf_count;
     const size_t nb0 = b.node_blocks.size(), lb0 = b.leaf_blocks.size(), pb0 = b.pool.block_count();
+    const size_t lowb0 = b.low_blocks.size();
     const uint64_t fp0 = b.pool.footprint();
     b.peak_seen = b.pool_peak();
     b.pool.reset_high_water();
@@ -121,9 +143,16 @@ void kd_run_small_stage(KdBuild& b) {
       b.node_blocks.resize(nb0);
       b.leaf_blocks.resize(lb0);
       b.pool.release_blocks_to(pb0);
-      if (e.injected || R == 1) throw;
+      for (size_t k = lowb0; k < b.low_blocks.size(); ++k) b.pool.deallocate(b.low_blocks[k]);
+      b.low_blocks.resize(lowb0);
+      if (e.injected) throw;
+      if (R == 1) {
+        if (!may_stop) throw;
+        b.rollbacks++;
+        return 0;
+      }
       b.rollbacks++;
-      // Retry with the first half of the roots.
+      // Retry with the first half of the share's roots.
       uint64_t R2 = R / 2, MR2 = 0;
       for (uint64_t i = 0; i < R2; ++i) MR2 += b.pend_counts[i];
       R = R2;
@@ -131,7 +160,8 @@ void kd_run_small_stage(KdBuild& b) {
       continue;
     }
     b.small_ms += kd_ms_since(t0);
-    b.small_stages++;
+    w.shares++;
+    w.max_share_roots = std::max(w.max_share_roots, R);
     uint64_t used = b.pool.high_water() - fp0;
     b.peak_seen = b.pool_peak();
     uint64_t exact = MR * kKdSmallBytesPerRef + R * kKdSmallBytesPerRoot;
@@ -139,7 +169,57 @@ void kd_run_small_stage(KdBuild& b) {
       double per_root = used > exact ? double(used - exact) / double(R) : 0.0;
       b.factor = per_root * 1.25 + 256;  // margin for stages whose roots differ
     }
-    return;
+    return R < asked ? R : asked;
+  }
+}
+
+// Runs one small node stage: takes as many pending roots (oldest first, at least one) as
+// `workers` pools of the current free size could hold, cuts them into at most `workers`
+// contiguous shares of about equal estimated need, each within one pool's free size, and
+// runs the shares in order. After a share had to be halved the stage ends there: the queue
+// is consumed from its front, so the rest of the stage waits for the next one.
+void kd_run_small_stage(KdBuild& b, KdWorkers& w) {
+  const uint64_t W = b.frugal ? 1 : std::max<uint64_t>(1, w.count);
+  const double avail = double(kd_avail(b));
+  uint64_t R = 0;
+  double need = 0;
+  for (uint32_t n : b.pend_counts) {
+    double add = double(kd_root_exact(n)) + b.factor;
+    if (R > 0 && (b.frugal || need + add > double(W) * avail)) break;
+    need += add;
+    ++R;
+  }
+  std::vector<uint64_t> share_roots, share_refs;
+  {
+    const double target = need / double(W);
+    double cur = 0;
+    uint64_t cnt = 0, refs = 0;
+    for (uint64_t i = 0; i < R; ++i) {
+      const uint32_t n = b.pend_counts[i];
+      const double add = double(kd_root_exact(n)) + b.factor;
+      if (cnt > 0 && (cur + add > avail || cur >= target)) {
+        share_roots.push_back(cnt);
+        share_refs.push_back(refs);
+        cur = 0;
+        cnt = refs = 0;
+        if (share_roots.size() == W) break;  // the remaining roots wait for the next stage
+      }
+      cur += add;
+      ++cnt;
+      refs += n;
+    }
+    if (cnt > 0) {
+      share_roots.push_back(cnt);
+      share_refs.push_back(refs);
+    }
+  }
+  b.small_stages++;
+  for (size_t k = 0; k < share_roots.size(); ++k) {
+    const uint64_t done = kd_run_share(b, w, share_roots[k], share_refs[k], k > 0);
+    if (done < share_roots[k]) {
+      w.stopped_shares += share_roots.size() - k - 1;
+      break;
+    }
   }
 }
 
@@ -150,16 +230,16 @@ void kd_progress(const KdBuild& b, uint64_t total_refs) {
   b.opt.progress("kd-tree", std::min(1.0, std::max(0.0, f)));
 }
 
-void kd_schedule(KdBuild& b, uint64_t total_refs) {
+void kd_schedule(KdBuild& b, KdWorkers& w, uint64_t total_refs) {
   while (true) {
     if (b.large_count > 0) {
       if (b.pending() > 0) {
         double est = 0;
         for (uint32_t n : b.pend_counts) est += double(kd_root_exact(n)) + b.factor;
         if (b.frugal) {
-          while (b.pending() > 0) kd_run_small_stage(b);
+          while (b.pending() > 0) kd_run_small_stage(b, w);
         } else if (est + double(kd_large_need(b)) > double(kd_avail(b))) {
-          kd_run_small_stage(b);
+          kd_run_small_stage(b, w);
         }
       }
       uint64_t needed = 0;
@@ -170,18 +250,18 @@ void kd_schedule(KdBuild& b, uint64_t total_refs) {
       } catch (const PoolExhausted& e) {
         b.large_ms += kd_ms_since(t0);
         if (e.injected || b.pending() == 0) throw;
-        kd_run_small_stage(b);  // frees slots and memory; then retry the iteration
+        kd_run_small_stage(b, w);  // frees slots and memory; then retry the iteration
         continue;
       }
       b.large_ms += kd_ms_since(t0);
       if (!done) {
-        if (b.pending() > 0) kd_run_small_stage(b);
+        if (b.pending() > 0) kd_run_small_stage(b, w);
         else kd_grow_slots(b, needed);
         continue;
       }
       kd_progress(b, total_refs);
     } else if (b.pending() > 0) {
-      kd_run_small_stage(b);
+      kd_run_small_stage(b, w);
       kd_progress(b, total_refs);
     } else {
       break;
@@ -257,6 +337,8 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
   b.frugal = frugal;
   b.factor = opt.small_root_overhead_bytes > 0 ? opt.small_root_overhead_bytes : kKdDefaultRootOverhead;
   const TriangleArrays tris = b.tris;
+  KdWorkers workers;
+  workers.count = std::max<uint32_t>(1, opt.workers);
 
   // Valid (non-degenerate) triangles, in id order.
   uint64_t nv = 0;
@@ -358,7 +440,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
       b.small_roots = 1;
     }
     ctx.synchronize();
-    kd_schedule(b, nv);
+    kd_schedule(b, workers, nv);
   }
 
   // The tree is complete in the pool (its peak includes it): copy it out of the blocks.
@@ -405,6 +487,9 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
   st.set("memory_limit", double(pool.capacity()));
   st.set("small_node_stages", double(b.small_stages));
   st.set("rollbacks", double(b.rollbacks));
+  st.set("workers", double(workers.count));
+  st.set("small_node_shares", double(workers.shares));
+  st.set("max_share_roots", double(workers.max_share_roots));
   st.set("small_roots", double(b.small_roots));
   st.set("large_iterations", double(b.large_iterations));
   st.set("forced_leaves", double(b.forced_leaves));
@@ -438,8 +523,20 @@ KdTree build_kdtree(const MeshView& mesh, const KdTreeOptions& options) {
       o.fail_allocation = -1;
       o.progress = nullptr;
       kd_build_once(mesh, o, 0, true, &need);
-      how = "measured by a frugal rerun (one small root per stage); a bound of that size builds, "
-            "the true minimum may be slightly lower";
+      // The unlimited pool of that rerun never fragments; verify the figure the way the
+      // caller will use it (a normal build under that bound) and grow it until it builds.
+      bool verified = false;
+      for (int attempt = 0; attempt < 8 && !verified; ++attempt) {
+        try {
+          kd_build_once(mesh, o, need, false, nullptr);
+          verified = true;
+        } catch (const PoolExhausted&) {
+          need = (need + need / 16 + MemoryPool::kAlignment - 1) / MemoryPool::kAlignment * MemoryPool::kAlignment;
+        }
+      }
+      how = verified ? "measured by a frugal rerun (one small root per stage) and verified: a bound of that size "
+                       "builds, the true minimum may be slightly lower"
+                     : "estimated by a frugal rerun (one small root per stage); not verified";
     } catch (const Error&) {
       need = 0;
       how = "the frugal rerun failed too, so no bound is known";

@@ -34,7 +34,9 @@ Reservation reserve_host_memory(uint64_t bytes) {
 }
 
 MemoryPool::MemoryPool(Reservation reservation, uint64_t block_bytes)
-    : reservation_(reservation), block_bytes_(block_bytes) {}
+    : reservation_(reservation),
+      capacity_(reservation.bytes / kAlignment * kAlignment),
+      block_bytes_(align_up(std::max<uint64_t>(block_bytes, kAlignment), kAlignment)) {}
 
 MemoryPool::~MemoryPool() {
   if (reservation_.release) reservation_.release(reservation_.base, reservation_.bytes);

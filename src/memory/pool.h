@@ -50,7 +50,8 @@ class MemoryPool {
   uint64_t block_bytes() const { return block_bytes_; }
   void* block(size_t i) const { return blocks_[i]; }
 
-  uint64_t capacity() const { return reservation_.bytes; }
+  // The reservation rounded down to kAlignment, so that blocks placed from the top stay aligned.
+  uint64_t capacity() const { return capacity_; }
   uint64_t footprint() const { return low_top_ + blocks_.size() * block_bytes_; }
   uint64_t high_water() const { return high_water_; }
   uint64_t bytes_in_use() const { return live_bytes_ + blocks_.size() * block_bytes_; }
@@ -75,6 +76,7 @@ class MemoryPool {
   [[noreturn]] void exhausted(uint64_t bytes, const char* what);
 
   Reservation reservation_;
+  uint64_t capacity_;
   uint64_t block_bytes_;
   std::map<uint64_t, uint64_t> holes_;  // offset -> size, below low_top_
   std::map<uint64_t, uint64_t> live_;   // offset -> size

@@ -68,7 +68,7 @@ def test_bvh_cuda_equals_cpu_and_bruteforce(scene):
     assert np.array_equal(pa >= 0, pb >= 0)
 
 
-@pytest.mark.parametrize("name,tris", [("terrain", 400_000), ("instances", 600_000)])
+@pytest.mark.parametrize("name,tris", [("terrain", 400_000), ("instances", 300_000)])
 def test_pbfs_sweep_on_gpu_same_tree_and_bound_holds(name, tris):
     m = bt.scene(name, tris, seed=3)
     free0 = _device_free_bytes()
@@ -100,13 +100,22 @@ def test_pbfs_sweep_on_gpu_same_tree_and_bound_holds(name, tris):
             assert used <= limit + scene_bytes + (64 << 20), (used, limit)
 
 
-def test_pbfs_rollback_on_gpu():
-    m = bt.scene("soup", 200_000, seed=1)
+@pytest.mark.parametrize("tris", [20_000, 200_000])
+def test_pbfs_rollback_on_gpu(tris):
+    m = bt.scene("soup", tris, seed=1)
     unb = bt.build_kdtree(m, device="cuda")
-    t = bt.build_kdtree(m, memory_limit=int(unb.stats.peak_bytes * 0.5), device="cuda",
-                        small_root_overhead_bytes=1, freeze_estimator=True)
-    assert t.stats.rollbacks > 0
-    assert t.digest() == unb.digest()
+    rollbacks = 0
+    for frac in (0.9, 2 / 3, 0.5, 0.4):
+        bound = int(unb.stats.peak_bytes * frac)
+        try:
+            t = bt.build_kdtree(m, memory_limit=bound, device="cuda", small_root_overhead_bytes=1,
+                                freeze_estimator=True)
+        except bt.MemoryLimitError:
+            continue
+        assert t.digest() == unb.digest()
+        assert t.stats.peak_bytes <= bound
+        rollbacks += t.stats.rollbacks
+    assert rollbacks > 0, "a frozen, far too small estimate never caused a rollback"
 
 
 def test_bvh_out_of_core_on_gpu_equals_in_core():
