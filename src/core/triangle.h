@@ -13,7 +13,11 @@ struct TriangleArrays {
   const float* vertices;    // 3 floats per vertex
   const uint32_t* indices;  // 3 per triangle
   uint64_t count;
-  BT_INLINE Vec3 vertex(uint32_t v) const { return {vertices[3 * v], vertices[3 * v + 1], vertices[3 * v + 2]}; }
+  // "+ 0.0f" turns -0 into +0: fminf/fmaxf may return either zero when both are present,
+  // and they choose differently on the CPU and the GPU, which would change box bits.
+  BT_INLINE Vec3 vertex(uint32_t v) const {
+    return {vertices[3 * v] + 0.0f, vertices[3 * v + 1] + 0.0f, vertices[3 * v + 2] + 0.0f};
+  }
   BT_INLINE void get(uint64_t t, Vec3& a, Vec3& b, Vec3& c) const {
     a = vertex(indices[3 * t]);
     b = vertex(indices[3 * t + 1]);
