@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import keyword
 import math
 import os
+import re
 
 import numpy as np
 
@@ -59,7 +61,12 @@ def stats_object(name: str, values: dict):
     for k, v in values.items():
         if isinstance(v, float) and v.is_integer() and not k.endswith(("_ms", "_s", "cost", "ratio", "factor")):
             v = int(v)
-        clean[k.replace(".", "_").replace("-", "_").replace("/", "_")] = v
+        name = re.sub(r"\W+", "_", k).strip("_") or "value"
+        if name[0].isdigit() or keyword.iskeyword(name):
+            name = "_" + name
+        while name in clean:
+            name += "_"
+        clean[name] = v
     return _stats_dataclass(name, clean)
 
 

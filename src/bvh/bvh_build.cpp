@@ -445,7 +445,14 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   if (mesh.num_triangles >= (1ull << 31)) throw Error("the BVH builder supports fewer than 2^31 triangles");
   const uint64_t nt = mesh.num_triangles;
   BvhParams p = bvh_params(o, nt);
-  MemoryPool pool(reserve_backend_memory(o.memory_limit));
+  // Unbounded: reserve what the in-core build can need (it is bounded before the build
+  // starts) rather than the whole GPU, whose cudaMalloc alone costs more than a small build.
+  uint64_t reserve = o.memory_limit;
+  if (reserve == 0) {
+    uint64_t all = unbounded_bytes(), need = bvh_incore_bytes(nt, p.bins) + bvh_incore_bytes(nt, p.bins) / 4 + (64ull << 20);
+    reserve = need < all ? need : all;
+  }
+  MemoryPool pool(reserve_backend_memory(reserve));
   if (o.fail_allocation >= 0) pool.fail_allocation(o.fail_allocation);
   Stats st;
   Timings timings;

@@ -509,8 +509,26 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
 
 }  // namespace
 
+// "Unbounded" means all the backend can give, but reserving all of a GPU's memory costs more
+// than a small build itself (cudaMalloc of tens of GB). An unbounded build therefore first
+// reserves a generous size (1 KiB per triangle + 256 MiB, about twice the peaks measured) and
+// only on exhaustion retries with everything; the tree is the same either way.
+uint64_t kd_unbounded_first_try(uint64_t n) {
+  uint64_t all = unbounded_bytes();
+  uint64_t sized = n * 1024 + (256ull << 20);
+  return sized < all ? sized : all;
+}
+
 KdTree build_kdtree(const MeshView& mesh, const KdTreeOptions& options) {
   try {
+    if (options.memory_limit == 0) {
+      uint64_t first = kd_unbounded_first_try(mesh.num_triangles);
+      try {
+        return kd_build_once(mesh, options, first, false, nullptr);
+      } catch (const PoolExhausted& e) {
+        if (e.injected) throw;
+      }
+    }
     return kd_build_once(mesh, options, options.memory_limit, false, nullptr);
   } catch (const PoolExhausted& e) {
     if (e.injected) throw;
