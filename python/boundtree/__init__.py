@@ -29,6 +29,7 @@ def backends():
 
 
 def cuda_compiled() -> bool:
+    """Whether this build contains the CUDA backend (a GPU may still be absent: see backends())."""
     return bool(_core.cuda_backend_compiled())
 
 

@@ -12,7 +12,8 @@ import os
 import sys
 import time
 
-from .errors import Error
+from .errors import Error, MemoryLimitError
+from .png import check_writable
 
 EXAMPLES = """
 scenes: a mesh file (.obj .ply .stl .off) or NAME:TRIANGLES[:SEED] with NAME one of
@@ -32,6 +33,15 @@ examples:
 class _Parser(argparse.ArgumentParser):
     def error(self, message):
         self.exit(2, f"boundtree: error: {message}\n")
+
+
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows defaults, except the unset ones (None, False) whose help already says what happens."""
+
+    def _get_help_string(self, action):
+        if action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
 
 
 def _size(text):
@@ -84,8 +94,6 @@ def print_table(rows, title=None, out=sys.stdout):
 
 
 def _stats_rows(stats):
-    from .trees import parse_memory  # noqa: F401
-
     d = stats.as_dict() if hasattr(stats, "as_dict") else dict(stats)
     rows = []
     for k, v in d.items():
@@ -96,14 +104,6 @@ def _stats_rows(stats):
         else:
             rows.append((k, v))
     return rows
-
-
-def _check_writable(path):
-    d = os.path.dirname(os.path.abspath(path)) or "."
-    if not os.path.isdir(d):
-        raise Error(f"cannot write {path}: directory {d} does not exist")
-    if not os.access(d, os.W_OK):
-        raise Error(f"cannot write {path}: directory {d} is not writable")
 
 
 def cmd_info(args):
@@ -144,9 +144,9 @@ def cmd_build(args):
     import boundtree as bt
 
     if args.json:
-        _check_writable(args.json)
+        check_writable(args.json)
     if args.save:
-        _check_writable(args.save)
+        check_writable(args.save)
     mesh = bt.resolve_scene(args.scene)
     tree = _build(args, mesh)
     stats = tree.stats
@@ -165,7 +165,7 @@ def cmd_build(args):
 def cmd_render(args):
     import boundtree as bt
 
-    _check_writable(args.out)
+    check_writable(args.out)
     w, h = args.size
     if w <= 0 or h <= 0:
         raise Error(f"image size must be positive, got {w}x{h}")
@@ -189,7 +189,7 @@ def cmd_animate(args):
     from .animate import animate
 
     os.makedirs(args.out, exist_ok=True)
-    _check_writable(os.path.join(args.out, "x"))
+    check_writable(os.path.join(args.out, "x"))
     animate(frames=args.frames, memory_limit=args.memory, out_dir=args.out, max_triangles=args.max_triangles,
             size=args.size, device=args.device)
     return 0
@@ -206,71 +206,94 @@ def cmd_demo(args):
     from .demo import demo
 
     if args.out:
-        _check_writable(args.out)
+        check_writable(args.out)
     demo(out=args.out, device=args.device)
     return 0
 
 
 def make_parser():
-    p = _Parser(prog="boundtree", description="Memory-bounded SAH kd-trees and BVHs on the GPU.",
+    """The argparse parser of the ``boundtree`` command."""
+    p = _Parser(prog="boundtree", description="Memory-bounded SAH kd-trees and BVHs on the GPU (or CPU).",
                 epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
+    fmt = _Help
+    scene_help = "a mesh file (.obj .ply .stl .off) or NAME:TRIANGLES[:SEED], e.g. terrain:2000000"
+    device_help = "backend: auto = a GPU if present, else the CPU"
+    memory_help = "memory bound of the build, e.g. 256MB or 1.5GiB (KB = 1024 B); none = unbounded"
 
-    def common(sp, memory=True):
-        sp.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"], help="backend (default auto: GPU if present)")
-        if memory:
-            sp.add_argument("--memory", default=None, help="memory bound, e.g. 256MB (default: unbounded)")
+    def device(sp):
+        sp.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"], help=device_help)
 
-    sp = sub.add_parser("info", help="describe a scene")
-    sp.add_argument("scene")
+    def tree_options(sp, default_tree, trees):
+        sp.add_argument("scene", help=scene_help)
+        sp.add_argument("--tree", choices=trees, default=default_tree,
+                        help="which tree to build" + ("; none = brute-force rendering" if "none" in trees else ""))
+        sp.add_argument("--method", choices=["gpu", "reference"], default="gpu",
+                        help="gpu = the bounded builder (on any backend); reference = the host-only reference")
+        sp.add_argument("--memory", default="none", metavar="BYTES", help=memory_help)
+        sp.add_argument("--out-of-core", dest="out_of_core", choices=["auto", "on", "off"], default="auto",
+                        help="BVH only: auto = only when the in-core build does not fit --memory")
+        device(sp)
+
+    sp = sub.add_parser("info", help="describe a scene", description="Triangle and vertex counts, bounds, backends.",
+                        formatter_class=fmt)
+    sp.add_argument("scene", help=scene_help)
     sp.set_defaults(func=cmd_info)
 
-    sp = sub.add_parser("build", help="build a tree and print its stats")
-    sp.add_argument("scene")
-    sp.add_argument("--tree", choices=["kd", "bvh"], default="kd")
-    sp.add_argument("--method", choices=["gpu", "reference"], default=None)
-    sp.add_argument("--out-of-core", dest="out_of_core", choices=["auto", "on", "off"], default="auto")
-    sp.add_argument("--json", help="write stats and digest as JSON")
-    sp.add_argument("--save", help="save the tree")
+    sp = sub.add_parser("build", help="build a tree and print its stats", formatter_class=fmt,
+                        description="Builds a kd-tree or BVH under --memory and prints its stats and digest.")
+    tree_options(sp, "kd", ["kd", "bvh"])
+    sp.add_argument("--json", metavar="PATH", help="also write stats and digest as JSON")
+    sp.add_argument("--save", metavar="PATH", help="save the tree (boundtree.load_tree reads it)")
     sp.add_argument("--progress", action="store_true", help="show progress even when stderr is not a terminal")
-    common(sp)
     sp.set_defaults(func=cmd_build)
 
-    sp = sub.add_parser("render", help="build a tree and render the scene to PNG")
-    sp.add_argument("scene")
-    sp.add_argument("--tree", choices=["kd", "bvh", "none"], default="bvh", help="none = brute force")
-    sp.add_argument("--method", choices=["gpu", "reference"], default=None)
-    sp.add_argument("--size", type=_size, default=(1024, 1024))
-    sp.add_argument("--lights", type=int, default=1)
-    sp.add_argument("--ao", type=int, default=0, help="ambient occlusion samples per pixel")
-    sp.add_argument("--out", default="render.png")
-    sp.add_argument("--out-of-core", dest="out_of_core", choices=["auto", "on", "off"], default="auto")
-    common(sp)
+    sp = sub.add_parser("render", help="build a tree and render the scene to PNG", formatter_class=fmt,
+                        description="Builds a tree, renders primary + shadow rays, writes a PNG, prints timings.")
+    tree_options(sp, "bvh", ["kd", "bvh", "none"])
+    sp.add_argument("--size", type=_size, default="1024x1024", metavar="WxH", help="image size in pixels")
+    sp.add_argument("--lights", type=int, default=1, help="point lights placed automatically, 0 = a headlight only")
+    sp.add_argument("--ao", type=int, default=0, metavar="SAMPLES", help="ambient occlusion rays per pixel, 0 = off")
+    sp.add_argument("--out", default="render.png", metavar="PATH", help="PNG to write")
     sp.set_defaults(func=cmd_render)
 
-    sp = sub.add_parser("animate", help="falling-objects animation: rebuild + render per frame")
-    sp.add_argument("--frames", type=int, default=8)
-    sp.add_argument("--memory", default="512MB")
-    sp.add_argument("--max-triangles", dest="max_triangles", type=int, default=None)
-    sp.add_argument("--size", type=_size, default=(512, 512))
-    sp.add_argument("--out", default="animation")
-    sp.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    sp = sub.add_parser("animate", help="falling-objects animation: rebuild + render per frame", formatter_class=fmt,
+                        description="The paper's Fig. 8: a kd-tree rebuilt every frame under one memory bound.")
+    sp.add_argument("--frames", type=int, default=8, help="number of frames")
+    sp.add_argument("--memory", default="512MB", metavar="BYTES", help=memory_help)
+    sp.add_argument("--max-triangles", dest="max_triangles", type=int, default=None,
+                    help="triangles of the last frame (default: 7,000,000 on CUDA as in the paper, 300,000 on the CPU)")
+    sp.add_argument("--size", type=_size, default="512x512", metavar="WxH", help="frame size in pixels")
+    sp.add_argument("--out", default="animation", metavar="DIR", help="directory for frames, CSV/JSON and plot")
+    device(sp)
     sp.set_defaults(func=cmd_animate)
 
-    sp = sub.add_parser("bench", help="benchmarks: the paper's tables and peers")
-    sp.add_argument("--suite", choices=["quick", "paper", "peers"], default="quick")
-    sp.add_argument("--out", default="bench-out")
-    sp.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    sp = sub.add_parser("bench", help="benchmarks: the paper's tables and peers", formatter_class=fmt,
+                        description="Runs a benchmark suite and writes results.json and summary.md.")
+    sp.add_argument("--suite", choices=["quick", "paper", "peers"], default="quick",
+                    help="quick = small scenes, minutes on a 2-core CPU; paper = the paper's scene sizes (GPU); "
+                         "peers = Embree and Warp on the same scenes and rays")
+    sp.add_argument("--out", default="bench-out", metavar="DIR", help="output directory")
+    device(sp)
     sp.set_defaults(func=cmd_bench)
 
-    sp = sub.add_parser("demo", help="build both trees on a built-in scene, render, print a table")
-    sp.add_argument("--out", default="boundtree-demo.png")
-    sp.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    sp = sub.add_parser("demo", help="build both trees on a built-in scene, render, print a table", formatter_class=fmt,
+                        description="Builds a kd-tree and a BVH of a procedural scene under a bound and renders it.")
+    sp.add_argument("--out", default="boundtree-demo.png", metavar="PATH", help="PNG to write")
+    device(sp)
     sp.set_defaults(func=cmd_demo)
     return p
 
 
+def _fail(message):
+    """The one-line reason on stderr and exit status 2."""
+    print("boundtree: error: " + " ".join(message.split()), file=sys.stderr)
+    return 2
+
+
 def main(argv=None):
+    """Runs the command line ``argv`` (default sys.argv[1:]); returns the exit status:
+    0 on success, 2 on bad input (with a one-line reason on stderr), 130 on Ctrl-C."""
     parser = make_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
@@ -278,12 +301,11 @@ def main(argv=None):
         return 2
     try:
         return args.func(args)
-    except Error as e:
-        print(f"boundtree: error: {e}", file=sys.stderr)
-        return 2
-    except (OSError, ValueError) as e:
-        print(f"boundtree: error: {e}", file=sys.stderr)
-        return 2
+    except MemoryLimitError as e:
+        hint = f" (required_bytes={e.required_bytes}: rerun with --memory {e.required_bytes})" if e.required_bytes else ""
+        return _fail(f"{e}{hint}")
+    except (Error, OSError, ValueError) as e:
+        return _fail(str(e))
     except KeyboardInterrupt:
         print("boundtree: interrupted", file=sys.stderr)
         return 130

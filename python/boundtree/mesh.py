@@ -47,10 +47,12 @@ class Mesh:
 
     @property
     def num_triangles(self) -> int:
+        """T, the number of triangles (degenerate ones included)."""
         return int(self.indices.shape[0])
 
     @property
     def num_vertices(self) -> int:
+        """V, the number of vertices."""
         return int(self.vertices.shape[0])
 
     def validate(self) -> dict:
@@ -61,6 +63,7 @@ class Mesh:
 
     @property
     def bounds(self):
+        """(lo, hi): float32 (3,) arrays, the box of all vertices in world units."""
         r = self.validate()
         return np.array(r["bounds_lo"], np.float32), np.array(r["bounds_hi"], np.float32)
 
@@ -78,6 +81,7 @@ def load_mesh(path) -> Mesh:
 
 
 def scene_names():
+    """Names of the procedural scenes scene() makes (terrain, instances, soup, slivers, ...)."""
     return list(_core.scene_names())
 
 
@@ -103,4 +107,6 @@ def resolve_scene(spec: str) -> Mesh:
         except ValueError:
             raise Error(f"cannot read '{spec}': use NAME:TRIANGLES[:SEED], e.g. terrain:2000000") from None
         return scene(parts[0], tris, seed)
+    if os.sep in spec or os.path.splitext(spec)[1].lower() in (".obj", ".ply", ".stl", ".off"):
+        raise InvalidMeshError(f"{spec}: no such file")
     raise Error(f"'{spec}' is neither a mesh file nor a scene name ({', '.join(scene_names())})")

@@ -79,7 +79,7 @@ def render(tree_or_mesh, mesh: Mesh | None = None, width=1024, height=1024, came
 
     tree_or_mesh: a boundtree.KdTree or boundtree.Bvh (its own mesh is used unless ``mesh``
         is given), or a boundtree.Mesh (every ray tested against every triangle: the oracle).
-    width, height: 1..16384 each.
+    width, height: pixels, 1..16384 each (default 1024 x 1024).
     camera: None to frame the scene's bounds automatically (a three-quarter view from above),
         or dict(eye=..., target=..., up=(0, 1, 0), fov_deg=45) (vertical field of view), or a
         tuple (eye, target[, up[, fov_deg]]). A camera inside the geometry is allowed: it
@@ -88,7 +88,7 @@ def render(tree_or_mesh, mesh: Mesh | None = None, width=1024, height=1024, came
         (default 1, as in the paper's figures), or a list of (x, y, z) or (x, y, z, intensity).
         0: ambient plus a headlight at the camera, no shadow rays (shadow_rays == 0).
     ao_samples: ambient-occlusion rays per hit (0 = off); deterministic per pixel.
-    device: 'auto', 'cpu' or 'cuda'.
+    device: 'auto' (default: a GPU if present), 'cpu' or 'cuda'.
     options: ambient (0.18), ao_radius (0.1 of the scene diagonal), shadow_offset (1e-4 of the
         diagonal, along the normal), background ((r, g, b) in 0..1 or 0..255),
         color_mode ('height' | 'gray' | 'prim'), up ('auto' | 'x' | 'y' | 'z': the scene's up

@@ -18,7 +18,9 @@ from .mesh import Mesh
 
 
 def parse_memory(limit) -> int:
-    """None/'unbounded' -> 0 (unbounded); ints are bytes; strings like '256MB', '1.5GiB'."""
+    """A memory bound in bytes: None, 'none' or 'unbounded' -> 0 (unbounded); an int or float
+    is a number of bytes (> 0); a string is a number with an optional binary unit, B, KB/KiB,
+    MB/MiB, GB/GiB or TB/TiB (KB = 1024 bytes), e.g. '256MB', '1.5GiB', '1000000'."""
     if limit is None:
         return 0
     if isinstance(limit, (int, np.integer)):
@@ -79,7 +81,14 @@ def _rays(origins, directions):
 
 
 def trace_bruteforce(mesh: Mesh, origins, directions, tmin=0.0, tmax=math.inf, device="auto", any_hit=False):
-    """Every ray against every triangle. Returns (t float32, prim int32; -1 on a miss)."""
+    """Every ray against every triangle (the oracle; small scenes only).
+
+    origins, directions: (N, 3) arrays (float32). A ray's points are origin + t * direction
+    for tmin <= t <= tmax (default 0 .. inf; t is in units of the direction's length, which
+    need not be 1). any_hit=False (default) finds the closest hit, ties going to the smaller
+    triangle id; any_hit=True stops at the first hit found. device: 'auto' (default: a GPU
+    if present), 'cpu' or 'cuda'. Returns (t float32 (N,), prim int32 (N,)); a miss has
+    prim -1 and t inf."""
     mesh.validate()
     o, d = _rays(origins, directions)
     t, prim, _ = _core.trace_bruteforce(mesh.vertices, mesh.indices, o, d, float(tmin), float(tmax), bool(any_hit), device)
@@ -96,6 +105,10 @@ class _Tree:
 
     @property
     def stats(self):
+        """Build statistics, read as attributes or like a mapping. Both trees have backend,
+        triangles, nodes, leaves, depth, sah_cost, build_ms (milliseconds), peak_bytes (the
+        build's pool high-water mark) and memory_limit (bytes; 0 = unbounded, and 0 for both
+        in method='reference' builds, which use plain host memory)."""
         if self._stats is None:
             self._stats = stats_object(type(self).__name__ + "Stats", self._native.stats)
         return self._stats
@@ -109,7 +122,11 @@ class _Tree:
         return self._native.sah_cost()
 
     def trace(self, origins, directions, tmin=0.0, tmax=math.inf, any_hit=False, device="auto", mesh=None):
-        """Closest (or any) hit per ray: (t float32, prim int32; -1 on a miss)."""
+        """Closest (or any) hit per ray through this tree, as trace_bruteforce (same
+        arguments and defaults: tmin=0, tmax=inf, any_hit=False, device='auto'). mesh: the
+        mesh the tree was built over (default: the one it was built or loaded with). Returns
+        (t float32 (N,), prim int32 (N,)); a miss has prim -1 and t inf. Timing stats of
+        the call are kept in ``last_trace_stats``."""
         m = mesh or self.mesh
         if m is None:
             raise Error("this tree was loaded without its mesh: pass mesh=... to trace")
@@ -119,6 +136,7 @@ class _Tree:
         return t, prim
 
     def save(self, path):
+        """Writes the tree (without its mesh) to ``path``; read it back with load_tree."""
         self._native.save(os.fspath(path))
 
     def __repr__(self):
@@ -130,12 +148,18 @@ class KdTree(_Tree):
     """An SAH kd-tree (nodes in construction order)."""
 
     def nodes(self):
+        """The nodes as a (nodes, 2) uint32 array in construction order (root at 0): word0's
+        low 2 bits are the split axis (3 = leaf) and its upper 30 bits the left child (inner)
+        or triangle count (leaf); word1 is the split plane's float bits (inner) or the first
+        entry in leaf_indices() (leaf)."""
         return self._native.nodes()
 
     def leaf_indices(self):
+        """Triangle ids of all leaves (uint32), each leaf a contiguous range."""
         return self._native.leaf_indices()
 
     def bounds(self):
+        """The root cell as ((lo x, y, z), (hi x, y, z)), world units."""
         return self._native.bounds()
 
 
@@ -143,9 +167,13 @@ class Bvh(_Tree):
     """A binary BVH."""
 
     def nodes(self):
+        """The nodes as (boxes float32 (nodes, 6): lo xyz then hi xyz in world units,
+        links uint32 (nodes, 2): (first, count)), root at 0. Inner nodes have count 0 and
+        their children at first and first + 1; leaves hold prim_indices()[first:first+count]."""
         return self._native.nodes()
 
     def prim_indices(self):
+        """Triangle ids (uint32) that leaves index into."""
         return self._native.prim_indices()
 
 
@@ -161,7 +189,9 @@ def _device_string(device) -> str:
 
 
 def build_kdtree(mesh: Mesh, memory_limit=None, device="auto", **options) -> KdTree:
-    """Builds an SAH kd-tree inside ``memory_limit`` (None: unbounded).
+    """Builds an SAH kd-tree whose build never holds more than ``memory_limit`` of backend
+    memory (bytes, or a string such as '64MB', see parse_memory; default None: unbounded).
+    Raises MemoryLimitError, with the bytes the build needs, when the bound is too small.
 
     ``device``: 'auto', 'cpu', 'cuda', or several GPUs: 'cuda:all', 'cuda:0,cuda:1' (or a
     list of names); several devices set ``workers`` to their number (docs/multi-gpu.md).
@@ -182,6 +212,10 @@ def build_kdtree(mesh: Mesh, memory_limit=None, device="auto", **options) -> KdT
 
 def build_bvh(mesh: Mesh, memory_limit=None, device="auto", out_of_core="auto", **options) -> Bvh:
     """Builds a BVH (hybrid LBVH + binned SAH), out of core when the scene does not fit.
+
+    ``memory_limit``: bytes, or a string such as '32MB' (see parse_memory; default None:
+    unbounded). ``out_of_core``: 'auto' (default: only when the in-core build does not fit
+    the bound), True/'on' or False/'off'.
 
     ``device``: 'auto', 'cpu', 'cuda', or several GPUs: 'cuda:all', 'cuda:0,cuda:1' (or a
     list of names); several devices set ``workers`` to their number (docs/multi-gpu.md).

@@ -138,12 +138,6 @@ const char* device_name(Device d) {
   }
 }
 
-#if defined(BOUNDTREE_HAS_CUDA)
-#define BT_DISPATCH(dev, call) ((dev) == Device::CUDA ? cuda::call : cpu::call)
-#else
-#define BT_DISPATCH(dev, call) cpu::call
-#endif
-
 KdTree build_kdtree(const MeshView& mesh, const KdTreeOptions& options) {
   validate_mesh(mesh);
   if (options.method == "reference") return build_kdtree_reference(mesh, options);
@@ -176,6 +170,12 @@ void check_rays(const RayBatch& rays) {
 }
 }  // namespace
 
+void check_tree_matches_mesh(uint64_t tree_triangles, const MeshView& mesh) {
+  if (mesh.num_triangles != tree_triangles)
+    throw Error("mesh has " + std::to_string(mesh.num_triangles) + " triangles but the tree was built over " +
+                std::to_string(tree_triangles));
+}
+
 Hits trace_bruteforce(const MeshView& mesh, const RayBatch& rays, Device device) {
   check_rays(rays);
   Device dev = resolve_device(device);
@@ -184,18 +184,14 @@ Hits trace_bruteforce(const MeshView& mesh, const RayBatch& rays, Device device)
 
 Hits trace_kdtree(const KdTree& tree, const MeshView& mesh, const RayBatch& rays, Device device) {
   check_rays(rays);
-  if (mesh.num_triangles != tree.num_triangles)
-    throw Error("mesh has " + std::to_string(mesh.num_triangles) + " triangles but the tree was built over " +
-                std::to_string(tree.num_triangles));
+  check_tree_matches_mesh(tree.num_triangles, mesh);
   Device dev = resolve_device(device);
   return BT_DISPATCH(dev, trace_kdtree(tree, mesh, rays));
 }
 
 Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays, Device device) {
   check_rays(rays);
-  if (mesh.num_triangles != tree.num_triangles)
-    throw Error("mesh has " + std::to_string(mesh.num_triangles) + " triangles but the tree was built over " +
-                std::to_string(tree.num_triangles));
+  check_tree_matches_mesh(tree.num_triangles, mesh);
   Device dev = resolve_device(device);
   return BT_DISPATCH(dev, trace_bvh(tree, mesh, rays));
 }

@@ -1,10 +1,12 @@
 // Entry points each backend provides (compiled once into boundtree::cpu and, with CUDA,
-// once more into boundtree::cuda). The public functions in api.cpp dispatch to them.
+// once more into boundtree::cuda). The public functions in api.cpp and
+// trace/render_api_host.cpp dispatch to them.
 #pragma once
 
 #include "boundtree/bvh.h"
 #include "boundtree/kdtree.h"
 #include "boundtree/trace.h"
+#include "trace/render_job.h"
 
 namespace boundtree {
 
@@ -14,6 +16,9 @@ namespace boundtree {
   Hits trace_bruteforce(const MeshView& mesh, const RayBatch& rays);                                 \
   Hits trace_kdtree(const KdTree& tree, const MeshView& mesh, const RayBatch& rays);                 \
   Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays);                       \
+  Image render_bruteforce_job(const MeshView& mesh, const RenderJob& job);                           \
+  Image render_kdtree_job(const KdTree& tree, const MeshView& mesh, const RenderJob& job);           \
+  Image render_bvh_job(const Bvh& tree, const MeshView& mesh, const RenderJob& job);                 \
   bool device_present();
 
 namespace cpu {
@@ -22,6 +27,17 @@ BOUNDTREE_BACKEND_ENTRY_POINTS
 namespace cuda {
 BOUNDTREE_BACKEND_ENTRY_POINTS
 }
+
+// Host-side dispatch to a resolved device (host library only: BOUNDTREE_HAS_CUDA is defined
+// for the `boundtree` target when the CUDA backend is built, never for the backends).
+#if defined(BOUNDTREE_HAS_CUDA)
+#define BT_DISPATCH(dev, call) ((dev) == Device::CUDA ? cuda::call : cpu::call)
+#else
+#define BT_DISPATCH(dev, call) cpu::call
+#endif
+
+// Throws Error unless `mesh` has the `tree_triangles` triangles a tree was built over.
+void check_tree_matches_mesh(uint64_t tree_triangles, const MeshView& mesh);
 
 // Host-only builders (method="reference").
 KdTree build_kdtree_reference(const MeshView& mesh, const KdTreeOptions& options);

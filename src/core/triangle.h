@@ -97,4 +97,27 @@ BT_INLINE bool better_hit(float t, int32_t prim, float best_t, int32_t best_prim
   return best_prim < 0 || t < best_t || (t == best_t && prim < best_prim);
 }
 
+// The oracle: `r` against every triangle. Sets the closest hit (or, with any_hit, the first
+// found) in t_out / prim_out, INFINITY / -1 on a miss; returns whether it hit.
+BT_INLINE bool intersect_all_triangles(const TriangleArrays& tris, const Ray& r, bool any_hit, float& t_out,
+                                       int32_t& prim_out) {
+  RayShear s = RayShear::make(r.dir);
+  float best_t = INFINITY;
+  int32_t best = -1;
+  for (uint64_t k = 0; k < tris.count; ++k) {
+    Vec3 a, b, c;
+    tris.get(k, a, b, c);
+    if (triangle_is_degenerate(a, b, c)) continue;
+    float t;
+    if (intersect_triangle(r, s, a, b, c, t) && better_hit(t, int32_t(k), best_t, best)) {
+      best_t = t;
+      best = int32_t(k);
+      if (any_hit) break;
+    }
+  }
+  t_out = best_t;
+  prim_out = best;
+  return best >= 0;
+}
+
 }  // namespace boundtree

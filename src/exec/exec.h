@@ -51,6 +51,15 @@ struct Timings {
   std::map<std::string, uint64_t> calls;
 };
 
+// The name of this backend, as Stats::backend reports it.
+inline const char* backend_label() {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  return "cuda";
+#else
+  return "cpu";
+#endif
+}
+
 struct Context {
   MemoryPool* pool = nullptr;
   Timings* timings = nullptr;

@@ -22,8 +22,14 @@ namespace BT_BACKEND {
 BT_INLINE int kd_popc(uint64_t x) {
 #if defined(__CUDA_ARCH__)
   return __popcll(x);
-#else
+#elif defined(__POPCNT__)
   return __builtin_popcountll(x);
+#else
+  // Inline SWAR count: without -mpopcnt the builtin is a libgcc call, hot in the small stage.
+  x = x - ((x >> 1) & 0x5555555555555555ull);
+  x = (x & 0x3333333333333333ull) + ((x >> 2) & 0x3333333333333333ull);
+  x = (x + (x >> 4)) & 0x0f0f0f0f0f0f0f0full;
+  return int((x * 0x0101010101010101ull) >> 56);
 #endif
 }
 BT_INLINE int kd_ctz(uint64_t x) {
@@ -66,10 +72,12 @@ struct KdOutView {
   BT_INLINE uint32_t& leaf(uint64_t k) const { return leaf_table[k / leaves_per_block][k % leaves_per_block]; }
 };
 
-// Bytes of a small root's exactly sized precomputed data: 6 candidates (24 B) per ref, the
-// ref's box, triangle id and owner, and its level-0 node.
-constexpr uint64_t kKdSmallBytesPerRef = 6 * 24 + 24 + 4 + 4;
-constexpr uint64_t kKdSmallBytesPerRoot = 48;
+// Bytes of a small root's precomputed data, known from ref counts before the stage: room for
+// 6 candidates per ref (position 4 B + left/right masks 16 B; the sorted, deduplicated
+// candidates use at most that room, and exactly that room is allocated), the ref's box,
+// triangle id and owner; per root its level-0 node (48 B) and its per-axis candidate ends (16 B).
+constexpr uint64_t kKdSmallBytesPerRef = 6 * (4 + 16) + 24 + 4 + 4;
+constexpr uint64_t kKdSmallBytesPerRoot = 48 + 16;
 
 struct KdBuild {
   Context& ctx;

@@ -99,6 +99,8 @@ namespace {
 
 uint64_t kd_avail(const KdBuild& b) { return b.pool.capacity() - b.pool.footprint(); }
 
+// Exact bytes of a root's precomputed small-stage data (kd_build_state.h): the candidate
+// arrays are sized 6 per ref, an upper bound of the deduplicated count that is what is allocated.
 uint64_t kd_root_exact(uint32_t refs) { return uint64_t(refs) * kKdSmallBytesPerRef + kKdSmallBytesPerRoot; }
 
 // Rough need of the next large iteration: per ref the boxes, flags and child lists, per node
@@ -466,11 +468,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
   uint64_t leaves, empty;
   kd_tree_measures(tree, sah, depth, leaves, empty);
   Stats& st = tree.stats;
-#if defined(BOUNDTREE_CUDA_BACKEND)
-  st.backend = "cuda";
-#else
-  st.backend = "cpu";
-#endif
+  st.backend = backend_label();
   st.set("triangles", double(n));
   st.set("degenerate", double(n - nv));
   st.set("nodes", double(tree.nodes.size()));

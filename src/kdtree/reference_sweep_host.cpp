@@ -4,14 +4,17 @@
 //
 // Per node, per axis, a list of events sorted by (position, type, triangle) with the order
 // end < planar < start, made from the triangles' boxes *clipped to the node's cell*. The
-// sweep gives, at each candidate plane p strictly inside the cell,
-//   N_L(p) = #{lo < p} + #{planar at p}     (planar triangles on the plane go left),
-//   N_R(p) = #{hi > p},
-// so a triangle touching the plane from one side only goes to that side, as in the GPU
-// builder. SAH(p) = C_t + C_i (N_L A_L + N_R A_R) / A; the node becomes a leaf when no plane
-// beats C_i N or at the depth limit. Events of one-sided triangles keep their order; only the
-// triangles straddling the plane are clipped against each child cell ("perfect splits"),
-// their new events sorted and merged in: one sort at the root, linear work per node after.
+// sweep gives, at each candidate plane p strictly inside the cell, with P = #{planar at p},
+//   N_L(p) = #{lo < p} (+ P),   N_R(p) = #{hi > p} (+ P),
+// the planar triangles going to whichever side is cheaper (Wald & Havran; the GPU builder
+// always puts them left), and a triangle touching the plane from one side only going to that
+// side. SAH(p) = C_t + C_i (N_L A_L + N_R A_R) / A. A plane on a face of the cell is a
+// candidate too when triangles lie in it: it cuts them off into a flat child (A_L or A_R =
+// the face's area), the only way to separate e.g. a floor and a roof bounding a tall cell.
+// The node becomes a leaf when no plane beats C_i N or at the depth limit. Events of
+// one-sided triangles keep their order; only the triangles straddling the plane are clipped
+// against each child cell ("perfect splits"), their new events sorted and merged in: one sort
+// at the root, linear work per node after.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -184,6 +187,7 @@ KdTree build_kdtree_reference(const MeshView& mesh, const KdTreeOptions& options
     double best_cost = INFINITY;
     int best_axis = -1;
     float best_pos = 0.f;
+    bool best_planar_left = true;
     if (w.count > 0 && w.depth < max_depth) {
       double area = half_area_d(cell);
       for (int k = 0; k < 3; ++k) {
@@ -202,15 +206,26 @@ KdTree build_kdtree_reference(const MeshView& mesh, const KdTreeOptions& options
           while (i < m && E[i].pos == p && E[i].type() == kEvEnd) { ++pe; ++i; }
           while (i < m && E[i].pos == p && E[i].type() == kEvPlanar) { ++pp; ++i; }
           while (i < m && E[i].pos == p && E[i].type() == kEvStart) { ++ps; ++i; }
-          nr -= pe + pp;
-          nl += pp;
+          nr -= pe + pp;  // now nl = #{lo < p}, nr = #{hi > p}, pp lie in the plane
+          double al = cap + ring * (double(p) - double(lo));
+          double ar = cap + ring * (double(hi) - double(p));
           if (p > lo && p < hi) {
-            double al = cap + ring * (double(p) - double(lo));
-            double ar = cap + ring * (double(hi) - double(p));
-            double cost = Ct + Ci * (double(nl) * al + double(nr) * ar) / area;
-            if (cost < best_cost) { best_cost = cost; best_axis = k; best_pos = p; }
+            // Both placements of the planar triangles (Wald & Havran), the cheaper wins.
+            double cl = Ct + Ci * (double(nl + pp) * al + double(nr) * ar) / area;
+            double cr = Ct + Ci * (double(nl) * al + double(nr + pp) * ar) / area;
+            if (cl < best_cost) { best_cost = cl; best_axis = k; best_pos = p; best_planar_left = true; }
+            if (cr < best_cost) { best_cost = cr; best_axis = k; best_pos = p; best_planar_left = false; }
+          } else if (pp > 0) {
+            // Planar triangles on a face of the cell: cut them off into a flat cell (area cap).
+            // Without this they are never separated from the rest (no candidate lies strictly
+            // inside the cell between them), e.g. roofs and floors of a city block filling a
+            // tall cell. Only the placement into the flat cell makes progress.
+            bool at_lo = p == lo;
+            double c = at_lo ? Ct + Ci * (double(pp) * cap + double(nr) * ar) / area
+                             : Ct + Ci * (double(nl) * al + double(pp) * cap) / area;
+            if (c < best_cost) { best_cost = c; best_axis = k; best_pos = p; best_planar_left = at_lo; }
           }
-          nl += ps;
+          nl += pp + ps;
         }
       }
     }
@@ -238,7 +253,7 @@ KdTree build_kdtree_reference(const MeshView& mesh, const KdTreeOptions& options
       uint32_t t = e.tri(), ty = e.type();
       if (ty == kEvEnd && e.pos <= p) side[t] = 1;
       else if (ty == kEvStart && e.pos >= p) side[t] = 2;
-      else if (ty == kEvPlanar) side[t] = e.pos > p ? 2 : 1;
+      else if (ty == kEvPlanar) side[t] = e.pos > p ? 2 : e.pos < p ? 1 : best_planar_left ? 1 : 2;
     }
     straddlers.clear();
     uint32_t n_left = 0, n_right = 0;
@@ -314,7 +329,8 @@ KdTree build_kdtree_reference(const MeshView& mesh, const KdTreeOptions& options
   tree.stats.set("references", double(tree.leaf_indices.size()));
   tree.stats.set("sah_cost", tree.sah_cost());
   tree.stats.set("build_ms", ms);
-  tree.stats.set("peak_bytes", 0.0);
+  tree.stats.set("peak_bytes", 0.0);    // host vectors, no pool: the reference is unbounded
+  tree.stats.set("memory_limit", 0.0);  // 0 = unbounded, as in KdTreeOptions
   if (options.progress) options.progress("reference sweep", 1.0);
   return tree;
 }

@@ -21,22 +21,11 @@ Hits trace_bruteforce(const MeshView& mesh, const RayBatch& rays) {
   bool any_hit = rays.any_hit;
   parallel_for(c, "bruteforce", io.n, [=] BT_HD(uint64_t i) {
     Ray r = load_ray(org, dir, i, tmin, tmax);
-    RayShear s = RayShear::make(r.dir);
-    float best_t = INFINITY;
-    int32_t best = -1;
-    for (uint64_t k = 0; k < tris.count; ++k) {
-      Vec3 a, b, cc;
-      tris.get(k, a, b, cc);
-      if (triangle_is_degenerate(a, b, cc)) continue;
-      float t;
-      if (intersect_triangle(r, s, a, b, cc, t) && better_hit(t, int32_t(k), best_t, best)) {
-        best_t = t;
-        best = int32_t(k);
-        if (any_hit) break;
-      }
-    }
-    out_t[i] = best_t;
-    out_prim[i] = best;
+    float t;
+    int32_t prim;
+    intersect_all_triangles(tris, r, any_hit, t, prim);
+    out_t[i] = t;
+    out_prim[i] = prim;
   });
   c.synchronize();
   Hits h = io.download(c);

@@ -49,13 +49,5 @@ BT_INLINE Ray load_ray(const float* o, const float* d, uint64_t i, float tmin, f
   return r;
 }
 
-inline const char* backend_label() {
-#if defined(BOUNDTREE_CUDA_BACKEND)
-  return "cuda";
-#else
-  return "cpu";
-#endif
-}
-
 }  // namespace BT_BACKEND
 }  // namespace boundtree

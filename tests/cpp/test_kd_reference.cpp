@@ -15,6 +15,7 @@
 #include "boundtree/errors.h"
 #include "boundtree/kd_checks.h"
 #include "boundtree/kdtree.h"
+#include "boundtree/trace.h"
 #include "boundtree/tree_io.h"
 
 using namespace boundtree;
@@ -313,4 +314,73 @@ TEST(KdReference, LargeSceneIsFast) {
   double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   EXPECT_LT(s, 20.0);
   EXPECT_GT(t.nodes.size(), 100000u);
+}
+
+TEST(KdReference, PlanarTrianglesOnCellFacesAreCutOff) {
+  // A tall "building": a fan-tessellated floor (z = 0) and roof (z = 10) over the unit square.
+  // Every triangle shares the centre vertex, so x/y planes barely separate them, and the only
+  // z events lie on the cell's faces. The sweep must cut each fan off into a flat cell (a
+  // plane on a face of the cell, planar triangles on the flat side): SAH far below what
+  // x/y splits alone reach (about 33 for this mesh).
+  const int k = 32;
+  Mesh m;
+  for (float z : {0.f, 10.f}) {
+    uint32_t c = uint32_t(m.num_vertices());
+    m.vertices.insert(m.vertices.end(), {0.5f, 0.5f, z});
+    for (int i = 0; i < k; ++i) {
+      // Rim of the square, walked counter-clockwise: 8 points per side.
+      int s = i / 8, j = i % 8;
+      float f = j / 8.f, x = s == 0 ? f : s == 1 ? 1.f : s == 2 ? 1.f - f : 0.f;
+      float y = s == 0 ? 0.f : s == 1 ? f : s == 2 ? 1.f : 1.f - f;
+      m.vertices.insert(m.vertices.end(), {x, y, z});
+    }
+    for (int i = 0; i < k; ++i) m.indices.insert(m.indices.end(), {c, c + 1 + uint32_t(i), c + 1 + uint32_t((i + 1) % k)});
+  }
+  KdTree t = ref_build(m);
+  KdCheckReport r = check_kdtree(t, m.view());
+  EXPECT_TRUE(r.ok()) << (r.examples.empty() ? "" : r.examples[0]);
+  EXPECT_NEAR(t.stats.get("sah_cost"), t.sah_cost(), 1e-9 * t.sah_cost());
+  bool flat_cut = false;
+  for (const KdNode& n : t.nodes)
+    if (!n.is_leaf() && n.axis() == 2 && (n.split() == 0.f || n.split() == 10.f)) flat_cut = true;
+  EXPECT_TRUE(flat_cut);
+  EXPECT_LT(t.sah_cost(), 20.0) << "nodes " << t.nodes.size();
+
+  // Traced hits equal brute force, also for rays in, along and starting on the two planes.
+  std::mt19937 rng(31);
+  std::uniform_real_distribution<float> u(-0.2f, 1.2f), h(-1.f, 11.f);
+  std::uniform_int_distribution<int> g(0, 8);
+  std::vector<float> o, d;
+  auto add = [&](Vec3 a, Vec3 b) { o.insert(o.end(), {a.x, a.y, a.z}); d.insert(d.end(), {b.x, b.y, b.z}); };
+  for (int i = 0; i < 500; ++i) {
+    float zp = (i & 1) ? 10.f : 0.f;
+    add({u(rng), u(rng), h(rng)}, {u(rng) - 0.5f, u(rng) - 0.5f, u(rng) - 0.5f});  // oblique
+    add({u(rng), u(rng), 12.f}, {0, 0, -1});                                     // straight down
+    add({g(rng) / 8.f, g(rng) / 8.f, -1.f}, {0, 0, 1});                          // up, on rim vertices
+    add({u(rng), u(rng), zp}, {u(rng) - 0.5f, u(rng) - 0.5f, 0});                // in a plane
+    add({u(rng), u(rng), zp}, {u(rng) - 0.5f, u(rng) - 0.5f, u(rng) - 0.5f});    // starting on a plane
+    add({-0.5f, g(rng) / 8.f, zp}, {1, 0, 0});                                   // along an axis, in a plane
+  }
+  for (bool any : {false, true}) {
+    RayBatch b;
+    b.origins = o.data();
+    b.directions = d.data();
+    b.count = o.size() / 3;
+    b.any_hit = any;
+    Hits kd = trace_kdtree(t, m.view(), b, Device::CPU), bf = trace_bruteforce(m.view(), b, Device::CPU);
+    ASSERT_EQ(kd.prim.size(), bf.prim.size());
+    int bad = 0, hits = 0;
+    for (size_t i = 0; i < kd.prim.size(); ++i) {
+      hits += bf.prim[i] >= 0;
+      bool ok = any ? (kd.prim[i] >= 0) == (bf.prim[i] >= 0)
+                    : kd.prim[i] == bf.prim[i] ? (kd.t[i] == bf.t[i] || (std::isinf(kd.t[i]) && std::isinf(bf.t[i])))
+                                               : (kd.prim[i] >= 0 && bf.prim[i] >= 0 &&
+                                                  std::fabs(kd.t[i] - bf.t[i]) <= 1e-5f * std::fabs(bf.t[i]));
+      if (!ok && ++bad <= 5)
+        ADD_FAILURE() << (any ? "any-hit" : "closest") << " ray " << i << ": kd " << kd.prim[i] << "@" << kd.t[i]
+                      << " vs oracle " << bf.prim[i] << "@" << bf.t[i];
+    }
+    EXPECT_EQ(bad, 0);
+    EXPECT_GT(hits, 500);
+  }
 }

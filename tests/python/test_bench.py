@@ -22,18 +22,6 @@ def smoke(tmp_path_factory):
     return out, res
 
 
-def _unbuilt(res):
-    """Reasons that mean a builder is not there yet (placeholders of other components)."""
-    reasons = []
-    for sec in res["sections"].values():
-        for r in sec["rows"]:
-            e = r.get("error") or ""
-            if any(w in e for w in ("not implemented", "not built", "NotImplementedError", "unknown scene '",
-                                    "has no attribute 'render'", "placeholder")):
-                reasons.append(e)
-    return reasons
-
-
 def test_files_and_schema(smoke):
     out, res = smoke
     data = json.load(open(os.path.join(out, "results.json")))
@@ -55,9 +43,6 @@ def test_files_and_schema(smoke):
 
 def test_every_row_has_numbers(smoke):
     _, res = smoke
-    unbuilt = _unbuilt(res)
-    if unbuilt:
-        pytest.xfail(f"a builder is not built yet: {unbuilt[0][:200]}")
     failures = []
     for name, sec in res["sections"].items():
         keys = [c["key"] for c in sec["columns"]]

@@ -29,24 +29,8 @@ def grid_mesh(n):
     return bt.Mesh(v, np.array(tris, np.uint32), name="grid")
 
 
-def gpu_builder_ready():
-    """None when method='gpu' builds; else the reason to skip."""
-    try:
-        bt.build_kdtree(random_mesh(50), device="cpu")
-        return None
-    except bt.Error as e:
-        if "not built yet" in str(e):
-            return "GPU-method kd-tree builder not built yet (build_kdtree(method='gpu') raises 'not built yet')"
-        raise
-
-
 def load_scene(name):
-    try:
-        return bt.load_mesh(os.path.join(SCENES_DIR, name))
-    except bt.Error as e:
-        if "not built yet" in str(e):
-            pytest.skip("mesh loaders not built yet")
-        raise
+    return bt.load_mesh(os.path.join(SCENES_DIR, name))
 
 
 def assert_hits_match(tree, mesh, o, d, device, tmin=0.0, tmax=np.inf):
@@ -159,8 +143,6 @@ BIG_SCENES = [s for s in shared_scenes() if s.startswith(("cgal_armadillo", "c3d
 @pytest.mark.parametrize("scene", SMALL_SCENES + BIG_SCENES)
 @pytest.mark.parametrize("method", ["reference", "gpu"])
 def test_scene_traced_hits_match_bruteforce(scene, method):
-    if method == "gpu" and (why := gpu_builder_ready()):
-        pytest.skip(why)
     if method == "gpu" and scene.startswith(("of_bullet", "flightgear", "c3d_stanford")) and "cuda" not in devices():
         pytest.skip("GPU-method build of this scene is slow on the CPU backend (run on a GPU machine)")
     mesh = load_scene(scene)
@@ -177,8 +159,6 @@ def test_scene_invariants_and_sah_quality(scene):
     mesh = load_scene(scene)
     ref = bt.build_kdtree(mesh, method="reference")
     assert_invariants(ref, mesh)
-    if why := gpu_builder_ready():
-        pytest.skip(why)
     gpu = bt.build_kdtree(mesh, device="cpu")
     assert_invariants(gpu, mesh, allow_box_only=True)  # small node stage classifies by boxes
     assert gpu.stats["sah_cost"] == pytest.approx(gpu.sah_cost(), rel=1e-9)

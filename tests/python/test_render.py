@@ -56,12 +56,7 @@ def _builders():
 
 
 def _build(kind, mesh, device):
-    try:
-        return _builders()[kind](mesh, device)
-    except bt.Error as e:  # a builder not yet in this build: nothing to render
-        if "not built yet" in str(e):
-            pytest.skip(f"{kind}: {e}")
-        raise
+    return _builders()[kind](mesh, device)
 
 
 _cache = {}
