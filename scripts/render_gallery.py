@@ -60,7 +60,7 @@ def main():
         bt.write_png(os.path.join(a.out, f"{name}.png"), images["bvh"])
         rows.append(row)
     env = {"gpu": os.popen("nvidia-smi --query-gpu=name,driver_version --format=csv,noheader").read().strip(),
-           "commit": os.popen("git rev-parse --short HEAD 2>/dev/null").read().strip(), "date": time.strftime("%Y-%m-%d"),
+           "commit": os.popen("git rev-parse --short HEAD 2>/dev/null").read().strip() or os.environ.get("BOUNDTREE_COMMIT", ""), "date": time.strftime("%Y-%m-%d"),
            "size": a.size, "lights": a.lights, "repeats": a.repeats}
     with open(os.path.join(a.out, "gallery.json"), "w") as f:
         json.dump({"environment": env, "rows": rows}, f, indent=2)

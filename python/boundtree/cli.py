@@ -218,11 +218,11 @@ def make_parser():
     sub = p.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
     fmt = _Help
     scene_help = "a mesh file (.obj .ply .stl .off) or NAME:TRIANGLES[:SEED], e.g. terrain:2000000"
-    device_help = "backend: auto = a GPU if present, else the CPU"
+    device_help = "backend: auto (a GPU if present, else the CPU), cpu, cuda, cuda:all or cuda:0,cuda:1"
     memory_help = "memory bound of the build, e.g. 256MB or 1.5GiB (KB = 1024 B); none = unbounded"
 
     def device(sp):
-        sp.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"], help=device_help)
+        sp.add_argument("--device", default="auto", metavar="DEVICE", help=device_help)
 
     def tree_options(sp, default_tree, trees):
         sp.add_argument("scene", help=scene_help)
@@ -301,6 +301,13 @@ def main(argv=None):
         return 2
     try:
         return args.func(args)
+    except BrokenPipeError:
+        # Output piped into `head` and the like: not an error of ours.
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return 0
     except MemoryLimitError as e:
         hint = f" (required_bytes={e.required_bytes}: rerun with --memory {e.required_bytes})" if e.required_bytes else ""
         return _fail(f"{e}{hint}")

@@ -388,7 +388,8 @@ def environment(device):
     except Exception as e:  # noqa: BLE001
         env["backends_error"] = error_string(e)
     root = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", ".."))
-    env["commit"] = _run(["git", "-C", root, "rev-parse", "HEAD"]) or None
+    # The GPU machine's copy of the tree has no .git: scripts/gpu-check passes the commit on.
+    env["commit"] = _run(["git", "-C", root, "rev-parse", "HEAD"]) or os.environ.get("BOUNDTREE_COMMIT") or None
     if env["commit"]:
         env["commit_dirty"] = bool(_run(["git", "-C", root, "status", "--porcelain", "--untracked-files=no"]))
     cpu = None
