@@ -72,12 +72,42 @@ struct KdOutView {
   BT_INLINE uint32_t& leaf(uint64_t k) const { return leaf_table[k / leaves_per_block][k % leaves_per_block]; }
 };
 
-// Bytes of a small root's precomputed data, known from ref counts before the stage: room for
-// 6 candidates per ref (position 4 B + left/right masks 16 B; the sorted, deduplicated
-// candidates use at most that room, and exactly that room is allocated), the ref's box,
-// triangle id and owner; per root its level-0 node (48 B) and its per-axis candidate ends (16 B).
-constexpr uint64_t kKdSmallBytesPerRef = 6 * (4 + 16) + 24 + 4 + 4;
-constexpr uint64_t kKdSmallBytesPerRoot = 48 + 16;
+// Bytes of a small root's precomputed data, known before the stage from its ref count and its
+// distinct inside-cell candidate count (counted when the root is queued, see
+// kd_count_small_candidates): per candidate its position (4 B) and left/right masks (16 B),
+// exactly that many are allocated; per root its level-0 node (48 B), its per-axis candidate
+// ends (16 B) and its first candidate's offset (8 B). Refs need no per-stage copy (their boxes
+// and triangles are read from the slots).
+constexpr uint64_t kKdSmallBytesPerCand = 4 + 16;
+constexpr uint64_t kKdSmallBytesPerRef = 0;
+constexpr uint64_t kKdSmallBytesPerRoot = 48 + 16 + 8;
+constexpr uint32_t kKdSmallMaxRefs = 64;  // refs of a small root (64-bit masks)
+
+// Appends the distinct candidate positions of axis `a` strictly inside (clo, chi) of the refs
+// `refs[0..count)` to the ascending, duplicate-free list cs[start..n) and returns the new n
+// (at most start + 2 * count). -0 is canonicalised to +0. The resulting set does not depend on
+// the insertion order or the backend; the count kernel and the small stage share this code, so
+// the count known at queue time is exactly what the stage stores.
+BT_INLINE uint32_t kd_axis_candidates(const KdSlotView& slots, const uint32_t* refs, uint32_t count, int a,
+                                      float clo, float chi, float* cs, uint32_t start) {
+  uint32_t n = start;
+  for (uint32_t i = 0; i < 2 * count; ++i) {
+    const Aabb& bx = slots[refs[i / 2]].box;
+    float s = (i & 1) ? bx.hi[a] : bx.lo[a];
+    if (!(clo < s && s < chi)) continue;
+    if (s == 0.f) s = 0.f;  // -0 -> +0
+    uint32_t lo = start, hi = n;  // first position >= s
+    while (lo < hi) {
+      uint32_t m = (lo + hi) / 2;
+      if (cs[m] < s) lo = m + 1; else hi = m;
+    }
+    if (lo < n && cs[lo] == s) continue;  // duplicate
+    for (uint32_t k = n; k > lo; --k) cs[k] = cs[k - 1];
+    cs[lo] = s;
+    ++n;
+  }
+  return n;
+}
 
 struct KdBuild {
   Context& ctx;
@@ -112,6 +142,7 @@ struct KdBuild {
   Buffer<uint32_t> pend_refs;
   uint64_t pend_head = 0, pend_tail = 0, pref_head = 0, pref_tail = 0;
   std::deque<uint32_t> pend_counts;  // ref count of each pending root (host mirror)
+  std::deque<uint32_t> pend_cands;   // distinct candidate count of each pending root (host mirror)
 
   // Estimator (bytes per small root beyond its exact data).
   double factor = 0;
@@ -144,6 +175,11 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed);
 // PoolExhausted the caller rolls back the output (its counts and blocks); the pending queue
 // and the slots are only changed on success.
 void kd_small_stage(KdBuild& b, uint64_t roots, uint64_t refs);
+
+// Distinct inside-cell candidates (all axes) of the pending roots at queue positions
+// [first, first + R) (absolute indices into pend_roots; their refs in pend_refs, their slots
+// final): out[r] for r < R. Kernels only, no allocation.
+void kd_count_small_candidates(KdBuild& b, uint64_t first, uint64_t R, uint32_t* out);
 
 // Makes room in the pending queue for `roots` more roots and `refs` more refs.
 void kd_pending_reserve(KdBuild& b, uint64_t roots, uint64_t refs);
