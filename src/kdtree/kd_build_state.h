@@ -76,24 +76,23 @@ struct KdOutView {
 // distinct inside-cell candidate count (counted when the root is queued, see
 // kd_count_small_candidates): per candidate its position (4 B) and left/right masks (16 B),
 // exactly that many are allocated; per root its level-0 node (48 B), its per-axis candidate
-// ends (16 B) and its first candidate's offset (8 B). Refs need no per-stage copy (their boxes
-// and triangles are read from the slots).
+// ends (16 B) and its first candidate's offset (8 B); per ref a copy of its box (24 B, freed
+// before the BFS; triangles are read from the slots).
 constexpr uint64_t kKdSmallBytesPerCand = 4 + 16;
-constexpr uint64_t kKdSmallBytesPerRef = 0;
+constexpr uint64_t kKdSmallBytesPerRef = 24;
 constexpr uint64_t kKdSmallBytesPerRoot = 48 + 16 + 8;
 constexpr uint32_t kKdSmallMaxRefs = 64;  // refs of a small root (64-bit masks)
 
-// Appends the distinct candidate positions of axis `a` strictly inside (clo, chi) of the refs
-// `refs[0..count)` to the ascending, duplicate-free list cs[start..n) and returns the new n
+// Appends the distinct candidate positions of axis `a` strictly inside (clo, chi) of the ref
+// boxes `boxes[0..count)` to the ascending, duplicate-free list cs[start..n) and returns the new n
 // (at most start + 2 * count). -0 is canonicalised to +0. The resulting set does not depend on
 // the insertion order or the backend; the count kernel and the small stage share this code, so
 // the count known at queue time is exactly what the stage stores.
-BT_INLINE uint32_t kd_axis_candidates(const KdSlotView& slots, const uint32_t* refs, uint32_t count, int a,
-                                      float clo, float chi, float* cs, uint32_t start) {
+BT_INLINE uint32_t kd_axis_candidates(const Aabb* boxes, uint32_t count, int a, float clo, float chi, float* cs,
+                                      uint32_t start) {
   uint32_t n = start;
   for (uint32_t i = 0; i < 2 * count; ++i) {
-    const Aabb& bx = slots[refs[i / 2]].box;
-    float s = (i & 1) ? bx.hi[a] : bx.lo[a];
+    float s = (i & 1) ? boxes[i / 2].hi[a] : boxes[i / 2].lo[a];
     if (!(clo < s && s < chi)) continue;
     if (s == 0.f) s = 0.f;  // -0 -> +0
     uint32_t lo = start, hi = n;  // first position >= s

@@ -8,6 +8,7 @@
 //
 // Phase A computes everything and allocates every buffer; phase B (plain kernels, no
 // allocation) commits: a PoolExhausted thrown in phase A leaves the build unchanged.
+
 #include "kdtree/kd_build_state.h"
 
 namespace boundtree {
@@ -20,6 +21,11 @@ struct KdLargeSplit {
   uint32_t axis;
   uint32_t kind;
 };
+
+// Exclusive prefix of the right flags at i from the left, straddle and leaf prefixes.
+BT_INLINE uint32_t kd_large_right_prefix(const uint32_t* fl, const uint32_t* fs, const uint32_t* fo, uint64_t i) {
+  return uint32_t(i) - fo[i] - fl[i] + fs[i];
+}
 
 void kd_pending_reserve(KdBuild& b, uint64_t roots, uint64_t refs) {
   Context& c = b.ctx;
@@ -59,12 +65,45 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
   const float ratio = b.opt.empty_space_ratio;
 
   // ---- phase A ---------------------------------------------------------------------------
-  Buffer<Aabb> boxes(c, m, "kd large: ref boxes");
-  Aabb* bx = boxes.data();
-  parallel_for(c, "kd large: gather boxes", m, [=] BT_HD(uint64_t i) { bx[i] = slots[S[i]].box; });
-  Buffer<uint32_t> keys(c, k, "kd large: node keys");
+  // Tight box of each node's refs (contiguous in the active ref array), read from the slots:
+  // per piece of kKdBoxPiece refs a partial box, then per node its pieces in order. No per-ref
+  // copy or reduce-by-key scratch (which on the CPU backend is several arrays of m entries).
+  // Boxes hold no -0 (canonicalised), so min/max give the same box in any order.
+  constexpr uint32_t kKdBoxPiece = 2048;
+  Buffer<uint32_t> pieces_b(c, k + 1, "kd large: box pieces");
+  uint32_t* pc = pieces_b.data();
+  parallel_for(c, "kd large: box pieces", k + 1, [=] BT_HD(uint64_t j) {
+    pc[j] = j == k ? 0u : (T[j].ref_count + kKdBoxPiece - 1) / kKdBoxPiece;
+  });
+  exclusive_scan(c, "kd large: scan", pc, pc, k + 1, 0u);
+  const uint64_t npieces = read_value(c, pc + k);
+  Buffer<Aabb> partial_b(c, npieces, "kd large: partial boxes");
+  Aabb* part = partial_b.data();
+  parallel_for(c, "kd large: partial boxes", npieces, [=] BT_HD(uint64_t p) {
+    uint64_t lo = 0, hi = k;  // the node of piece p: the last j with pc[j] <= p (every node has one)
+    while (hi - lo > 1) {
+      uint64_t mid = (lo + hi) / 2;
+      if (pc[mid] <= p) lo = mid; else hi = mid;
+    }
+    const KdTask t = T[lo];
+    const uint64_t first = t.ref_off + (p - pc[lo]) * uint64_t(kKdBoxPiece);
+    const uint64_t last = t.ref_off + uint64_t(t.ref_count);
+    const uint64_t end = first + kKdBoxPiece < last ? first + kKdBoxPiece : last;
+    Aabb a = Aabb::empty();
+    for (uint64_t i = first; i < end; ++i) a = merge(a, slots[S[i]].box);
+    part[p] = a;
+  });
   Buffer<Aabb> tight(c, k, "kd large: tight boxes");
-  reduce_by_key(c, "kd large: tight boxes", O, bx, m, keys.data(), tight.data(), AabbMerge());
+  {
+    Aabb* tb = tight.data();
+    parallel_for(c, "kd large: tight boxes", k, [=] BT_HD(uint64_t j) {
+      Aabb a = Aabb::empty();
+      for (uint32_t p = pc[j]; p < pc[j + 1]; ++p) a = merge(a, part[p]);
+      tb[j] = a;
+    });
+  }
+  partial_b.reset();
+  pieces_b.reset();
 
   Buffer<KdLargeSplit> split(c, k, "kd large: splits");
   KdLargeSplit* D = split.data();
@@ -106,10 +145,15 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
     D[j] = d;
   });
 
-  // Per-ref flags, scanned in place (m + 1 entries: the last gives the total).
-  Buffer<uint32_t> fl_b(c, m + 1, "kd large: left flags"), fr_b(c, m + 1, "kd large: right flags");
+  c.synchronize();
+  tight.reset();  // its room goes to the buffers below
+
+  // Per-ref flags, scanned in place (m + 1 entries: the last gives the total). Right flags are
+  // not stored: every ref not in a leaf goes left, right or both, so r = 1 - o - l + s and its
+  // prefix is i - FO[i] - FL[i] + FS[i] (kd_large_right_prefix).
+  Buffer<uint32_t> fl_b(c, m + 1, "kd large: left flags");
   Buffer<uint32_t> fs_b(c, m + 1, "kd large: straddle flags"), fo_b(c, m + 1, "kd large: leaf flags");
-  uint32_t *fl = fl_b.data(), *fr = fr_b.data(), *fs = fs_b.data(), *fo = fo_b.data();
+  uint32_t *fl = fl_b.data(), *fs = fs_b.data(), *fo = fo_b.data();
   parallel_for(c, "kd large: classify", m + 1, [=] BT_HD(uint64_t i) {
     uint32_t l = 0, r = 0, o = 0;
     if (i < m) {
@@ -118,16 +162,16 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
       else if (d.kind == 1) r = 1;
       else if (d.kind == 2) l = 1;
       else {
-        float lo = bx[i].lo[d.axis], hi = bx[i].hi[d.axis];
+        const Aabb& box = slots[S[i]].box;
+        float lo = box.lo[d.axis], hi = box.hi[d.axis];
         if (hi <= d.s) l = 1;        // planar refs at s go left
         else if (lo >= d.s) r = 1;
         else l = r = 1;              // straddles: clipped
       }
     }
-    fl[i] = l; fr[i] = r; fs[i] = l & r; fo[i] = o;
+    fl[i] = l; fs[i] = l & r; fo[i] = o;
   });
   exclusive_scan(c, "kd large: scan", fl, fl, m + 1, 0u);
-  exclusive_scan(c, "kd large: scan", fr, fr, m + 1, 0u);
   exclusive_scan(c, "kd large: scan", fs, fs, m + 1, 0u);
   exclusive_scan(c, "kd large: scan", fo, fo, m + 1, 0u);
   const uint64_t K = read_value(c, fs + m), Lout = read_value(c, fo + m);
@@ -153,7 +197,9 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
     bool splits = D[j].kind != 3;
     sp[j] = splits ? 1u : 0u;
     for (int side = 0; side < 2; ++side) {
-      uint32_t n = splits ? (side ? fr[e] - fr[o] : fl[e] - fl[o]) : 0u;
+      uint32_t n = splits ? (side ? kd_large_right_prefix(fl, fs, fo, e) - kd_large_right_prefix(fl, fs, fo, o)
+                                  : fl[e] - fl[o])
+                          : 0u;
       uint64_t ch = 2 * j + side;
       bool large = n > thr, small = n > 0 && n <= thr;
       cl[ch] = large ? 1u : 0u;
@@ -178,7 +224,10 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
   kd_pending_reserve(b, NS, MS);
   kd_ensure_nodes(b, b.node_count + 2 * nsplit);
   kd_ensure_leaves(b, b.leaf_count + Lout);
-  std::vector<uint32_t> new_counts(NS);
+  std::vector<uint32_t> new_counts(NS), new_cands(NS);
+  // Distinct candidate counts of the new small roots (filled after the commit, when their refs'
+  // slots are final): the scheduler's exact per-root size.
+  Buffer<uint32_t> cands(c, NS, "kd large: small root candidates");
   if (NS) {
     Buffer<uint32_t> counts(c, NS, "kd large: small root sizes");
     uint32_t* cnt = counts.data();
@@ -223,10 +272,11 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
       slots[rslot] = R;
     }
     for (int side = 0; side < 2; ++side) {
-      const uint32_t* f = side ? fr : fl;
-      if (f[i + 1] == f[i]) continue;
+      const uint32_t fi = side ? kd_large_right_prefix(fl, fs, fo, i) : fl[i];
+      const uint32_t fi1 = side ? kd_large_right_prefix(fl, fs, fo, i + 1) : fl[i + 1];
+      if (fi1 == fi) continue;
       uint64_t ch = 2 * uint64_t(j) + side;
-      uint32_t rank = f[i] - f[start];
+      uint32_t rank = fi - (side ? kd_large_right_prefix(fl, fs, fo, start) : fl[start]);
       uint32_t s = side ? rslot : slot;
       if (cl[ch + 1] != cl[ch]) {
         uint64_t p = crl[ch] + rank;
@@ -276,6 +326,11 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
   }
   c.synchronize();
 
+  if (NS) {
+    kd_count_small_candidates(b, pend_tail, NS, cands.data());
+    copy_to_host(c, new_cands.data(), cands.data(), NS * sizeof(uint32_t));
+  }
+
   // Host bookkeeping.
   uint64_t forced = 0;
   if (Lout) {
@@ -292,6 +347,7 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
   b.pend_tail += NS;
   b.pref_tail += MS;
   for (uint32_t n : new_counts) b.pend_counts.push_back(n);
+  for (uint32_t n : new_cands) b.pend_cands.push_back(n);
   b.small_roots += NS;
   b.large_tasks = std::move(next_tasks);
   b.large_slots = std::move(next_slots);

@@ -99,9 +99,11 @@ namespace {
 
 uint64_t kd_avail(const KdBuild& b) { return b.pool.capacity() - b.pool.footprint(); }
 
-// Exact bytes of a root's precomputed small-stage data (kd_build_state.h): the candidate
-// arrays are sized 6 per ref, an upper bound of the deduplicated count that is what is allocated.
-uint64_t kd_root_exact(uint32_t refs) { return uint64_t(refs) * kKdSmallBytesPerRef + kKdSmallBytesPerRoot; }
+// Exact bytes of a root's precomputed small-stage data (kd_build_state.h): its distinct
+// candidates, counted when it was queued, are what the stage allocates.
+uint64_t kd_root_exact(uint32_t refs, uint32_t cands) {
+  return uint64_t(cands) * kKdSmallBytesPerCand + uint64_t(refs) * kKdSmallBytesPerRef + kKdSmallBytesPerRoot;
+}
 
 // Rough need of the next large iteration: per ref the boxes, flags and child lists, per node
 // the split and child records, plus room for new pending roots.
@@ -134,6 +136,8 @@ uint64_t kd_run_share(KdBuild& b, KdWorkers& w, uint64_t R, uint64_t MR, bool ma
     const uint64_t fp0 = b.pool.footprint();
     b.peak_seen = b.pool_peak();
     b.pool.reset_high_water();
+    uint64_t exact = 0;  // before the stage pops the roots from the queue
+    for (uint64_t i = 0; i < R; ++i) exact += kd_root_exact(b.pend_counts[i], b.pend_cands[i]);
     auto t0 = kd_clock::now();
     try {
       kd_small_stage(b, R, MR);
@@ -166,7 +170,6 @@ uint64_t kd_run_share(KdBuild& b, KdWorkers& w, uint64_t R, uint64_t MR, bool ma
     w.max_share_roots = std::max(w.max_share_roots, R);
     uint64_t used = b.pool.high_water() - fp0;
     b.peak_seen = b.pool_peak();
-    uint64_t exact = MR * kKdSmallBytesPerRef + R * kKdSmallBytesPerRoot;
     if (!b.opt.freeze_estimator) {
       double per_root = used > exact ? double(used - exact) / double(R) : 0.0;
       b.factor = per_root * 1.25 + 256;  // margin for stages whose roots differ
@@ -185,8 +188,8 @@ void kd_run_small_stage(KdBuild& b, KdWorkers& w) {
   const double avail = double(kd_avail(b));
   uint64_t R = 0;
   double need = 0;
-  for (uint32_t n : b.pend_counts) {
-    double add = double(kd_root_exact(n)) + b.factor;
+  for (uint64_t i = 0; i < b.pend_counts.size(); ++i) {
+    double add = double(kd_root_exact(b.pend_counts[i], b.pend_cands[i])) + b.factor;
     if (R > 0 && (b.frugal || need + add > double(W) * avail)) break;
     need += add;
     ++R;
@@ -198,7 +201,7 @@ void kd_run_small_stage(KdBuild& b, KdWorkers& w) {
     uint64_t cnt = 0, refs = 0;
     for (uint64_t i = 0; i < R; ++i) {
       const uint32_t n = b.pend_counts[i];
-      const double add = double(kd_root_exact(n)) + b.factor;
+      const double add = double(kd_root_exact(n, b.pend_cands[i])) + b.factor;
       if (cnt > 0 && (cur + add > avail || cur >= target)) {
         share_roots.push_back(cnt);
         share_refs.push_back(refs);
@@ -237,7 +240,8 @@ void kd_schedule(KdBuild& b, KdWorkers& w, uint64_t total_refs) {
     if (b.large_count > 0) {
       if (b.pending() > 0) {
         double est = 0;
-        for (uint32_t n : b.pend_counts) est += double(kd_root_exact(n)) + b.factor;
+        for (uint64_t i = 0; i < b.pend_counts.size(); ++i)
+          est += double(kd_root_exact(b.pend_counts[i], b.pend_cands[i])) + b.factor;
         if (b.frugal) {
           while (b.pending() > 0) kd_run_small_stage(b, w);
         } else if (est + double(kd_large_need(b)) > double(kd_avail(b))) {
@@ -439,6 +443,9 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
       b.pend_tail = 1;
       b.pref_tail = nv;
       b.pend_counts.push_back(uint32_t(nv));
+      Buffer<uint32_t> cands(ctx, 1, "kd init: root candidates");
+      kd_count_small_candidates(b, 0, 1, cands.data());
+      b.pend_cands.push_back(read_value(ctx, cands.data()));
       b.small_roots = 1;
     }
     ctx.synchronize();

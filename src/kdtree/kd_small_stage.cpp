@@ -5,10 +5,16 @@
 // and position, hence identical masks) removed; -0 is canonicalised to +0 so the set does not
 // depend on which face came first. Per axis the root stores where its candidates end, so a node
 // binary-searches each axis and scans only the candidates strictly inside its own cell. Left/
-// right ref sets are precomputed as 64-bit masks. Room is 6 candidates per ref (the exact size
-// known before the stage; see kKdSmallBytesPerRef). Then BFS over small nodes, one thread per
-// node: SAH = C_t + C_i (|L| A_L + |R| A_R) / A, lowest sorted candidate index on ties, leaf
+// right ref sets are precomputed as 64-bit masks. Each root's distinct candidates are counted when
+// it is queued (kd_count_small_candidates), so the stage allocates exactly that many, packed by
+// an exclusive scan of the counts (the exact size known before the stage; see
+// kKdSmallBytesPerCand). Ref boxes are gathered per group of roots, triangles read from the
+// slots. The stage runs group by group (see kd_small_stage). Then BFS over small nodes, one
+// thread per node: SAH = C_t + C_i (|L| A_L + |R| A_R) / A, lowest sorted candidate index on ties, leaf
 // when no candidate beats C_i |node|. No clipping here.
+#include <algorithm>
+#include <vector>
+
 #include "kdtree/kd_build_state.h"
 
 namespace boundtree {
@@ -30,110 +36,41 @@ struct KdSmallNode {
   uint64_t mask;
   uint32_t root, depth, node, pad;
 };
-static_assert(sizeof(KdSmallNode) + sizeof(KdCandEnds) == kKdSmallBytesPerRoot, "per-root data is part of the exact size");
-static_assert(6 * (sizeof(float) + sizeof(KdCandMask)) + sizeof(Aabb) + 8 == kKdSmallBytesPerRef, "per-ref data is part of the exact size");
+static_assert(sizeof(KdSmallNode) + sizeof(KdCandEnds) + sizeof(uint64_t) == kKdSmallBytesPerRoot,
+              "per-root data is part of the exact size");
+static_assert(sizeof(float) + sizeof(KdCandMask) == kKdSmallBytesPerCand, "per-candidate data is part of the exact size");
+static_assert(sizeof(Aabb) == kKdSmallBytesPerRef, "per-ref data is part of the exact size");
 
-void kd_small_stage(KdBuild& b, uint64_t R, uint64_t MR) {
+void kd_count_small_candidates(KdBuild& b, uint64_t first, uint64_t R, uint32_t* out) {
+  if (R == 0) return;
+  const KdSlotView slots = b.slots;
+  const KdTask* roots = b.pend_roots.data() + first;
+  const uint32_t* prefs = b.pend_refs.data();
+  parallel_for(b.ctx, "kd small: count candidates", R, [=] BT_HD(uint64_t r) {
+    KdTask t = roots[r];
+    float cs[2 * kKdSmallMaxRefs];
+    Aabb bx[kKdSmallMaxRefs];
+    const uint32_t n = t.ref_count < kKdSmallMaxRefs ? t.ref_count : kKdSmallMaxRefs;
+    for (uint32_t i = 0; i < n; ++i) bx[i] = slots[prefs[t.ref_off + i]].box;
+    uint32_t total = 0;
+    for (int a = 0; a < 3; ++a) total += kd_axis_candidates(bx, n, a, t.cell.lo[a], t.cell.hi[a], cs, 0);
+    out[r] = total;
+  });
+}
+
+// BFS over the R small roots whose level-0 nodes are `first` (consecutive roots of the stage).
+void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const KdTask* roots, const uint32_t* refs,
+                        uint32_t rbase, const uint64_t* coff, const float* cpos, const KdCandMask* cmask,
+                        const KdCandEnds* cend) {
   Context& c = b.ctx;
   const KdSlotView slots = b.slots;
-  const KdTask* roots = b.pend_roots.data() + b.pend_head;
-  const uint32_t* refs = b.pend_refs.data() + b.pref_head;
-  const uint32_t rbase = uint32_t(b.pref_head);
   const uint32_t maxd = b.max_depth;
   const float ct = b.opt.traversal_cost, ci = b.opt.intersection_cost;
-
-  // ---- precomputation (exact size per root) --------------------------------------------
-  Buffer<Aabb> rbox_b(c, MR, "kd small: ref boxes");
-  Buffer<uint32_t> rtri_b(c, MR, "kd small: ref triangles");
-  Buffer<uint32_t> rroot_b(c, MR, "kd small: ref roots");
-  Aabb* rbox = rbox_b.data();
-  uint32_t* rtri = rtri_b.data();
-  uint32_t* rroot = rroot_b.data();
-  parallel_for(c, "kd small: ref owners", R, [=] BT_HD(uint64_t r) {
-    KdTask t = roots[r];
-    for (uint32_t i = 0; i < t.ref_count; ++i) rroot[t.ref_off - rbase + i] = uint32_t(r);
-  });
-  parallel_for(c, "kd small: gather refs", MR, [=] BT_HD(uint64_t p) {
-    KdRef ref = slots[refs[p]];
-    rbox[p] = ref.box;
-    rtri[p] = ref.tri;
-  });
-  Buffer<float> cpos_b(c, 6 * MR, "kd small: candidate positions");
-  Buffer<KdCandMask> cmask_b(c, 6 * MR, "kd small: candidate masks");
-  Buffer<KdCandEnds> cend_b(c, R, "kd small: candidate ends");
-  float* cpos = cpos_b.data();
-  KdCandMask* cmask = cmask_b.data();
-  KdCandEnds* cend = cend_b.data();
-  // One thread per root: per axis an insertion into a sorted, duplicate-free list (<= 128
-  // positions per axis). The result is the set of distinct positions in ascending order, so it
-  // does not depend on the insertion order or the backend.
-  parallel_for(c, "kd small: sort candidates", R, [=] BT_HD(uint64_t r) {
-    KdTask t = roots[r];
-    uint32_t base = t.ref_off - rbase;
-    float* cs = cpos + 6 * uint64_t(base);
-    uint32_t n = 0;
-    KdCandEnds e;
-    for (int a = 0; a < 3; ++a) {
-      const uint32_t start = n;
-      const float clo = t.cell.lo[a], chi = t.cell.hi[a];
-      for (uint32_t i = 0; i < 2 * t.ref_count; ++i) {
-        float s = (i & 1) ? rbox[base + i / 2].hi[a] : rbox[base + i / 2].lo[a];
-        if (!(clo < s && s < chi)) continue;
-        if (s == 0.f) s = 0.f;  // -0 -> +0
-        uint32_t lo = start, hi = n;  // first position >= s
-        while (lo < hi) {
-          uint32_t m = (lo + hi) / 2;
-          if (cs[m] < s) lo = m + 1; else hi = m;
-        }
-        if (lo < n && cs[lo] == s) continue;  // duplicate
-        for (uint32_t k = n; k > lo; --k) cs[k] = cs[k - 1];
-        cs[lo] = s;
-        ++n;
-      }
-      e.end[a] = n;
-    }
-    e.pad = 0;
-    cend[r] = e;
-  });
-  parallel_for(c, "kd small: candidates", 6 * MR, [=] BT_HD(uint64_t q) {
-    uint64_t p = q / 6;
-    uint32_t r = rroot[p];
-    KdTask t = roots[r];
-    uint32_t base = t.ref_off - rbase;
-    KdCandEnds e = cend[r];
-    uint64_t i = q - 6 * uint64_t(base);
-    if (i >= e.end[2]) return;  // unused room
-    int a = i < e.end[0] ? 0 : (i < e.end[1] ? 1 : 2);
-    float s = cpos[q];
-    KdCandMask cm;
-    cm.left = cm.right = 0;
-    for (uint32_t k = 0; k < t.ref_count; ++k) {
-      float lo = rbox[base + k].lo[a], hi = rbox[base + k].hi[a];
-      if (lo < s || (lo == s && hi == s)) cm.left |= 1ull << k;
-      if (hi > s) cm.right |= 1ull << k;
-    }
-    cmask[q] = cm;
-  });
-
-  // ---- BFS over small nodes ------------------------------------------------------------
-  Buffer<KdSmallNode> level(c, R, "kd small: nodes");
-  {
-    KdSmallNode* L0 = level.data();
-    parallel_for(c, "kd small: roots", R, [=] BT_HD(uint64_t r) {
-      KdTask t = roots[r];
-      KdSmallNode nd;
-      nd.cell = t.cell;
-      nd.mask = t.ref_count >= 64 ? ~0ull : ((1ull << t.ref_count) - 1);
-      nd.root = uint32_t(r);
-      nd.depth = t.depth;
-      nd.node = t.node;
-      nd.pad = 0;
-      L0[r] = nd;
-    });
-  }
+  Buffer<KdSmallNode> level;
+  bool at_first = true;
   uint64_t N = R;
   while (N > 0) {
-    const KdSmallNode* cur = level.data();
+    const KdSmallNode* cur = at_first ? first : level.data();
     Buffer<int32_t> choice_b(c, N, "kd small: choices");
     Buffer<uint32_t> fsp_b(c, N + 1, "kd small: split flags"), flf_b(c, N + 1, "kd small: leaf sizes");
     int32_t* choice = choice_b.data();
@@ -146,8 +83,7 @@ void kd_small_stage(KdBuild& b, uint64_t R, uint64_t MR) {
       float area = nd.cell.half_area();
       if (nd.depth < maxd && n > 0 && area > 0.f) {
         float best_cost = ci * float(n);
-        KdTask t = roots[nd.root];
-        const uint64_t cb = 6 * uint64_t(t.ref_off - rbase);
+        const uint64_t cb = coff[nd.root];
         const float* cs = cpos + cb;
         const KdCandMask* cm = cmask + cb;
         const KdCandEnds e = cend[nd.root];
@@ -197,13 +133,13 @@ void kd_small_stage(KdBuild& b, uint64_t R, uint64_t MR) {
         uint64_t mk = nd.mask, k = 0;
         while (mk) {
           int i = kd_ctz(mk);
-          out.leaf(first + k++) = rtri[base + i];
+          out.leaf(first + k++) = slots[refs[base + i]].tri;
           mk &= mk - 1;
         }
         out.node(nd.node) = KdNode::leaf(uint32_t(first), uint32_t(k));
         return;
       }
-      const uint64_t cq = 6 * uint64_t(base) + uint64_t(q);
+      const uint64_t cq = coff[nd.root] + uint64_t(q);
       const KdCandEnds e = cend[nd.root];
       int a = uint32_t(q) < e.end[0] ? 0 : (uint32_t(q) < e.end[1] ? 1 : 2);
       const float s = cpos[cq];
@@ -225,16 +161,136 @@ void kd_small_stage(KdBuild& b, uint64_t R, uint64_t MR) {
     b.node_count += 2 * nsplit;
     b.leaf_count += nleaf;
     level = std::move(next);
+    at_first = false;
     N = 2 * nsplit;
   }
 
+}
+
+// Precomputation and BFS of the R consecutive pending roots from queue position r0 of the stage
+// (MR refs, the first at p0 of the stage's refs); everything it allocates is freed on return.
+void kd_small_group(KdBuild& b, uint64_t r0, uint64_t R, uint64_t p0, uint64_t MR) {
+  Context& c = b.ctx;
+  const KdSlotView slots = b.slots;
+  const KdTask* roots = b.pend_roots.data() + b.pend_head + r0;
+  const uint32_t* refs = b.pend_refs.data() + b.pref_head + p0;
+  const uint32_t rbase = uint32_t(b.pref_head + p0);
+
+  // ---- precomputation (exact size per root) --------------------------------------------
+  // Candidate offsets: exclusive scan of the queued counts (host mirror; on the device R entries).
+  std::vector<uint64_t> hoff(R + 1);
+  {
+    uint64_t acc = 0;
+    for (uint64_t i = 0; i < R; ++i) {
+      hoff[i] = acc;
+      acc += b.pend_cands[r0 + i];
+    }
+    hoff[R] = acc;
+  }
+  const uint64_t NC = hoff[R];
+  Buffer<uint64_t> coff_b(c, R, "kd small: candidate offsets");
+  copy_to_device(c, coff_b.data(), hoff.data(), R * sizeof(uint64_t));
+  Buffer<float> cpos_b(c, NC, "kd small: candidate positions");
+  Buffer<KdCandMask> cmask_b(c, NC, "kd small: candidate masks");
+  Buffer<KdCandEnds> cend_b(c, R, "kd small: candidate ends");
+  // Ref boxes, gathered once (the candidate kernels read each many times); freed before the BFS,
+  // allocated last so that its room is on top, where the BFS levels take it again.
+  Buffer<Aabb> rbox_b(c, MR, "kd small: ref boxes");
+  Aabb* rbox = rbox_b.data();
+  parallel_for(c, "kd small: gather refs", MR, [=] BT_HD(uint64_t p) { rbox[p] = slots[refs[p]].box; });
+  const uint64_t* coff = coff_b.data();
+  float* cpos = cpos_b.data();
+  KdCandMask* cmask = cmask_b.data();
+  KdCandEnds* cend = cend_b.data();
+  // One thread per root: per axis an insertion into a sorted, duplicate-free list (<= 128
+  // positions per axis), written at the root's offset (exactly its queued count).
+  parallel_for(c, "kd small: sort candidates", R, [=] BT_HD(uint64_t r) {
+    KdTask t = roots[r];
+    const Aabb* rb = rbox + (t.ref_off - rbase);
+    float* cs = cpos + coff[r];
+    uint32_t n = 0;
+    KdCandEnds e;
+    for (int a = 0; a < 3; ++a) {
+      n = kd_axis_candidates(rb, t.ref_count, a, t.cell.lo[a], t.cell.hi[a], cs, n);
+      e.end[a] = n;
+    }
+    e.pad = 0;
+    cend[r] = e;
+  });
+  parallel_for(c, "kd small: candidates", NC, [=] BT_HD(uint64_t q) {
+    // The root owning candidate q: the last r < R with coff[r] <= q (roots without candidates
+    // share their offset with the next root and are skipped).
+    uint64_t lo = 0, hi = R;
+    while (hi - lo > 1) {
+      uint64_t m = (lo + hi) / 2;
+      if (coff[m] <= q) lo = m; else hi = m;
+    }
+    const uint64_t r = lo;
+    KdTask t = roots[r];
+    const Aabb* rb = rbox + (t.ref_off - rbase);
+    KdCandEnds e = cend[r];
+    uint64_t i = q - coff[r];
+    int a = i < e.end[0] ? 0 : (i < e.end[1] ? 1 : 2);
+    float s = cpos[q];
+    KdCandMask cm;
+    cm.left = cm.right = 0;
+    for (uint32_t k = 0; k < t.ref_count; ++k) {
+      float lo_k = rb[k].lo[a], hi_k = rb[k].hi[a];
+      if (lo_k < s || (lo_k == s && hi_k == s)) cm.left |= 1ull << k;
+      if (hi_k > s) cm.right |= 1ull << k;
+    }
+    cmask[q] = cm;
+  });
+
+  rbox_b.reset();
+
+  // ---- BFS over small nodes ------------------------------------------------------------
+  // Level 0 of every root (part of the exact size).
+  Buffer<KdSmallNode> level0(c, R, "kd small: nodes");
+  {
+    KdSmallNode* L0 = level0.data();
+    parallel_for(c, "kd small: roots", R, [=] BT_HD(uint64_t r) {
+      KdTask t = roots[r];
+      KdSmallNode nd;
+      nd.cell = t.cell;
+      nd.mask = t.ref_count >= 64 ? ~0ull : ((1ull << t.ref_count) - 1);
+      nd.root = uint32_t(r);
+      nd.depth = t.depth;
+      nd.node = t.node;
+      nd.pad = 0;
+      L0[r] = nd;
+    });
+  }
+  kd_small_bfs_group(b, level0.data(), R, roots, refs, rbase, coff, cpos, cmask, cend);
+}
+
+void kd_small_stage(KdBuild& b, uint64_t R, uint64_t MR) {
+  Context& c = b.ctx;
+  const uint32_t* refs = b.pend_refs.data() + b.pref_head;
+  // The stage runs over consecutive groups of its roots, one group's precomputation and BFS
+  // after another: the candidates and the widest BFS level of a group are only its share
+  // (about 1/16 of the stage) and its room is free again for the next group. Every subtree
+  // depends only on its root, so the tree does not depend on the grouping (only the order the
+  // nodes are stored in does, as with any PBFS schedule); the scheduler's exact size (all of
+  // the stage's precomputed data at once) stays an upper bound of what the stage allocates.
+  const uint64_t group_refs = std::max<uint64_t>(MR / 16, 16384);
+  for (uint64_t r0 = 0, p0 = 0; r0 < R;) {
+    uint64_t r1 = r0, grefs = 0;
+    while (r1 < R && (r1 == r0 || grefs + b.pend_counts[r1] <= group_refs)) grefs += b.pend_counts[r1++];
+    kd_small_group(b, r0, r1 - r0, p0, grefs);
+    r0 = r1;
+    p0 += grefs;
+  }
   // ---- success: free the roots' slots and pop them from the queue ------------------------
   copy_on_device(c, b.free_stack.data() + b.free_top, refs, MR * sizeof(uint32_t));
   c.synchronize();
   b.free_top += MR;
   b.pend_head += R;
   b.pref_head += MR;
-  for (uint64_t i = 0; i < R; ++i) b.pend_counts.pop_front();
+  for (uint64_t i = 0; i < R; ++i) {
+    b.pend_counts.pop_front();
+    b.pend_cands.pop_front();
+  }
 }
 
 }  // namespace BT_BACKEND
