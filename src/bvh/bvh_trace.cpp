@@ -27,6 +27,14 @@ uint32_t bvh_trace_depth(const Bvh& t) {
 }
 }  // namespace
 
+// Named (not in an anonymous namespace): it is a template argument of a kernel launch.
+struct BvhTraceIsect {
+  BvhView view;
+  BT_INLINE void operator()(const TriangleArrays& tris, const Ray& r, bool any_hit, float& t, int32_t& prim) const {
+    bvh_intersect(view, tris, r, any_hit, t, prim);
+  }
+};
+
 Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays) {
   auto t0 = std::chrono::steady_clock::now();
   uint32_t depth = bvh_trace_depth(tree);
@@ -47,30 +55,8 @@ Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays) {
   SceneArrays scene(c, mesh.vertices, mesh.num_vertices, mesh.indices, mesh.num_triangles);
   BvhOnBackend bvh(c, tree);
   TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
-  BvhView view = bvh.view();
-  const float* org = io.origins;
-  const float* dir = io.directions;
-  float* out_t = io.t.data();
-  int32_t* out_prim = io.prim.data();
-  float tmin = rays.tmin, tmax = rays.tmax;
-  bool any_hit = rays.any_hit;
-  auto t1 = std::chrono::steady_clock::now();
-  parallel_for(c, "bvh_trace", io.n, [=] BT_HD(uint64_t i) {
-    Ray r = load_ray(org, dir, i, tmin, tmax);
-    float t;
-    int32_t p;
-    bvh_intersect(view, tris, r, any_hit, t, p);
-    out_t[i] = t;
-    out_prim[i] = p;
-  });
-  c.synchronize();
-  double trace_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t1).count();
-  h = io.download(c);
-  h.stats.backend = backend_label();
-  h.stats.set("rays", double(rays.count));
+  h = trace_rays(c, "bvh_trace", tris, io, rays, BvhTraceIsect{bvh.view()});
   h.stats.set("ms", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
-  h.stats.set("trace_ms", trace_ms);
-  h.stats.set("mrays_per_s", trace_ms > 0 ? double(rays.count) / (trace_ms * 1e3) : 0.0);
   h.stats.set("tree_bytes", double(tree_bytes));
   h.stats.set("depth", double(depth));
   return h;

@@ -7,30 +7,20 @@
 namespace boundtree {
 namespace BT_BACKEND {
 
+// Named (not in an anonymous namespace): it is a template argument of a kernel launch.
+struct BruteForceIsect {
+  BT_INLINE void operator()(const TriangleArrays& tris, const Ray& r, bool any_hit, float& t, int32_t& prim) const {
+    intersect_all_triangles(tris, r, any_hit, t, prim);
+  }
+};
+
 Hits trace_bruteforce(const MeshView& mesh, const RayBatch& rays) {
   auto t0 = std::chrono::steady_clock::now();
   Context c;
   RayArrays io(c, rays);
   SceneArrays scene(c, mesh.vertices, mesh.num_vertices, mesh.indices, mesh.num_triangles);
   TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
-  const float* org = io.origins;
-  const float* dir = io.directions;
-  float* out_t = io.t.data();
-  int32_t* out_prim = io.prim.data();
-  float tmin = rays.tmin, tmax = rays.tmax;
-  bool any_hit = rays.any_hit;
-  parallel_for(c, "bruteforce", io.n, [=] BT_HD(uint64_t i) {
-    Ray r = load_ray(org, dir, i, tmin, tmax);
-    float t;
-    int32_t prim;
-    intersect_all_triangles(tris, r, any_hit, t, prim);
-    out_t[i] = t;
-    out_prim[i] = prim;
-  });
-  c.synchronize();
-  Hits h = io.download(c);
-  h.stats.backend = backend_label();
-  h.stats.set("rays", double(rays.count));
+  Hits h = trace_rays(c, "bruteforce", tris, io, rays, BruteForceIsect{});
   h.stats.set("ms", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   return h;
 }

@@ -49,5 +49,36 @@ BT_INLINE Ray load_ray(const float* o, const float* d, uint64_t i, float tmin, f
   return r;
 }
 
+// One thread per ray through `isect(tris, ray, any_hit, t, prim)`, a BT_HD functor holding
+// what it traverses (a tree's device view, or nothing for the oracle). Shared by the oracle
+// and both trees' trace entry points; sets backend, rays, trace_ms and mrays_per_s.
+template <class Isect>
+Hits trace_rays(Context& c, const char* label, const TriangleArrays& tris, RayArrays& io, const RayBatch& rays,
+                Isect isect) {
+  const float* org = io.origins;
+  const float* dir = io.directions;
+  float* out_t = io.t.data();
+  int32_t* out_prim = io.prim.data();
+  float tmin = rays.tmin, tmax = rays.tmax;
+  bool any_hit = rays.any_hit;
+  auto t1 = std::chrono::steady_clock::now();
+  parallel_for(c, label, io.n, [=] BT_HD(uint64_t i) {
+    Ray r = load_ray(org, dir, i, tmin, tmax);
+    float t;
+    int32_t prim;
+    isect(tris, r, any_hit, t, prim);
+    out_t[i] = t;
+    out_prim[i] = prim;
+  });
+  c.synchronize();
+  double trace_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t1).count();
+  Hits h = io.download(c);
+  h.stats.backend = backend_label();
+  h.stats.set("rays", double(rays.count));
+  h.stats.set("trace_ms", trace_ms);
+  h.stats.set("mrays_per_s", trace_ms > 0 ? double(rays.count) / (trace_ms * 1e3) : 0.0);
+  return h;
+}
+
 }  // namespace BT_BACKEND
 }  // namespace boundtree
