@@ -63,12 +63,12 @@ def stats_object(name: str, values: dict):
     for k, v in values.items():
         if isinstance(v, float) and v.is_integer() and not k.endswith(("_ms", "_s", "cost", "ratio", "factor")):
             v = int(v)
-        name = re.sub(r"\W+", "_", k).strip("_") or "value"
-        if name[0].isdigit() or keyword.iskeyword(name):
-            name = "_" + name
-        while name in clean:
-            name += "_"
-        clean[name] = v
+        field = re.sub(r"\W+", "_", k).strip("_") or "value"
+        if field[0].isdigit() or keyword.iskeyword(field):
+            field = "_" + field
+        while field in clean:
+            field += "_"
+        clean[field] = v
     return _stats_dataclass(name, clean)
 
 

@@ -453,6 +453,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
     reserve = need < all ? need : all;
   }
   MemoryPool pool(reserve_backend_memory(reserve));
+  const double reserve_ms = bvh_ms_since(t0);
   if (o.fail_allocation >= 0) pool.fail_allocation(o.fail_allocation);
   Stats st;
   Timings timings;
@@ -488,9 +489,12 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   for (const char* k : {"bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms", "transfer_ms"})
     if (!t.stats.has(k)) t.stats.set(k, 0);
   t.stats.set("morton_levels", p.morton_levels);
+  t.stats.set("reserve_ms", reserve_ms);
   t.stats.set("build_ms", bvh_ms_since(t0));
   if (o.profile)
     for (auto& kv : timings.ms) t.stats.set("ms." + kv.first, kv.second);
+  if (o.profile)
+    for (auto& kv : timings.calls) t.stats.set("calls." + kv.first, double(kv.second));
   if (o.progress) o.progress("bvh", 1.0);
   return t;
 }

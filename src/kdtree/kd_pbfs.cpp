@@ -334,6 +334,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
   ctx.profile = opt.profile;
   const uint64_t n = mesh.num_triangles;
   MemoryPool pool(reserve_backend_memory(limit), kd_block_bytes(n));
+  const double reserve_ms = kd_ms_since(t_start);
   ctx.pool = &pool;
   if (opt.fail_allocation >= 0) pool.fail_allocation(opt.fail_allocation);
   SceneArrays scene(ctx, mesh.vertices, mesh.num_vertices, mesh.indices, n);
@@ -449,8 +450,10 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
       b.small_roots = 1;
     }
     ctx.synchronize();
-    kd_schedule(b, workers, nv);
   }
+  const double setup_ms = kd_ms_since(t_start);
+  if (nv > 0) kd_schedule(b, workers, nv);
+  const auto t_copy = kd_clock::now();
 
   // The tree is complete in the pool (its peak includes it): copy it out of the blocks.
   tree.nodes.resize(b.node_count);
@@ -467,6 +470,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
     uint64_t cnt = std::min(b.leaves_per_block, b.leaf_count - first);
     copy_to_host(ctx, tree.leaf_indices.data() + first, b.leaf_blocks[i], cnt * sizeof(uint32_t));
   }
+  const double copy_out_ms = kd_ms_since(t_copy);
   uint64_t peak = b.pool_peak();
   if (peak_out) *peak_out = peak;
 
@@ -488,6 +492,9 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
   st.set("build_ms", kd_ms_since(t_start));
   st.set("large_stage_ms", b.large_ms);
   st.set("small_stage_ms", b.small_ms);
+  st.set("reserve_ms", reserve_ms);   // the pool's one device reservation
+  st.set("setup_ms", setup_ms);       // reservation, scene upload, initial references
+  st.set("copy_out_ms", copy_out_ms);
   st.set("peak_bytes", double(peak));
   st.set("memory_limit", double(pool.capacity()));
   st.set("small_node_stages", double(b.small_stages));
@@ -508,6 +515,8 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
   st.set("pool_allocations", double(pool.allocation_count()));
   if (opt.profile)
     for (auto& kv : timings.ms) st.set("ms." + kv.first, kv.second);
+  if (opt.profile)
+    for (auto& kv : timings.calls) st.set("calls." + kv.first, double(kv.second));
   if (opt.progress) opt.progress("kd-tree", 1.0);
   return tree;
 }

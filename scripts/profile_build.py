@@ -1,0 +1,83 @@
+#!/usr/bin/env python3
+"""Where a build's time goes: wall time, the builder's own phase times and, with profile=True,
+the synchronised per-label times of every exec-layer call (top labels by total ms).
+
+    python3 scripts/profile_build.py [--device cuda] [--tree kd,bvh] [--sizes 1M,4M,8M] [--json FILE]
+
+Scenes are instanced copies of the procedural terrain (``boundtree.scene("instances", n)``).
+Profiled builds synchronise after every labelled call, so their total is slower than an
+unprofiled build; the unprofiled median is the figure to quote, the labels say where it goes.
+"""
+import argparse
+import json
+import statistics
+import sys
+import time
+
+import boundtree
+
+
+def parse_size(s):
+    s = s.strip().upper()
+    mult = {"K": 1e3, "M": 1e6}.get(s[-1], 1)
+    return int(float(s.rstrip("KM")) * mult)
+
+
+def build(tree, mesh, device, **kw):
+    fn = boundtree.build_kdtree if tree == "kd" else boundtree.build_bvh
+    t0 = time.perf_counter()
+    t = fn(mesh, device=device, **kw)
+    return t, (time.perf_counter() - t0) * 1e3
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--tree", default="kd,bvh")
+    ap.add_argument("--sizes", default="1M,4M,8M")
+    ap.add_argument("--scene", default="instances")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--top", type=int, default=14)
+    ap.add_argument("--json")
+    a = ap.parse_args()
+    out = []
+    for size in a.sizes.split(","):
+        n = parse_size(size)
+        mesh = boundtree.scene(a.scene, n)
+        for tree in a.tree.split(","):
+            build(tree, mesh, a.device)  # warm-up (module load, first reservation)
+            walls, ms = [], []
+            for _ in range(a.repeats):
+                t, w = build(tree, mesh, a.device)
+                walls.append(w)
+                ms.append(t.stats["build_ms"])
+            st = dict(t._native.stats)
+            tp, wp = build(tree, mesh, a.device, profile=True)
+            prof = {k[3:]: v for k, v in tp._native.stats.items() if k.startswith("ms.")}
+            row = {
+                "tree": tree, "scene": a.scene, "triangles": mesh.num_triangles,
+                "backend": st.get("backend"), "wall_ms": statistics.median(walls),
+                "build_ms": statistics.median(ms),
+                "mtri_s": mesh.num_triangles / statistics.median(ms) / 1e3,
+                "profiled_wall_ms": wp, "labels_ms": sum(prof.values()),
+                "stats": {k: v for k, v in st.items() if k.endswith("_ms") or k in (
+                    "large_iterations", "small_node_stages", "nodes", "peak_bytes", "batches", "pool_allocations")},
+                "profile": dict(sorted(prof.items(), key=lambda kv: -kv[1])),
+            }
+            out.append(row)
+            print(f"\n== {tree} {a.scene} {mesh.num_triangles:,} tris on {row['backend']}: "
+                  f"build {row['build_ms']:.1f} ms ({row['mtri_s']:.1f} Mtri/s), wall {row['wall_ms']:.1f} ms; "
+                  f"profiled {wp:.1f} ms, labels sum {row['labels_ms']:.1f} ms")
+            print("   " + ", ".join(f"{k}={v:.1f}" if isinstance(v, float) else f"{k}={v}"
+                                   for k, v in row["stats"].items()))
+            for k, v in list(row["profile"].items())[: a.top]:
+                calls = tp._native.stats.get("calls." + k)
+                print(f"   {v:9.2f} ms  {int(calls or 0):6d} calls  {k}")
+            sys.stdout.flush()
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(out, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
