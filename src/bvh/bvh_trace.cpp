@@ -6,6 +6,7 @@
 #include "boundtree/errors.h"
 #include "bvh/bvh_on_backend.h"
 #include "bvh/bvh_traverse.h"
+#include "trace/device_room.h"
 #include "trace/ray_arrays.h"
 
 namespace boundtree {
@@ -44,13 +45,7 @@ Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays) {
   Context c;
   Hits h;
   uint64_t tree_bytes = tree.nodes.size() * sizeof(BvhNode) + tree.prim_indices.size() * 4;
-#if defined(BOUNDTREE_CUDA_BACKEND)
-  size_t free_b = 0, total_b = 0;
-  if (cudaMemGetInfo(&free_b, &total_b) == cudaSuccess && tree_bytes > free_b)
-    throw MemoryLimitError("the BVH (" + format_bytes(tree_bytes) + ") does not fit the device's free memory (" +
-                               format_bytes(free_b) + ")",
-                           tree_bytes);
-#endif
+  require_device_room("the BVH", tree_bytes);
   RayArrays io(c, rays);
   SceneArrays scene(c, mesh.vertices, mesh.num_vertices, mesh.indices, mesh.num_triangles);
   BvhOnBackend bvh(c, tree);

@@ -97,8 +97,10 @@ double Bvh::sah_cost() const {
 }
 
 void bvh_fill_tree_stats(Bvh& t) {
-  uint64_t leaves = 0;
+  uint64_t leaves = 0, references = 0, distinct = 0;
   uint32_t depth = 0;
+  // Which input triangles some leaf holds: the ones no leaf holds are those the builder left out.
+  std::vector<uint8_t> held(t.num_triangles, 0);
   if (!t.nodes.empty()) {
     std::vector<std::pair<uint32_t, uint32_t>> stack{{0u, 1u}};
     while (!stack.empty()) {
@@ -106,13 +108,29 @@ void bvh_fill_tree_stats(Bvh& t) {
       stack.pop_back();
       depth = std::max(depth, d);
       const BvhNode& n = t.nodes[id];
-      if (n.is_leaf()) { ++leaves; continue; }
+      if (n.is_leaf()) {
+        ++leaves;
+        references += n.count;
+        for (uint64_t k = n.first; k < uint64_t(n.first) + n.count && k < t.prim_indices.size(); ++k) {
+          uint32_t tri = t.prim_indices[k];
+          if (tri < held.size() && !held[tri]) { held[tri] = 1; ++distinct; }
+        }
+        continue;
+      }
       stack.push_back({n.first, d + 1});
       stack.push_back({n.first + 1, d + 1});
     }
   }
   t.stats.set("nodes", double(t.nodes.size()));
   t.stats.set("leaves", double(leaves));
+  // A BVH node with count 0 is an inner node (BvhNode::is_leaf), so a leaf is never empty:
+  // 0 by construction, kept for parity with the kd-tree's stats.
+  t.stats.set("empty_leaves", 0.0);
+  // Both builders (bvh_prepare.h, bvh_reference_host.cpp) leave out exactly the zero-area
+  // triangles (triangle_is_degenerate) and hold every other one once, so the triangles no
+  // leaf holds are the degenerate ones; check_bvh verifies that against the mesh.
+  t.stats.set("degenerate", double(t.num_triangles - distinct));
+  t.stats.set("references", double(references));  // == triangles - degenerate
   t.stats.set("depth", double(depth));
   t.stats.set("sah_cost", t.sah_cost());
 }

@@ -66,10 +66,16 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
 
   // ---- phase A ---------------------------------------------------------------------------
   // Tight box of each node's refs (contiguous in the active ref array), read from the slots:
-  // per piece of kKdBoxPiece refs a partial box, then per node its pieces in order. No per-ref
-  // copy or reduce-by-key scratch (which on the CPU backend is several arrays of m entries).
-  // Boxes hold no -0 (canonicalised), so min/max give the same box in any order.
+  // per piece of refs a partial box, then per node a reduction of its pieces (by key: at the
+  // top levels one node has thousands of pieces). No per-ref copy or reduce-by-key scratch
+  // over all refs (which on the CPU backend is several arrays of m entries). Boxes hold no -0
+  // (canonicalised), so min/max give the same box in any order and any piece size: pieces are
+  // short on the GPU (many threads) and long on the CPU (few).
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  constexpr uint32_t kKdBoxPiece = 128;
+#else
   constexpr uint32_t kKdBoxPiece = 2048;
+#endif
   Buffer<uint32_t> pieces_b(c, k + 1, "kd large: box pieces");
   uint32_t* pc = pieces_b.data();
   parallel_for(c, "kd large: box pieces", k + 1, [=] BT_HD(uint64_t j) {
@@ -77,32 +83,30 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
   });
   exclusive_scan(c, "kd large: scan", pc, pc, k + 1, 0u);
   const uint64_t npieces = read_value(c, pc + k);
-  Buffer<Aabb> partial_b(c, npieces, "kd large: partial boxes");
-  Aabb* part = partial_b.data();
-  parallel_for(c, "kd large: partial boxes", npieces, [=] BT_HD(uint64_t p) {
-    uint64_t lo = 0, hi = k;  // the node of piece p: the last j with pc[j] <= p (every node has one)
-    while (hi - lo > 1) {
-      uint64_t mid = (lo + hi) / 2;
-      if (pc[mid] <= p) lo = mid; else hi = mid;
-    }
-    const KdTask t = T[lo];
-    const uint64_t first = t.ref_off + (p - pc[lo]) * uint64_t(kKdBoxPiece);
-    const uint64_t last = t.ref_off + uint64_t(t.ref_count);
-    const uint64_t end = first + kKdBoxPiece < last ? first + kKdBoxPiece : last;
-    Aabb a = Aabb::empty();
-    for (uint64_t i = first; i < end; ++i) a = merge(a, slots[S[i]].box);
-    part[p] = a;
-  });
   Buffer<Aabb> tight(c, k, "kd large: tight boxes");
   {
-    Aabb* tb = tight.data();
-    parallel_for(c, "kd large: tight boxes", k, [=] BT_HD(uint64_t j) {
+    Buffer<Aabb> partial_b(c, npieces, "kd large: partial boxes");
+    Buffer<uint32_t> owner_b(c, npieces, "kd large: partial box owners");
+    Buffer<uint32_t> keys_out(c, k, "kd large: tight box keys");
+    Aabb* part = partial_b.data();
+    uint32_t* pown = owner_b.data();
+    parallel_for(c, "kd large: partial boxes", npieces, [=] BT_HD(uint64_t p) {
+      uint64_t lo = 0, hi = k;  // the node of piece p: the last j with pc[j] <= p (every node has one)
+      while (hi - lo > 1) {
+        uint64_t mid = (lo + hi) / 2;
+        if (pc[mid] <= p) lo = mid; else hi = mid;
+      }
+      const KdTask t = T[lo];
+      const uint64_t first = t.ref_off + (p - pc[lo]) * uint64_t(kKdBoxPiece);
+      const uint64_t last = t.ref_off + uint64_t(t.ref_count);
+      const uint64_t end = first + kKdBoxPiece < last ? first + kKdBoxPiece : last;
       Aabb a = Aabb::empty();
-      for (uint32_t p = pc[j]; p < pc[j + 1]; ++p) a = merge(a, part[p]);
-      tb[j] = a;
+      for (uint64_t i = first; i < end; ++i) a = merge(a, slots[S[i]].box);
+      part[p] = a;
+      pown[p] = uint32_t(lo);
     });
+    reduce_by_key(c, "kd large: tight boxes", pown, part, npieces, keys_out.data(), tight.data(), AabbMerge());
   }
-  partial_b.reset();
   pieces_b.reset();
 
   Buffer<KdLargeSplit> split(c, k, "kd large: splits");

@@ -71,12 +71,15 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
   uint64_t N = R;
   while (N > 0) {
     const KdSmallNode* cur = at_first ? first : level.data();
+    // Per node its split flag (high 32 bits) and leaf size (low 32 bits) in one word, so one
+    // scan and one read give both prefixes (a group's refs, hence leaf sizes, sum below 2^32).
+    if (N >= (1ull << 26)) throw Error("kd-tree small stage: a BFS level of more than 2^26 nodes in one group");
     Buffer<int32_t> choice_b(c, N, "kd small: choices");
-    Buffer<uint32_t> fsp_b(c, N + 1, "kd small: split flags"), flf_b(c, N + 1, "kd small: leaf sizes");
+    Buffer<uint64_t> pre_b(c, N + 1, "kd small: split flags and leaf sizes");
     int32_t* choice = choice_b.data();
-    uint32_t *fsp = fsp_b.data(), *flf = flf_b.data();
+    uint64_t* pre = pre_b.data();
     parallel_for(c, "kd small: SAH", N + 1, [=] BT_HD(uint64_t j) {
-      if (j == N) { fsp[N] = flf[N] = 0; return; }
+      if (j == N) { pre[N] = 0; return; }
       KdSmallNode nd = cur[j];
       int n = kd_popc(nd.mask);
       int32_t best = -1;
@@ -111,12 +114,11 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
         }
       }
       choice[j] = best;
-      fsp[j] = best >= 0 ? 1u : 0u;
-      flf[j] = best >= 0 ? 0u : uint32_t(n);
+      pre[j] = best >= 0 ? (1ull << 32) : uint64_t(n);
     });
-    exclusive_scan(c, "kd small: scan", fsp, fsp, N + 1, 0u);
-    exclusive_scan(c, "kd small: scan", flf, flf, N + 1, 0u);
-    const uint64_t nsplit = read_value(c, fsp + N), nleaf = read_value(c, flf + N);
+    exclusive_scan(c, "kd small: scan", pre, pre, N + 1, uint64_t(0));
+    const uint64_t total = read_value(c, pre + N);
+    const uint64_t nsplit = total >> 32, nleaf = total & 0xFFFFFFFFull;
     kd_ensure_nodes(b, b.node_count + 2 * nsplit);
     kd_ensure_leaves(b, b.leaf_count + nleaf);
     Buffer<KdSmallNode> next(c, 2 * nsplit, "kd small: nodes");
@@ -128,8 +130,9 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
       KdTask t = roots[nd.root];
       uint32_t base = t.ref_off - rbase;
       int32_t q = choice[j];
+      const uint64_t split_rank = pre[j] >> 32;
       if (q < 0) {
-        uint64_t first = leaf_base + flf[j];
+        uint64_t first = leaf_base + (pre[j] & 0xFFFFFFFFull);
         uint64_t mk = nd.mask, k = 0;
         while (mk) {
           int i = kd_ctz(mk);
@@ -144,7 +147,7 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
       int a = uint32_t(q) < e.end[0] ? 0 : (uint32_t(q) < e.end[1] ? 1 : 2);
       const float s = cpos[cq];
       const KdCandMask cm = cmask[cq];
-      uint64_t left = node_base + 2 * uint64_t(fsp[j]);
+      uint64_t left = node_base + 2 * split_rank;
       out.node(nd.node) = KdNode::inner(a, s, uint32_t(left));
       KdSmallNode l = nd, r = nd;
       l.cell.hi[a] = s;
@@ -154,10 +157,9 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
       l.depth = r.depth = nd.depth + 1;
       l.node = uint32_t(left);
       r.node = uint32_t(left + 1);
-      nx[2 * fsp[j]] = l;
-      nx[2 * fsp[j] + 1] = r;
+      nx[2 * split_rank] = l;
+      nx[2 * split_rank + 1] = r;
     });
-    c.synchronize();
     b.node_count += 2 * nsplit;
     b.leaf_count += nleaf;
     level = std::move(next);

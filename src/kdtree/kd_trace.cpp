@@ -4,6 +4,7 @@
 #include "api/backend_api.h"
 #include "kdtree/kd_on_backend.h"
 #include "kdtree/kd_traverse.h"
+#include "trace/device_room.h"
 #include "trace/ray_arrays.h"
 
 namespace boundtree {
@@ -19,6 +20,8 @@ struct KdTraceIsect {
 
 Hits trace_kdtree(const KdTree& tree, const MeshView& mesh, const RayBatch& rays) {
   auto t0 = std::chrono::steady_clock::now();
+  const uint64_t tree_bytes = tree.nodes.size() * sizeof(KdNode) + tree.leaf_indices.size() * sizeof(uint32_t);
+  require_device_room("the kd-tree", tree_bytes);
   Context c;
   RayArrays io(c, rays);
   SceneArrays scene(c, mesh.vertices, mesh.num_vertices, mesh.indices, mesh.num_triangles);
@@ -26,6 +29,7 @@ Hits trace_kdtree(const KdTree& tree, const MeshView& mesh, const RayBatch& rays
   TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
   Hits h = trace_rays(c, "kd_trace", tris, io, rays, KdTraceIsect{dtree.view()});
   h.stats.set("ms", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  h.stats.set("tree_bytes", double(tree_bytes));
   return h;
 }
 
