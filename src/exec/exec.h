@@ -120,6 +120,54 @@ void parallel_for(Context& c, const char* label, uint64_t n, F body) {
   thrust::for_each_n(policy(c), thrust::counting_iterator<uint64_t>(0), n, body);
 }
 
+// Cooperative lanes: body(i, lane) runs for every lane of work item i. On CUDA an item is one
+// warp (kLanes = 32 lanes that run together and may combine results with lanes_argmin: use it
+// where one item loops over many independent pieces of work, such as candidate planes); on the
+// CPU an item is one lane. A body that returns early must do so for all lanes of its item.
+#if defined(BOUNDTREE_CUDA_BACKEND)
+constexpr uint32_t kLanes = 32;
+template <class F>
+__global__ void bt_lanes_kernel(uint64_t n, F body) {
+  const uint64_t i = (uint64_t(blockIdx.x) * blockDim.x + threadIdx.x) / kLanes;
+  if (i < n) body(i, threadIdx.x % kLanes);  // blockDim is a multiple of kLanes: whole warps exit
+}
+#else
+constexpr uint32_t kLanes = 1;
+#endif
+
+template <class F>
+void parallel_for_lanes(Context& c, const char* label, uint64_t n, F body) {
+  if (n == 0) return;
+  ScopedLabel l(c, label);
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  constexpr uint32_t block = 128;
+  const uint64_t blocks = (n * kLanes + block - 1) / block;
+  bt_lanes_kernel<<<unsigned(blocks), block, 0, c.stream>>>(n, body);
+  BT_CUDA_CHECK(cudaGetLastError());
+#else
+  thrust::for_each_n(policy(c), thrust::counting_iterator<uint64_t>(0), n, [=](uint64_t i) { body(i, 0u); });
+#endif
+}
+
+// The lanes' lowest (cost, index) pair, lexicographically (lowest index on equal costs), in
+// every lane: the same choice a single lane makes scanning all indices in increasing order and
+// keeping strict improvements. NaN costs must not be passed in (a lane never keeps one).
+BT_INLINE void lanes_argmin(float& cost, int32_t& index) {
+#if defined(__CUDA_ARCH__)
+  for (uint32_t off = kLanes / 2; off > 0; off >>= 1) {
+    const float oc = __shfl_xor_sync(0xffffffffu, cost, off);
+    const int32_t oi = __shfl_xor_sync(0xffffffffu, index, off);
+    if (oc < cost || (oc == cost && oi < index)) {
+      cost = oc;
+      index = oi;
+    }
+  }
+#else
+  (void)cost;
+  (void)index;
+#endif
+}
+
 template <class T>
 void exclusive_scan(Context& c, const char* label, const T* in, T* out, uint64_t n, T init = T(0)) {
   if (n == 0) return;

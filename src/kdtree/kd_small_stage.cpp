@@ -78,14 +78,20 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
     Buffer<uint64_t> pre_b(c, N + 1, "kd small: split flags and leaf sizes");
     int32_t* choice = choice_b.data();
     uint64_t* pre = pre_b.data();
-    parallel_for(c, "kd small: SAH", N + 1, [=] BT_HD(uint64_t j) {
-      if (j == N) { pre[N] = 0; return; }
+    // One item per node; on the GPU its candidates are spread over a warp's lanes (the
+    // candidate arrays of a root are read coalesced) and the lanes agree on the lowest
+    // (cost, index), the choice one thread makes scanning all of them in order.
+    parallel_for_lanes(c, "kd small: SAH", N + 1, [=] BT_HD(uint64_t j, uint32_t lane) {
+      if (j == N) {
+        if (lane == 0) pre[N] = 0;
+        return;
+      }
       KdSmallNode nd = cur[j];
       int n = kd_popc(nd.mask);
       int32_t best = -1;
       float area = nd.cell.half_area();
+      float best_cost = ci * float(n);
       if (nd.depth < maxd && n > 0 && area > 0.f) {
-        float best_cost = ci * float(n);
         const uint64_t cb = coff[nd.root];
         const float* cs = cpos + cb;
         const KdCandMask* cm = cmask + cb;
@@ -99,7 +105,7 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
             uint32_t m = (lo + hi) / 2;
             if (cs[m] <= lo_a) lo = m + 1; else hi = m;
           }
-          for (uint32_t q = lo; q < end; ++q) {
+          for (uint32_t q = lo + lane; q < end; q += kLanes) {
             const float s = cs[q];
             if (!(s < hi_a)) break;
             Aabb lc = nd.cell, rc = nd.cell;
@@ -113,6 +119,8 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
           begin = end;
         }
       }
+      lanes_argmin(best_cost, best);
+      if (lane != 0) return;
       choice[j] = best;
       pre[j] = best >= 0 ? (1ull << 32) : uint64_t(n);
     });
