@@ -6,8 +6,11 @@
 //   offset 20  L bytes   format name: "boundtree-kdtree" or "boundtree-bvh" (no terminator)
 //   then       u32       format version (kTreeFormatVersion when written)
 //   then       u64       body length B in bytes: the rest of the file is exactly B bytes
-// followed by the kind's body. Strings in bodies: u32 length + bytes. Stats blocks: the
-// backend string, u32 count, then per value: name string, f64 value.
+// followed by the kind's body, which both kinds frame alike (save_tree / load_tree below):
+//   u64 num_triangles, the kind's own fields, the stats block,
+//   u64 node count, the nodes as u32 words, u64 id count, the leaves' triangle ids (u32).
+// Strings in bodies: u32 length + bytes. Stats blocks: the backend string, u32 count, then
+// per value: name string, f64 value.
 // Readers check magic, name, version (a newer version is refused with both numbers) and
 // every length against the bytes left, so a truncated or foreign file is a clear Error.
 #pragma once
@@ -16,6 +19,7 @@
 #include <cstring>
 #include <fstream>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "boundtree/errors.h"
@@ -185,6 +189,57 @@ class Reader {
   std::vector<char> data_;
   uint64_t pos_ = 0;
 };
+
+// Saves a tree as a `format_name` file: header, then the body frame of the file comment with
+// the kind's own fields written by `fields(Writer&)`.
+template <class Node, class Fields>
+void save_tree(const std::string& path, const char* format_name, uint64_t num_triangles, const Stats& stats,
+               const std::vector<Node>& nodes, const std::vector<uint32_t>& ids, Fields&& fields) {
+  static_assert(sizeof(Node) % 4 == 0 && std::is_trivially_copyable<Node>::value, "nodes are u32 words");
+  Writer w;
+  w.u64(num_triangles);
+  fields(w);
+  w.stats(stats);
+  w.u64(nodes.size());
+  w.u32_array(reinterpret_cast<const uint32_t*>(nodes.data()), sizeof(Node) / 4 * nodes.size());
+  w.u64(ids.size());
+  w.u32_array(ids.data(), ids.size());
+  w.finish(path, format_name);
+}
+
+// What a kind calls the fields of its arrays in load errors.
+struct ArrayNames {
+  const char* node_count;  // the u64 before the nodes
+  const char* id_count;    // the u64 before the ids
+  const char* ids;         // the ids
+  // A node count past the bytes left reads "truncated or corrupt (<before>N<after>)".
+  const char* too_many_before;
+  const char* too_many_after;
+};
+
+// Loads what save_tree wrote, the kind's own fields through `fields(Reader&)`, and checks the
+// lengths and that nothing follows; the kind then checks its nodes' structure.
+template <class Node, class Fields>
+void load_tree(const std::string& path, const char* format_name, const ArrayNames& names, uint64_t& num_triangles,
+               Stats& stats, std::vector<Node>& nodes, std::vector<uint32_t>& ids, Fields&& fields) {
+  static_assert(sizeof(Node) % 4 == 0 && std::is_trivially_copyable<Node>::value, "nodes are u32 words");
+  Reader r(path);
+  r.header(format_name);
+  num_triangles = r.u64("num_triangles");
+  fields(r);
+  stats = r.stats();
+  uint64_t nn = r.u64(names.node_count);
+  if (nn > r.left() / sizeof(Node))
+    throw Error(path + ": truncated or corrupt (" + names.too_many_before + std::to_string(nn) +
+                names.too_many_after + ")");
+  std::vector<uint32_t> words;
+  r.u32_array(words, sizeof(Node) / 4 * nn, "nodes");
+  nodes.resize(nn);
+  if (nn) std::memcpy(nodes.data(), words.data(), sizeof(Node) * nn);
+  uint64_t ni = r.u64(names.id_count);
+  r.u32_array(ids, ni, names.ids);
+  r.expect_end();
+}
 
 }  // namespace tree_file
 }  // namespace boundtree

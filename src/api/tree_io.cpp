@@ -19,54 +19,43 @@
 namespace boundtree {
 
 void save_kdtree(const KdTree& tree, const std::string& path) {
-  tree_file::Writer w;
-  w.u64(tree.num_triangles);
-  for (int a = 0; a < 3; ++a) w.f32(tree.bounds.lo[a]);
-  for (int a = 0; a < 3; ++a) w.f32(tree.bounds.hi[a]);
-  const KdTreeOptions& o = tree.options;
-  w.str(o.method);
-  w.f32(o.traversal_cost);
-  w.f32(o.intersection_cost);
-  w.u32(o.large_node_threshold);
-  w.f32(o.empty_space_ratio);
-  w.u32(o.max_depth);
-  w.f64(o.clipped_slot_factor);
-  w.u64(o.memory_limit);
-  w.stats(tree.stats);
-  w.u64(tree.nodes.size());
   static_assert(sizeof(KdNode) == 8, "KdNode is two u32 words");
-  w.u32_array(reinterpret_cast<const uint32_t*>(tree.nodes.data()), 2 * tree.nodes.size());
-  w.u64(tree.leaf_indices.size());
-  w.u32_array(tree.leaf_indices.data(), tree.leaf_indices.size());
-  w.finish(path, tree_file::kKdTreeName);
+  auto fields = [&](tree_file::Writer& w) {
+    for (int a = 0; a < 3; ++a) w.f32(tree.bounds.lo[a]);
+    for (int a = 0; a < 3; ++a) w.f32(tree.bounds.hi[a]);
+    const KdTreeOptions& o = tree.options;
+    w.str(o.method);
+    w.f32(o.traversal_cost);
+    w.f32(o.intersection_cost);
+    w.u32(o.large_node_threshold);
+    w.f32(o.empty_space_ratio);
+    w.u32(o.max_depth);
+    w.f64(o.clipped_slot_factor);
+    w.u64(o.memory_limit);
+  };
+  tree_file::save_tree(path, tree_file::kKdTreeName, tree.num_triangles, tree.stats, tree.nodes,
+                       tree.leaf_indices, fields);
 }
 
 KdTree load_kdtree(const std::string& path) {
-  tree_file::Reader r(path);
-  r.header(tree_file::kKdTreeName);
   KdTree t;
-  t.num_triangles = r.u64("num_triangles");
-  for (int a = 0; a < 3; ++a) t.bounds.lo[a] = r.f32("bounds");
-  for (int a = 0; a < 3; ++a) t.bounds.hi[a] = r.f32("bounds");
-  KdTreeOptions& o = t.options;
-  o.method = r.str("options.method");
-  o.traversal_cost = r.f32("options.traversal_cost");
-  o.intersection_cost = r.f32("options.intersection_cost");
-  o.large_node_threshold = r.u32("options.large_node_threshold");
-  o.empty_space_ratio = r.f32("options.empty_space_ratio");
-  o.max_depth = r.u32("options.max_depth");
-  o.clipped_slot_factor = r.f64("options.clipped_slot_factor");
-  o.memory_limit = r.u64("options.memory_limit");
-  t.stats = r.stats();
-  uint64_t nn = r.u64("num_nodes");
-  if (nn > r.left() / 8) throw Error(path + ": truncated or corrupt (" + std::to_string(nn) + " nodes)");
-  std::vector<uint32_t> words;
-  r.u32_array(words, 2 * nn, "nodes");
-  t.nodes.resize(nn);
-  for (uint64_t i = 0; i < nn; ++i) t.nodes[i] = KdNode{words[2 * i], words[2 * i + 1]};
-  uint64_t ni = r.u64("num_leaf_indices");
-  r.u32_array(t.leaf_indices, ni, "leaf_indices");
-  r.expect_end();
+  const tree_file::ArrayNames names{"num_nodes", "num_leaf_indices", "leaf_indices", "", " nodes"};
+  auto fields = [&](tree_file::Reader& r) {
+    for (int a = 0; a < 3; ++a) t.bounds.lo[a] = r.f32("bounds");
+    for (int a = 0; a < 3; ++a) t.bounds.hi[a] = r.f32("bounds");
+    KdTreeOptions& o = t.options;
+    o.method = r.str("options.method");
+    o.traversal_cost = r.f32("options.traversal_cost");
+    o.intersection_cost = r.f32("options.intersection_cost");
+    o.large_node_threshold = r.u32("options.large_node_threshold");
+    o.empty_space_ratio = r.f32("options.empty_space_ratio");
+    o.max_depth = r.u32("options.max_depth");
+    o.clipped_slot_factor = r.f64("options.clipped_slot_factor");
+    o.memory_limit = r.u64("options.memory_limit");
+  };
+  tree_file::load_tree(path, tree_file::kKdTreeName, names, t.num_triangles, t.stats, t.nodes, t.leaf_indices,
+                       fields);
+  const uint64_t nn = t.nodes.size(), ni = t.leaf_indices.size();
   for (uint64_t i = 0; i < nn; ++i) {
     const KdNode& n = t.nodes[i];
     bool bad = n.is_leaf() ? uint64_t(n.first()) + n.count() > ni : (n.left() == 0 || uint64_t(n.left()) + 1 >= nn);

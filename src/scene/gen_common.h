@@ -104,6 +104,32 @@ struct Instance {
 // does not depend on the thread count. Appends after what `mesh` already holds.
 void emit_instances(Mesh& mesh, const std::vector<Instance>& inst, uint64_t max_triangles);
 
+// A mesh of `triangles` unconnected triangles with 3 own vertices each (triangle t: vertices
+// 3t..3t+2, indices 3t, 3t+1, 3t+2). `corners(rng, t, p)` fills p[0..2] for triangle t from
+// the counter-based `rng` alone, so the loop runs in parallel and the arrays do not depend on
+// the thread count.
+template <class Corners>
+Mesh make_separate_triangles(uint64_t triangles, const Rng& rng, Corners corners) {
+  Mesh m;
+  m.vertices.resize(triangles * 9);
+  m.indices.resize(triangles * 3);
+  float* V = m.vertices.data();
+  uint32_t* I = m.indices.data();
+#pragma omp parallel for schedule(static)
+  for (int64_t tt = 0; tt < int64_t(triangles); ++tt) {
+    uint64_t t = uint64_t(tt);
+    D3 p[3];
+    corners(rng, t, p);
+    for (int k = 0; k < 3; ++k) {
+      V[9 * t + 3 * k + 0] = float(p[k].x);
+      V[9 * t + 3 * k + 1] = float(p[k].y);
+      V[9 * t + 3 * k + 2] = float(p[k].z);
+      I[3 * t + k] = uint32_t(3 * t + uint64_t(k));
+    }
+  }
+  return m;
+}
+
 // Generators (one file each).
 Mesh make_terrain(uint64_t triangles, uint64_t seed);
 Mesh make_instances(uint64_t triangles, uint64_t seed);

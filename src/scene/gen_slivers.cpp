@@ -7,15 +7,7 @@ namespace boundtree {
 namespace scene_detail {
 
 Mesh make_slivers(uint64_t triangles, uint64_t seed) {
-  Rng rng(seed, 3);
-  Mesh m;
-  m.vertices.resize(triangles * 9);
-  m.indices.resize(triangles * 3);
-  float* V = m.vertices.data();
-  uint32_t* I = m.indices.data();
-#pragma omp parallel for schedule(static)
-  for (int64_t tt = 0; tt < int64_t(triangles); ++tt) {
-    uint64_t t = uint64_t(tt);
+  return make_separate_triangles(triangles, Rng(seed, 3), [](const Rng& rng, uint64_t t, D3* p) {
     D3 a{rng.range(t, 0, 0, 100), rng.range(t, 1, 0, 100), rng.range(t, 2, 0, 100)};
     D3 b;
     uint64_t kind = rng.bits(t, 3) % 5;
@@ -34,16 +26,10 @@ Mesh make_slivers(uint64_t triangles, uint64_t seed) {
     D3 d = b - a;
     D3 side = normalized(cross(d, unit_vector(rng.u(t, 8), rng.u(t, 9))));
     double w = rng.log_uniform(t, 10, 0.001, 0.5);
-    D3 c = a + d * rng.range(t, 11, 0.2, 0.8) + side * w;
-    const D3 p[3] = {a, b, c};
-    for (int k = 0; k < 3; ++k) {
-      V[9 * t + 3 * k + 0] = float(p[k].x);
-      V[9 * t + 3 * k + 1] = float(p[k].y);
-      V[9 * t + 3 * k + 2] = float(p[k].z);
-      I[3 * t + k] = uint32_t(3 * t + uint64_t(k));
-    }
-  }
-  return m;
+    p[0] = a;
+    p[1] = b;
+    p[2] = a + d * rng.range(t, 11, 0.2, 0.8) + side * w;
+  });
 }
 
 }  // namespace scene_detail

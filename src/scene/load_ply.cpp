@@ -257,6 +257,25 @@ struct PlyParser {
                     "truncated binary PLY: " + el.name + " " + std::to_string(rec) + " of " +
                         std::to_string(el.count) + " ends past the end of the file");
     };
+    // Steps over record `rec` of an element whose records vary in size (it has lists):
+    // lists are skipped; scalars too, except x/y/z when `out` (the vertex array) is given.
+    auto walk_record = [&](const PlyElement& el, uint64_t rec, float* out) {
+      for (auto& pr : el.props) {
+        if (pr.list) {
+          need(size_t(type_size(pr.count_type)), el, rec);
+          int64_t n = read_binary_int(p, pr.count_type, swap);
+          p += type_size(pr.count_type);
+          if (n < 0) fail_offset(path, uint64_t(p - data), "negative list length");
+          need(size_t(n) * size_t(type_size(pr.type)), el, rec);
+          p += size_t(n) * size_t(type_size(pr.type));
+        } else {
+          need(size_t(type_size(pr.type)), el, rec);
+          int a = !out ? -1 : pr.name == "x" ? 0 : pr.name == "y" ? 1 : pr.name == "z" ? 2 : -1;
+          if (a >= 0) out[3 * rec + a] = float(read_binary(p, pr.type, swap));
+          p += type_size(pr.type);
+        }
+      }
+    };
     for (const PlyElement& el : elements) {
       bool all_scalar = true;
       size_t stride = 0;
@@ -288,23 +307,7 @@ struct PlyParser {
             for (int a = 0; a < 3; ++a)
               out[3 * i + a] = fast ? load_raw<float>(p + offs[a], false) : float(read_binary(p + offs[a], types[a], swap));
         } else {
-          for (uint64_t i = 0; i < el.count; ++i) {
-            for (auto& pr : el.props) {
-              if (pr.list) {
-                need(size_t(type_size(pr.count_type)), el, i);
-                int64_t n = read_binary_int(p, pr.count_type, swap);
-                p += type_size(pr.count_type);
-                if (n < 0) fail_offset(path, uint64_t(p - data), "negative list length");
-                need(size_t(n) * size_t(type_size(pr.type)), el, i);
-                p += size_t(n) * size_t(type_size(pr.type));
-              } else {
-                need(size_t(type_size(pr.type)), el, i);
-                int a = pr.name == "x" ? 0 : pr.name == "y" ? 1 : pr.name == "z" ? 2 : -1;
-                if (a >= 0) out[3 * i + a] = float(read_binary(p, pr.type, swap));
-                p += type_size(pr.type);
-              }
-            }
-          }
+          for (uint64_t i = 0; i < el.count; ++i) walk_record(el, i, out);
         }
       } else if (el.name == "face" || el.name == "tristrips") {
         const int li = el.name == "face" ? face_list(el) : first_list(el);
@@ -341,20 +344,7 @@ struct PlyParser {
         }
         p += el.count * stride;
       } else {
-        for (uint64_t i = 0; i < el.count; ++i)
-          for (auto& pr : el.props) {
-            if (pr.list) {
-              need(size_t(type_size(pr.count_type)), el, i);
-              int64_t n = read_binary_int(p, pr.count_type, swap);
-              p += type_size(pr.count_type);
-              if (n < 0) fail_offset(path, uint64_t(p - data), "negative list length");
-              need(size_t(n) * size_t(type_size(pr.type)), el, i);
-              p += size_t(n) * size_t(type_size(pr.type));
-            } else {
-              need(size_t(type_size(pr.type)), el, i);
-              p += type_size(pr.type);
-            }
-          }
+        for (uint64_t i = 0; i < el.count; ++i) walk_record(el, i, nullptr);
       }
     }
   }

@@ -8,21 +8,8 @@ import pytest
 
 import boundtree as bt
 from conftest import gpu_available
-from test_pbfs import scene_or_soup, soup
-
-
-def kd(mesh, limit=None, **kw):
-    return bt.build_kdtree(mesh, memory_limit=limit, device="cpu", **kw)
-
-
-@pytest.fixture(scope="module")
-def mesh():
-    return scene_or_soup("soup", 5000, seed=1)
-
-
-@pytest.fixture(scope="module")
-def full(mesh):
-    return kd(mesh)
+from scenes_util import build_kd as kd
+from scenes_util import full, mesh, soup  # noqa: F401 (fixtures)
 
 
 def test_kd_default_is_one_worker(mesh, full):
