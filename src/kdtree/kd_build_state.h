@@ -108,6 +108,12 @@ BT_INLINE uint32_t kd_axis_candidates(const Aabb* boxes, uint32_t count, int a, 
   return n;
 }
 
+// Exact bytes of a root's precomputed small-stage data: its distinct candidates, counted when
+// it was queued, are what the stage allocates.
+inline uint64_t kd_root_exact(uint32_t refs, uint32_t cands) {
+  return uint64_t(cands) * kKdSmallBytesPerCand + uint64_t(refs) * kKdSmallBytesPerRef + kKdSmallBytesPerRoot;
+}
+
 struct KdBuild {
   Context& ctx;
   MemoryPool& pool;
@@ -142,6 +148,17 @@ struct KdBuild {
   uint64_t pend_head = 0, pend_tail = 0, pref_head = 0, pref_tail = 0;
   std::deque<uint32_t> pend_counts;  // ref count of each pending root (host mirror)
   std::deque<uint32_t> pend_cands;   // distinct candidate count of each pending root (host mirror)
+  uint64_t pend_exact = 0;           // sum of kd_root_exact over the pending roots
+  void pend_push(uint32_t refs, uint32_t cands) {
+    pend_counts.push_back(refs);
+    pend_cands.push_back(cands);
+    pend_exact += kd_root_exact(refs, cands);
+  }
+  void pend_pop() {
+    pend_exact -= kd_root_exact(pend_counts.front(), pend_cands.front());
+    pend_counts.pop_front();
+    pend_cands.pop_front();
+  }
 
   // Estimator (bytes per small root beyond its exact data).
   double factor = 0;

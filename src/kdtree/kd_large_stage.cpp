@@ -350,8 +350,7 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
   b.leaf_count += Lout;
   b.pend_tail += NS;
   b.pref_tail += MS;
-  for (uint32_t n : new_counts) b.pend_counts.push_back(n);
-  for (uint32_t n : new_cands) b.pend_cands.push_back(n);
+  for (uint64_t i = 0; i < NS; ++i) b.pend_push(new_counts[i], new_cands[i]);
   b.small_roots += NS;
   b.large_tasks = std::move(next_tasks);
   b.large_slots = std::move(next_slots);

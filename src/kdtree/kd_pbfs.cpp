@@ -99,11 +99,6 @@ namespace {
 
 uint64_t kd_avail(const KdBuild& b) { return b.pool.capacity() - b.pool.footprint(); }
 
-// Exact bytes of a root's precomputed small-stage data (kd_build_state.h): its distinct
-// candidates, counted when it was queued, are what the stage allocates.
-uint64_t kd_root_exact(uint32_t refs, uint32_t cands) {
-  return uint64_t(cands) * kKdSmallBytesPerCand + uint64_t(refs) * kKdSmallBytesPerRef + kKdSmallBytesPerRoot;
-}
 
 // Rough need of the next large iteration: per ref the boxes, flags and child lists, per node
 // the split and child records, plus room for new pending roots.
@@ -239,9 +234,7 @@ void kd_schedule(KdBuild& b, KdWorkers& w, uint64_t total_refs) {
   while (true) {
     if (b.large_count > 0) {
       if (b.pending() > 0) {
-        double est = 0;
-        for (uint64_t i = 0; i < b.pend_counts.size(); ++i)
-          est += double(kd_root_exact(b.pend_counts[i], b.pend_cands[i])) + b.factor;
+        const double est = double(b.pend_exact) + b.factor * double(b.pend_counts.size());
         if (b.frugal) {
           while (b.pending() > 0) kd_run_small_stage(b, w);
         } else if (est + double(kd_large_need(b)) > double(kd_avail(b))) {
@@ -443,10 +436,9 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
       parallel_for(ctx, "kd init: root refs", nv, [=] BT_HD(uint64_t i) { s[i] = uint32_t(i); });
       b.pend_tail = 1;
       b.pref_tail = nv;
-      b.pend_counts.push_back(uint32_t(nv));
       Buffer<uint32_t> cands(ctx, 1, "kd init: root candidates");
       kd_count_small_candidates(b, 0, 1, cands.data());
-      b.pend_cands.push_back(read_value(ctx, cands.data()));
+      b.pend_push(uint32_t(nv), read_value(ctx, cands.data()));
       b.small_roots = 1;
     }
     ctx.synchronize();

@@ -297,10 +297,7 @@ void kd_small_stage(KdBuild& b, uint64_t R, uint64_t MR) {
   b.free_top += MR;
   b.pend_head += R;
   b.pref_head += MR;
-  for (uint64_t i = 0; i < R; ++i) {
-    b.pend_counts.pop_front();
-    b.pend_cands.pop_front();
-  }
+  for (uint64_t i = 0; i < R; ++i) b.pend_pop();
 }
 
 }  // namespace BT_BACKEND
