@@ -121,7 +121,7 @@ def _sections_for(suite, cfg):
     env = os.environ.get("BOUNDTREE_BENCH_SECTIONS")
     if env:
         sel = [s.strip() for s in env.split(",") if s.strip()]
-        want = [s for s in want if s in sel]
+        want = [s for s in sel if s in want]  # in the order given: the budget runs out last
     return want
 
 
