@@ -27,6 +27,7 @@ struct BvhOptions {
   uint32_t morton_levels = 0;     // LBVH bootstrap depth; 0 = automatic
   uint32_t splitting_nodes = 4096; // out-of-core phase 1 target
   int workers = 1;                 // out-of-core phase 2 workers (GPUs or simulated)
+  bool overlap_transfers = true;   // out-of-core phase 2: copies beside building (one worker)
   int64_t fail_allocation = -1;
   bool profile = false;
   ProgressFn progress;
@@ -47,12 +48,23 @@ struct BvhView {
   uint32_t num_nodes;
 };
 
+// One span of an out-of-core build, in ms since the build started: "phase1", and per phase 2
+// batch "upload", "build", "download nodes", "download ids". Transfers that ran beside a
+// build are the overlap.
+struct BvhTimelineEvent {
+  std::string what;
+  int64_t batch = -1;  // -1 for phase 1
+  double start_ms = 0, end_ms = 0;
+  double bytes = 0;
+};
+
 struct Bvh {
   std::vector<BvhNode> nodes;          // root at 0
   std::vector<uint32_t> prim_indices;  // triangle ids
   uint64_t num_triangles = 0;
   BvhOptions options;
   Stats stats;
+  std::vector<BvhTimelineEvent> timeline;  // out-of-core builds only
   BvhView host_view() const { return {nodes.data(), prim_indices.data(), uint32_t(nodes.size())}; }
   std::string digest() const;
   double sah_cost() const;

@@ -176,6 +176,14 @@ class Bvh(_Tree):
         """Triangle ids (uint32) that leaves index into."""
         return self._native.prim_indices()
 
+    def timeline(self):
+        """Spans of an out-of-core build (empty for in-core and loaded trees), as dicts with
+        what ('phase1', 'upload', 'build', 'download nodes', 'download ids'), batch (-1 for
+        phase 1), start_ms and end_ms (since the build started) and bytes. With
+        overlap_transfers (the default) uploads and id downloads run beside builds:
+        stats.transfer_hidden_ms sums that overlap. plot.timeline_png draws it."""
+        return list(self._native.timeline())
+
 
 def _device_string(device) -> str:
     """'auto', 'cpu', 'cuda', 'cuda:all', 'cuda:0,cuda:1' or a list/tuple of such names."""
@@ -222,7 +230,9 @@ def build_bvh(mesh: Mesh, memory_limit=None, device="auto", out_of_core="auto", 
 
     Options: method ('gpu' | 'reference'), bins, max_leaf_size, traversal_cost,
     intersection_cost, morton_levels, splitting_nodes, workers (out-of-core phase 2 workers,
-    default 1; the tree is the same for any number), fail_allocation, profile, progress.
+    default 1; the tree is the same for any number), overlap_transfers (default True: out-of-core
+    phase 2 copies the next batch in and the last one out while a batch builds, in two input
+    slots, so batches are about 15% smaller; same tree), fail_allocation, profile, progress.
     """
     mesh.validate()
     kw = dict(options)

@@ -106,6 +106,7 @@ BvhOptions bvh_options(const nb::dict& kw) {
     else if (key == "morton_levels") o.morton_levels = nb::cast<uint32_t>(v);
     else if (key == "splitting_nodes") o.splitting_nodes = nb::cast<uint32_t>(v);
     else if (key == "workers") workers = worker_count(v);
+    else if (key == "overlap_transfers") o.overlap_transfers = nb::cast<bool>(v);
     else if (key == "fail_allocation") o.fail_allocation = nb::cast<int64_t>(v);
     else if (key == "profile") o.profile = nb::cast<bool>(v);
     else if (key == "progress") o.progress = progress_from(v);
@@ -165,6 +166,19 @@ void bind_trees(nb::module_& m) {
         }
         size_t n = t.nodes.size();
         return nb::make_tuple(to_numpy(std::move(boxes), {n, 6}), to_numpy(std::move(links), {n, 2}));
+      })
+      .def("timeline", [](const Bvh& t) {
+        nb::list out;
+        for (const BvhTimelineEvent& e : t.timeline) {
+          nb::dict d;
+          d["what"] = e.what;
+          d["batch"] = e.batch;
+          d["start_ms"] = e.start_ms;
+          d["end_ms"] = e.end_ms;
+          d["bytes"] = e.bytes;
+          out.append(d);
+        }
+        return out;
       })
       .def("prim_indices", [](const Bvh& t) { return to_numpy(std::vector<uint32_t>(t.prim_indices), {t.prim_indices.size()}); })
       .def("trace", [](const Bvh& t, const Vertices& v, const Indices& i, const Rays& o, const Rays& d,

@@ -4,12 +4,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cstring>
+#include <future>
+#include <mutex>
 #include <vector>
 #if defined(BOUNDTREE_CUDA_BACKEND)
 #include <atomic>
 #include <exception>
 #include <memory>
-#include <mutex>
 #include <thread>
 #endif
 
@@ -22,6 +23,8 @@
 #include "core/triangle.h"
 #include "trace/ray_arrays.h"
 #include "exec/exec.h"
+#include "exec/serial_worker.h"
+#include "exec/staged_copy.h"
 
 namespace boundtree {
 namespace BT_BACKEND {
@@ -198,6 +201,32 @@ struct BvhWorker {
   bool profile;
 };
 
+// Builds the subtrees of batch `bt` whose AABBs and ids are already in `aabb`/`ids` (device);
+// `nodes` holds k + 2R nodes. Returns the number of nodes written (local ids).
+uint64_t bvh_build_batch_levels(Context& c, const BvhParams& p, const BvhPhase1& ph, const BvhBatch& bt, Aabb* aabb,
+                                uint32_t* ids, Aabb* tmp_aabb, uint32_t* tmp_ids, BvhNode* nodes) {
+  const uint64_t k = bt.j1 - bt.j0;
+  BvhLevel lv;
+  lv.begin = Buffer<uint32_t>(c, k, "bvh level: node begins");
+  lv.count = Buffer<uint32_t>(c, k, "bvh level: node counts");
+  std::vector<uint32_t> lb(k);
+  for (uint64_t j = 0; j < k; ++j) lb[j] = uint32_t(ph.split_begin[bt.j0 + j] - bt.rb);
+  copy_to_device(c, lv.begin.data(), lb.data(), k * 4);
+  copy_to_device(c, lv.count.data(), ph.split_count.data() + bt.j0, k * 4);
+  lv.size = k;
+  lv.depth = ph.depth;
+  lv.first_id = 0;
+  BvhPrims P{aabb, ids, nullptr, tmp_aabb, tmp_ids};
+  while (lv.size) {
+    BvhLevel next;
+    bvh_process_level(c, p, P, lv, nodes + lv.first_id, next);
+    uint64_t total = next.first_id;
+    lv = std::move(next);
+    lv.first_id = total;
+  }
+  return lv.first_id;
+}
+
 void bvh_run_batch(BvhWorker& w, const BvhParams& p, BvhPhase1& ph, const BvhBatch& bt, BvhBatchResult& res,
                    Stats& st) {
   Context c;
@@ -210,33 +239,17 @@ void bvh_run_batch(BvhWorker& w, const BvhParams& p, BvhPhase1& ph, const BvhBat
   Buffer<Aabb> tmp_aabb(c, R, "bvh batch: partition scratch AABBs");
   Buffer<uint32_t> tmp_ids(c, R, "bvh batch: partition scratch ids");
   Buffer<BvhNode> nodes(c, k + 2 * R, "bvh batch: nodes");
-  BvhLevel lv;
-  lv.begin = Buffer<uint32_t>(c, k, "bvh level: node begins");
-  lv.count = Buffer<uint32_t>(c, k, "bvh level: node counts");
-  std::vector<uint32_t> lb(k);
-  for (uint64_t j = 0; j < k; ++j) lb[j] = uint32_t(ph.split_begin[bt.j0 + j] - bt.rb);
   copy_to_device(c, aabb.data(), ph.aabb.data() + bt.rb, R * sizeof(Aabb));
   copy_to_device(c, ids.data(), ph.ids.data() + bt.rb, R * 4);
-  copy_to_device(c, lv.begin.data(), lb.data(), k * 4);
-  copy_to_device(c, lv.count.data(), ph.split_count.data() + bt.j0, k * 4);
   st.add("bytes_to_device", double(R * (sizeof(Aabb) + 4) + 8 * k));
   st.add("transfer_ms", bvh_ms_since(t0));
-  lv.size = k;
-  lv.depth = ph.depth;
-  lv.first_id = 0;
-  BvhPrims P{aabb.data(), ids.data(), nullptr, tmp_aabb.data(), tmp_ids.data()};
-  while (lv.size) {
-    BvhLevel next;
-    bvh_process_level(c, p, P, lv, nodes.data() + lv.first_id, next);
-    uint64_t total = next.first_id;
-    lv = std::move(next);
-    lv.first_id = total;
-  }
+  uint64_t num = bvh_build_batch_levels(c, p, ph, bt, aabb.data(), ids.data(), tmp_aabb.data(), tmp_ids.data(),
+                                        nodes.data());
   auto t1 = bvh_clock::now();
-  res.nodes.resize(lv.first_id);
-  copy_to_host(c, res.nodes.data(), nodes.data(), lv.first_id * sizeof(BvhNode));
+  res.nodes.resize(num);
+  copy_to_host(c, res.nodes.data(), nodes.data(), num * sizeof(BvhNode));
   copy_to_host(c, ph.ids.data() + bt.rb, ids.data(), R * 4);
-  st.add("bytes_to_host", double(lv.first_id * sizeof(BvhNode) + R * 4));
+  st.add("bytes_to_host", double(num * sizeof(BvhNode) + R * 4));
   st.add("transfer_ms", bvh_ms_since(t1));
 }
 
@@ -281,6 +294,147 @@ void bvh_run_planned(BvhWorker& w, const BvhParams& p, BvhPhase1& ph, const BvhB
       work.insert(work.begin(), lo);
     }
   }
+}
+
+// Spans of an out-of-core build; the transfer thread adds to it too.
+class BvhTimelineRecorder {
+ public:
+  explicit BvhTimelineRecorder(bvh_clock::time_point t0) : t0_(t0) {}
+  double now_ms() const { return bvh_ms_since(t0_); }
+  void add(const char* what, int64_t batch, double start_ms, double bytes) {
+    double end = now_ms();
+    std::lock_guard<std::mutex> lock(mu_);
+    events_.push_back({what, batch, start_ms, end, bytes});
+  }
+  std::vector<BvhTimelineEvent> take() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return std::move(events_);
+  }
+ private:
+  bvh_clock::time_point t0_;
+  std::mutex mu_;
+  std::vector<BvhTimelineEvent> events_;
+};
+
+// Phase 2 on one device with transfers beside building: while batch i builds, a transfer
+// thread downloads batch i-1's ids and uploads batch i+1's primitives, through pinned chunks
+// on a stream of its own. Two input slots of the largest batch's size alternate; partition
+// scratch and the node buffer are shared (one batch builds at a time), so a batch's nodes are
+// downloaded before the next one builds. Same batches and per-batch work as the serial loop,
+// so the same tree. Pool allocations stay on this thread.
+void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, const BvhOptions& o,
+                          const std::vector<BvhBatch>& planned, std::vector<BvhBatch>& batches,
+                          std::vector<BvhBatchResult>& results, Stats& st, BvhTimelineRecorder& tl) {
+  Context c;
+  c.pool = &pool;
+  c.profile = o.profile;
+  const size_t nb = planned.size();
+  uint64_t rmax = 0, kmax = 0;
+  for (const BvhBatch& b : planned) {
+    rmax = std::max(rmax, b.re - b.rb);
+    kmax = std::max(kmax, b.j1 - b.j0);
+  }
+  struct Slot {
+    Buffer<Aabb> aabb;
+    Buffer<uint32_t> ids;
+  } slot[2];
+  for (size_t s = 0; s < std::min<size_t>(nb, 2); ++s) {
+    slot[s].aabb = Buffer<Aabb>(c, rmax, "bvh phase 2: slot AABBs");
+    slot[s].ids = Buffer<uint32_t>(c, rmax, "bvh phase 2: slot ids");
+  }
+  Buffer<Aabb> tmp_aabb(c, rmax, "bvh batch: partition scratch AABBs");
+  Buffer<uint32_t> tmp_ids(c, rmax, "bvh batch: partition scratch ids");
+  Buffer<BvhNode> nodes(c, kmax + 2 * rmax, "bvh batch: nodes");
+  StagedCopier near;  // this thread: nodes, and rollback halves
+  StagedCopier far;   // the transfer thread
+  st.set("pinned_staging", far.pinned() ? 1 : 0);
+  // Declared last: destroyed first, so tasks still queued finish before the buffers they use.
+  SerialWorker transfers;
+  auto upload = [&](size_t i) {
+    return transfers.submit([&, i] {
+      const BvhBatch& b = planned[i];
+      const uint64_t R = b.re - b.rb;
+      double t = tl.now_ms();
+      far.to_device(slot[i & 1].aabb.data(), ph.aabb.data() + b.rb, R * sizeof(Aabb));
+      far.to_device(slot[i & 1].ids.data(), ph.ids.data() + b.rb, R * 4);
+      tl.add("upload", int64_t(i), t, double(R * (sizeof(Aabb) + 4) + 8 * (b.j1 - b.j0)));
+    });
+  };
+  auto download_ids = [&](size_t i) {
+    return transfers.submit([&, i] {
+      const BvhBatch& b = planned[i];
+      const uint64_t R = b.re - b.rb;
+      double t = tl.now_ms();
+      far.to_host(ph.ids.data() + b.rb, slot[i & 1].ids.data(), R * 4);
+      tl.add("download ids", int64_t(i), t, double(R * 4));
+    });
+  };
+  // Builds batch b from slot s and downloads its nodes; false when the pool ran out.
+  auto build = [&](size_t i, const BvhBatch& b, BvhBatchResult& res) {
+    double t = tl.now_ms();
+    uint64_t num = 0;
+    try {
+      num = bvh_build_batch_levels(c, p, ph, b, slot[i & 1].aabb.data(), slot[i & 1].ids.data(), tmp_aabb.data(),
+                                   tmp_ids.data(), nodes.data());
+    } catch (const PoolExhausted& e) {
+      if (e.injected || b.j1 - b.j0 < 2) throw;
+      tl.add("build (rolled back)", int64_t(i), t, 0);
+      return false;
+    }
+    tl.add("build", int64_t(i), t, 0);
+    t = tl.now_ms();
+    res.nodes.resize(num);
+    near.to_host(res.nodes.data(), nodes.data(), num * sizeof(BvhNode));
+    tl.add("download nodes", int64_t(i), t, double(num * sizeof(BvhNode)));
+    return true;
+  };
+  std::vector<std::future<void>> uploaded(nb), downloaded(nb);
+  for (size_t i = 0; i < std::min<size_t>(nb, 2); ++i) uploaded[i] = upload(i);
+  uint64_t done = 0;
+  for (size_t i = 0; i < nb; ++i) {
+    uploaded[i].get();  // rethrows a failed copy
+    BvhBatchResult res;
+    if (build(i, planned[i], res)) {
+      batches.push_back(planned[i]);
+      results.push_back(std::move(res));
+      downloaded[i] = download_ids(i);
+    } else {
+      // Rollback (the estimate is exact up to library scratch): halves, one after another in
+      // the same slot, copied on this thread. The host ids of this batch are still the inputs.
+      st.add("rollbacks", 1);
+      const BvhBatch& f = planned[i];
+      uint64_t mid = (f.j0 + f.j1) / 2;
+      std::vector<BvhBatch> work{{f.j0, mid, f.rb, uint64_t(ph.split_begin[mid - 1]) + ph.split_count[mid - 1]},
+                                 {mid, f.j1, ph.split_begin[mid], f.re}};
+      while (!work.empty()) {
+        BvhBatch b = work.front();
+        work.erase(work.begin());
+        const uint64_t R = b.re - b.rb;
+        double t = tl.now_ms();
+        near.to_device(slot[i & 1].aabb.data(), ph.aabb.data() + b.rb, R * sizeof(Aabb));
+        near.to_device(slot[i & 1].ids.data(), ph.ids.data() + b.rb, R * 4);
+        tl.add("upload", int64_t(i), t, double(R * (sizeof(Aabb) + 4) + 8 * (b.j1 - b.j0)));
+        BvhBatchResult part;
+        if (!build(i, b, part)) {  // throws when b is one splitting node
+          st.add("rollbacks", 1);
+          mid = (b.j0 + b.j1) / 2;
+          work.insert(work.begin(), BvhBatch{mid, b.j1, ph.split_begin[mid], b.re});
+          work.insert(work.begin(), BvhBatch{b.j0, mid, b.rb, uint64_t(ph.split_begin[mid - 1]) + ph.split_count[mid - 1]});
+          continue;
+        }
+        t = tl.now_ms();
+        near.to_host(ph.ids.data() + b.rb, slot[i & 1].ids.data(), R * 4);
+        tl.add("download ids", int64_t(i), t, double(R * 4));
+        batches.push_back(b);
+        results.push_back(std::move(part));
+      }
+    }
+    if (i + 2 < nb) uploaded[i + 2] = upload(i + 2);  // queued after batch i's ids leave the slot
+    done += planned[i].re - planned[i].rb;
+    if (o.progress) o.progress("bvh", double(done) / double(std::max<uint64_t>(ph.n, 1)));
+  }
+  for (auto& f : downloaded)
+    if (f.valid()) f.get();
 }
 
 #if defined(BOUNDTREE_CUDA_BACKEND)
@@ -353,20 +507,59 @@ void bvh_phase2_multi_gpu(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
 }
 #endif
 
+// The largest batch (in primitives) whose phase 2 memory fits `bound`; `pipelined` adds the
+// second input slot of the overlapped schedule.
+uint64_t bvh_max_batch_prims(uint64_t bound, uint32_t bins, bool pipelined) {
+  auto bytes = [&](uint64_t R) {
+    return bvh_batch_bytes(R, R, bins) + (pipelined ? bvh_align256(24 * R) + bvh_align256(4 * R) : 0);
+  };
+  const uint64_t per_prim = kBvhPerPrimBatchBytes + (pipelined ? 28 : 0);
+  uint64_t max_prims = bound > kBvhSlack ? (bound - kBvhSlack) / per_prim : 0;
+  while (max_prims > 0 && bytes(max_prims) > bound) max_prims -= max_prims / 64 + 1;
+  return max_prims;
+}
+
+// Transfer totals of the overlapped schedule, and how much transfer time ran beside builds.
+void bvh_timeline_stats(const std::vector<BvhTimelineEvent>& ev, Stats& st) {
+  double hidden = 0, busy = 0, built = 0;
+  for (const BvhTimelineEvent& e : ev) {
+    const bool up = e.what == "upload", down = e.what.rfind("download", 0) == 0;
+    if (up) st.add("bytes_to_device", e.bytes);
+    if (down) st.add("bytes_to_host", e.bytes);
+    if (e.what.rfind("build", 0) == 0) built += e.end_ms - e.start_ms;
+    if (!up && !down) continue;
+    busy += e.end_ms - e.start_ms;
+    for (const BvhTimelineEvent& b : ev)
+      if (b.what.rfind("build", 0) == 0)
+        hidden += std::max(0.0, std::min(e.end_ms, b.end_ms) - std::max(e.start_ms, b.start_ms));
+  }
+  st.add("transfer_ms", busy);
+  st.set("transfer_hidden_ms", hidden);
+  st.set("phase2_build_ms", built);
+}
+
 Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, const BvhOptions& o,
                           Stats& st) {
   const uint64_t bound = pool.capacity();
   const uint64_t nt = mesh.num_triangles;
-  // The largest batch (in primitives) that fits the bound.
-  uint64_t max_prims = bound > kBvhSlack ? (bound - kBvhSlack) / kBvhPerPrimBatchBytes : 0;
-  while (max_prims > 0 && bvh_batch_bytes(max_prims, max_prims, p.bins) > bound) max_prims -= max_prims / 64 + 1;
   const uint64_t min_batch = std::min<uint64_t>(std::max<uint64_t>(nt, 1), 4096);
+  int nw = std::max(1, o.workers);
+  bool multi_gpu = false;
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  // Several GPUs: one host thread per worker, worker w on device w with a pool of its own.
+  // Only where every worker has a device; otherwise the workers share this device below.
+  multi_gpu = nw > 1 && bvh_visible_devices() >= nw;
+#endif
+  // Overlap needs a second input slot: smaller batches, so only where they stay useful.
+  bool pipelined = o.overlap_transfers && nw == 1 && bvh_max_batch_prims(bound, p.bins, true) >= min_batch;
+  const uint64_t max_prims = bvh_max_batch_prims(bound, p.bins, pipelined);
   if (max_prims < min_batch)
     throw MemoryLimitError("memory_limit of " + format_bytes(bound) + " is too small for an out-of-core BVH build: " +
                                "a batch of " + std::to_string(min_batch) + " primitives needs " +
                                format_bytes(bvh_batch_bytes(min_batch, min_batch, p.bins)),
                            bvh_batch_bytes(min_batch, min_batch, p.bins));
   auto t0 = bvh_clock::now();
+  BvhTimelineRecorder tl(t0);
   BvhPhase1 ph;
   uint64_t sn = std::max<uint64_t>(1, o.splitting_nodes);
   if (bvh_phase1_bytes(nt, sn, p.bins) <= bound) {
@@ -380,30 +573,28 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
     st.set("phase1_on_host", 1);
     st.set("host_peak_bytes", double(host_pool.high_water()));
   }
+  tl.add("phase1", -1, 0.0, ph.bytes_to_host);
   st.add("bytes_to_host", ph.bytes_to_host);
   st.set("phase1_ms", bvh_ms_since(t0));
   st.set("splitting_nodes", double(ph.split_begin.size()));
   auto t1 = bvh_clock::now();
-  std::vector<BvhBatch> batches = bvh_plan_batches(ph, max_prims);
-  std::vector<BvhBatch> planned = std::move(batches);
-  batches.clear();
+  const std::vector<BvhBatch> planned = bvh_plan_batches(ph, max_prims);
+  std::vector<BvhBatch> batches;
   std::vector<BvhBatchResult> results;
-  int nw = std::max(1, o.workers);
-  bool phase2_done = false;
+  st.set("overlap_transfers", pipelined && !multi_gpu ? 1 : 0);
 #if defined(BOUNDTREE_CUDA_BACKEND)
-  // Several GPUs: one host thread per worker, worker w on device w with a pool of its own.
-  // Only where every worker has a device; otherwise the workers share this device below.
-  if (nw > 1 && bvh_visible_devices() >= nw) {
-    bvh_phase2_multi_gpu(p, ph, pool, o, planned, batches, results, st);
-    phase2_done = true;
-  }
+  if (multi_gpu) bvh_phase2_multi_gpu(p, ph, pool, o, planned, batches, results, st);
 #endif
-  if (!phase2_done) {
+  if (!multi_gpu && pipelined) {
+    bvh_phase2_pipelined(p, ph, pool, o, planned, batches, results, st, tl);
+  } else if (!multi_gpu) {
     std::vector<BvhWorker> workers(size_t(nw), BvhWorker{&pool, o.profile});
     uint64_t done = 0;
     for (size_t i = 0; i < planned.size(); ++i) {
       BvhWorker& w = workers[i % size_t(nw)];
+      double t = tl.now_ms();
       bvh_run_planned(w, p, ph, planned[i], batches, results, st);
+      tl.add("upload, build, download", int64_t(i), t, 0);
       done += planned[i].re - planned[i].rb;
       if (o.progress) o.progress("bvh", double(done) / double(std::max<uint64_t>(ph.n, 1)));
     }
@@ -430,6 +621,8 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   }
   t.prim_indices = std::move(ph.ids);
   st.set("phase2_ms", bvh_ms_since(t1));
+  t.timeline = tl.take();
+  if (pipelined && !multi_gpu) bvh_timeline_stats(t.timeline, st);
   return t;
 }
 

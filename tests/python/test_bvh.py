@@ -88,6 +88,28 @@ def test_workers_identical(soup20k):
     assert len(digests) == 1
 
 
+def test_overlapped_transfers_same_tree_and_timeline(soup20k):
+    kw = dict(device="cpu", memory_limit="3MB", out_of_core=True, splitting_nodes=128)
+    serial = bt.build_bvh(soup20k, overlap_transfers=False, **kw)
+    ov = bt.build_bvh(soup20k, **kw)
+    assert (ov.stats.overlap_transfers, serial.stats.overlap_transfers) == (1, 0)
+    assert ov.digest() == serial.digest()
+    assert ov.stats.peak_bytes <= 3 * 2**20
+    ev = ov.timeline()
+    builds = [e for e in ev if e["what"] == "build"]
+    uploads = [e for e in ev if e["what"] == "upload"]
+    assert ev[0]["what"] == "phase1" and len(builds) == len(uploads) >= 2
+    # every batch is uploaded before it builds and its ids leave after it
+    for b in builds:
+        up = next(e for e in uploads if e["batch"] == b["batch"])
+        ids = next(e for e in ev if e["what"] == "download ids" and e["batch"] == b["batch"])
+        assert up["end_ms"] <= b["start_ms"] and ids["start_ms"] >= b["end_ms"]
+    n = soup20k.num_triangles
+    assert sum(e["bytes"] for e in uploads) >= 28 * n
+    assert ov.stats.bytes_to_device == pytest.approx(sum(e["bytes"] for e in uploads))
+    assert serial.timeline() and bt.build_bvh(soup20k, device="cpu").timeline() == []
+
+
 def test_auto_goes_out_of_core_under_small_bound(soup20k):
     a = bt.build_bvh(soup20k, device="cpu")
     b = bt.build_bvh(soup20k, device="cpu", memory_limit="3MB")

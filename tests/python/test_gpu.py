@@ -128,3 +128,20 @@ def test_bvh_out_of_core_on_gpu_equals_in_core():
     assert ooc.digest() == inc.digest()
     cpu = bt.build_bvh(m, device="cpu", out_of_core=False)
     assert cpu.digest() == inc.digest()
+
+
+def test_bvh_out_of_core_overlap_on_gpu():
+    """Transfers beside builds: same tree as the serial schedule, copies hidden behind builds,
+    and the device's own free-memory reading agrees with the bound."""
+    m = bt.scene("soup", 4_000_000, seed=5)
+    bound = 64 << 20
+    serial = bt.build_bvh(m, device="cuda", memory_limit=bound, out_of_core=True, overlap_transfers=False)
+    ov = bt.build_bvh(m, device="cuda", memory_limit=bound, out_of_core=True)
+    assert ov.stats.overlap_transfers == 1 and serial.stats.overlap_transfers == 0
+    assert ov.digest() == serial.digest()
+    assert ov.stats.peak_bytes <= bound
+    assert ov.stats.batches >= 4
+    assert ov.stats.pinned_staging == 1
+    assert ov.stats.transfer_hidden_ms > 0
+    kinds = {e["what"] for e in ov.timeline()}
+    assert {"phase1", "upload", "build", "download nodes", "download ids"} <= kinds

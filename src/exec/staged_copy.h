@@ -1,0 +1,110 @@
+// Host <-> device copies through pinned staging buffers on a stream of their own, so that a
+// copy runs at DMA speed and beside kernels of other streams (out-of-core phase 2 overlaps
+// its transfers with building). Pageable memory cannot be copied asynchronously; pinning the
+// caller's whole arrays (cudaHostRegister) costs about as much as the copy itself, so two
+// fixed pinned chunks alternate: the host fills (or drains) one while the DMA engine moves the
+// other. On the CPU backend a copy is a memcpy.
+#pragma once
+
+#include <cstdint>
+#include <cstring>
+
+#include "exec/exec.h"
+
+namespace boundtree {
+namespace BT_BACKEND {
+
+class StagedCopier {
+ public:
+  static constexpr uint64_t kChunkBytes = 8ull << 20;
+
+  // Binds to the calling thread's current device; a copy may then run on any thread.
+  StagedCopier() {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+    BT_CUDA_CHECK(cudaGetDevice(&device_));
+    BT_CUDA_CHECK(cudaStreamCreateWithFlags(&stream_, cudaStreamNonBlocking));
+    for (int k = 0; k < 2; ++k) {
+      // Without pinned memory the copies still work, synchronously (cudaMemcpy from pageable).
+      if (cudaMallocHost(&stage_[k], kChunkBytes) != cudaSuccess) { cudaGetLastError(); release(); return; }
+      BT_CUDA_CHECK(cudaEventCreateWithFlags(&done_[k], cudaEventDisableTiming));
+    }
+    pinned_ = true;
+#endif
+  }
+  ~StagedCopier() { release(); }
+  StagedCopier(const StagedCopier&) = delete;
+  StagedCopier& operator=(const StagedCopier&) = delete;
+
+  bool pinned() const { return pinned_; }
+
+  // Both return when the copy is complete.
+  void to_device(void* dst, const void* src, uint64_t bytes) {
+    if (!bytes) return;
+#if defined(BOUNDTREE_CUDA_BACKEND)
+    BT_CUDA_CHECK(cudaSetDevice(device_));
+    if (!pinned_) { BT_CUDA_CHECK(cudaMemcpyAsync(dst, src, bytes, cudaMemcpyHostToDevice, stream_)); sync(); return; }
+    for (uint64_t off = 0, j = 0; off < bytes; off += kChunkBytes, ++j) {
+      const int k = int(j & 1);
+      const uint64_t len = bytes - off < kChunkBytes ? bytes - off : kChunkBytes;
+      BT_CUDA_CHECK(cudaEventSynchronize(done_[k]));  // the DMA that last read this chunk is done
+      std::memcpy(stage_[k], static_cast<const char*>(src) + off, len);
+      BT_CUDA_CHECK(cudaMemcpyAsync(static_cast<char*>(dst) + off, stage_[k], len, cudaMemcpyHostToDevice, stream_));
+      BT_CUDA_CHECK(cudaEventRecord(done_[k], stream_));
+    }
+    sync();
+#else
+    std::memcpy(dst, src, bytes);
+#endif
+  }
+
+  void to_host(void* dst, const void* src, uint64_t bytes) {
+    if (!bytes) return;
+#if defined(BOUNDTREE_CUDA_BACKEND)
+    BT_CUDA_CHECK(cudaSetDevice(device_));
+    if (!pinned_) { BT_CUDA_CHECK(cudaMemcpyAsync(dst, src, bytes, cudaMemcpyDeviceToHost, stream_)); sync(); return; }
+    const uint64_t chunks = (bytes + kChunkBytes - 1) / kChunkBytes;
+    auto issue = [&](uint64_t j) {
+      const uint64_t off = j * kChunkBytes, len = bytes - off < kChunkBytes ? bytes - off : kChunkBytes;
+      const int k = int(j & 1);
+      BT_CUDA_CHECK(cudaMemcpyAsync(stage_[k], static_cast<const char*>(src) + off, len, cudaMemcpyDeviceToHost, stream_));
+      BT_CUDA_CHECK(cudaEventRecord(done_[k], stream_));
+    };
+    issue(0);
+    for (uint64_t j = 0; j < chunks; ++j) {
+      if (j + 1 < chunks) issue(j + 1);  // its chunk was drained by the host in step j - 1
+      const int k = int(j & 1);
+      const uint64_t off = j * kChunkBytes, len = bytes - off < kChunkBytes ? bytes - off : kChunkBytes;
+      BT_CUDA_CHECK(cudaEventSynchronize(done_[k]));
+      std::memcpy(static_cast<char*>(dst) + off, stage_[k], len);
+    }
+#else
+    std::memcpy(dst, src, bytes);
+#endif
+  }
+
+ private:
+  void release() {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+    for (int k = 0; k < 2; ++k) {
+      if (done_[k]) cudaEventDestroy(done_[k]);
+      if (stage_[k]) cudaFreeHost(stage_[k]);
+      done_[k] = nullptr;
+      stage_[k] = nullptr;
+    }
+    if (stream_) cudaStreamDestroy(stream_);
+    stream_ = nullptr;
+#endif
+    pinned_ = false;
+  }
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  void sync() { BT_CUDA_CHECK(cudaStreamSynchronize(stream_)); }
+  int device_ = 0;
+  cudaStream_t stream_ = nullptr;
+  void* stage_[2] = {nullptr, nullptr};
+  cudaEvent_t done_[2] = {nullptr, nullptr};
+#endif
+  bool pinned_ = false;
+};
+
+}  // namespace BT_BACKEND
+}  // namespace boundtree
