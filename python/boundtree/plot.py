@@ -225,3 +225,50 @@ def line_plot(path, series, xlabel="", ylabel="", title="", series2=None, ylabel
         top += panel_h + 40
     write_png(path, cv.img)
     return path
+
+
+def timeline_png(path, events, title="", width=1000):
+    """Draws an out-of-core build's timeline (Bvh.timeline(): dicts with what, start_ms,
+    end_ms) as lanes of bars against milliseconds: phase 1, builds (with their node
+    downloads) on the build thread, uploads and id downloads on the transfer thread. Bars of
+    the last two lanes that sit over the same milliseconds are the overlap. Returns the path."""
+    path = check_writable(path)
+    lanes = [("PHASE 1", ("phase1",)), ("BUILD", ("build", "build (rolled back)", "upload, build, download")),
+             ("NODES OUT", ("download nodes",)), ("UPLOAD", ("upload",)), ("IDS OUT", ("download ids",))]
+    colors = {"phase1": PALETTE[4], "build": PALETTE[0], "build (rolled back)": PALETTE[1],
+              "upload, build, download": PALETTE[0], "download nodes": PALETTE[3], "upload": PALETTE[2],
+              "download ids": PALETTE[5]}
+    ev = [e for e in events if e.get("end_ms", 0) >= e.get("start_ms", 0)]
+    if not ev:
+        raise Error("the timeline is empty (in-core builds have none)")
+    lane_h, left, right, top = 34, 120, width - 30, 50
+    height = top + lane_h * len(lanes) + 70
+    cv = Canvas(width, height)
+    t_hi = max(e["end_ms"] for e in ev)
+    xt = nice_ticks(0.0, t_hi)
+
+    def px(x):
+        return left + x / xt[-1] * (right - left)
+
+    bottom = top + lane_h * len(lanes)
+    axis = (40, 40, 40)
+    for t in xt:
+        cv.rect(px(t), top, px(t), bottom, (228, 228, 228))
+        cv.text(format_tick(t), int(px(t)), bottom + 8, axis, anchor="center")
+    for k, (name, kinds) in enumerate(lanes):
+        y0 = top + k * lane_h
+        cv.text(name, left - 8, y0 + lane_h // 2 - 3, axis, anchor="right")
+        for e in ev:
+            if e["what"] in kinds:
+                x0, x1 = px(e["start_ms"]), max(px(e["end_ms"]), px(e["start_ms"]) + 1)
+                c = colors[e["what"]]
+                if e.get("batch", 0) % 2:  # alternate shades: neighbouring batches stay apart
+                    c = tuple(int(v + (255 - v) * 0.45) for v in c)
+                cv.rect(x0, y0 + 6, x1, y0 + lane_h - 6, c)
+    cv.rect(left, top, left, bottom, axis)
+    cv.rect(left, bottom, right, bottom, axis)
+    cv.text("MS SINCE THE BUILD STARTED", (left + right) // 2, bottom + 26, axis, scale=2, anchor="center")
+    if title:
+        cv.text(title, (left + right) // 2, top - 30, (0, 0, 0), scale=2, anchor="center")
+    write_png(path, cv.img)
+    return path

@@ -62,7 +62,7 @@ def suite_config(suite, smoke=False):
             "suite": "quick", "smoke": smoke, "budget_s": 900,
             "table1": {"scenes": t1, "width": w, "height": w, "repeats": rep, "trace_repeats": tr},
             "table2": {"scenes": t2, "repeats": 1, "bisect_builds": 4 if smoke else 6},
-            "table3": {"rows": [{"gen": "soup", "triangles": n3, "limit": 4 * MB},
+            "table3": {"rows": [{"gen": "soup", "triangles": n3, "limit": 4 * MB, "compare_serial": True},
                                 {"gen": "terrain", "triangles": n3, "limit": 3 * MB}],
                        "quality_triangles": n3, "width": w, "height": w, "repeats": rep, "trace_repeats": tr},
             "fig8": {"frames": 2, "max_triangles": 5_000 if smoke else 30_000, "memory_limit": "16MB",
@@ -80,7 +80,8 @@ def suite_config(suite, smoke=False):
     if suite == "paper":
         big_rows = [
             {"gen": "terrain", "triangles": 10_000_000, "limit": GiB, "paper": "Fig. 9(a) Thai Statue 10M"},
-            {"gen": "instances", "triangles": 20_000_000, "limit": GiB, "paper": "Fig. 9(c) Swarm 20M"},
+            {"gen": "instances", "triangles": 20_000_000, "limit": GiB, "paper": "Fig. 9(c) Swarm 20M",
+             "compare_serial": True},
             {"gen": "instances", "triangles": 20_000_000, "limit": 256 * MB, "paper": "Swarm 20M, 256 MB"},
             {"gen": "terrain", "triangles": 50_000_000, "limit": GiB, "repeats": 1, "paper": "(50M)"},
         ]
@@ -213,7 +214,7 @@ def _run_section(name, cfg, dev, budget, out_dir):
     elif name == "table2":
         sec = table2_bounds.run(cfg, dev, budget, out_dir)
     elif name == "table3":
-        sec = table3_ooc_bvh.run(cfg, dev, budget)
+        sec = table3_ooc_bvh.run(cfg, dev, budget, out_dir)
     elif name == "fig8":
         sec = fig8_animation.run(cfg, dev, budget, out_dir)
     elif name == "targets":

@@ -47,8 +47,11 @@ def _quality(gen, n, limit, device, cfg, cache):
     return out
 
 
-def run(cfg, device, budget):
+def run(cfg, device, budget, out_dir=None):
+    import os
+
     import boundtree as bt
+    from ..plot import timeline_png
 
     sec = Section("table3", f"Table 3: out-of-core BVH ({device})", COLUMNS)
     avail = meminfo().get("MemAvailable", 0)
@@ -75,8 +78,20 @@ def run(cfg, device, budget):
             row.update(build_ms=b["build_ms"], wall_ms=b["wall_ms"], peak_bytes=b["peak_bytes"],
                        mtri_per_s=mtri_per_s(mesh.num_triangles, b["build_ms"]), within_bound=b["peak_bytes"] <= limit)
             for k in ("out_of_core", "batches", "bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms",
-                      "transfer_ms", "sah_cost", "nodes", "host_peak_bytes", "splitting_nodes"):
+                      "transfer_ms", "sah_cost", "nodes", "host_peak_bytes", "splitting_nodes", "overlap_transfers",
+                      "transfer_hidden_ms", "phase2_build_ms", "pinned_staging", "rollbacks"):
                 row[k] = stat(tree, k)
+            if out_dir:
+                png = f"table3-timeline-{gen}-{n // 1_000_000}M-{limit >> 20}MB.png"
+                timeline_png(os.path.join(out_dir, png), tree.timeline(),
+                             title=f"{label} under {limit >> 20} MB ({device})")
+                row["timeline_png"] = png
+            if item.get("compare_serial") and not budget.expired():
+                # The same build with the transfers in line: what the overlap saves.
+                _, bs = timed_build(lambda: bt.build_bvh(mesh, memory_limit=limit, device=device, out_of_core=True,
+                                                         overlap_transfers=False), 1, warmup=0)
+                row["serial_build_ms"] = bs["build_ms"]
+                row["overlap_speedup"] = bs["build_ms"] / b["build_ms"] if b["build_ms"] else None
         except Exception as e:  # noqa: BLE001
             record_error(row, e, "build")
             continue
@@ -93,6 +108,9 @@ def run(cfg, device, budget):
             row.update(q)
         except Exception as e:  # noqa: BLE001
             record_error(row, e, "reference comparison")
+    sec.notes.append("xfer ms: host<->device copy time of phase 2 (plus phase 1's); with overlap_transfers the "
+                     "uploads and id downloads run beside builds (transfer_hidden_ms), timeline PNGs per row; "
+                     "serial_build_ms / overlap_speedup: the same build with copies in line")
     sec.notes.append(f"Ttrace vs ref: primary-ray Mrays/s of the out-of-core tree / of the reference (full-sweep SAH) "
                      f"tree, both on the same generator at {cfg['quality_triangles']:,} triangles, same rays")
     return sec
