@@ -88,6 +88,140 @@ BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b,
   *split_pos = b + best.left;
 }
 
+// Warp helpers of bvh_small_node_lanes (CUDA; the CPU backend runs bvh_small_node instead).
+#if defined(__CUDA_ARCH__)
+BT_INLINE Aabb bvh_shfl(const Aabb& b, int src) {
+  Aabb r;
+  r.lo.x = __shfl_sync(0xffffffffu, b.lo.x, src); r.lo.y = __shfl_sync(0xffffffffu, b.lo.y, src);
+  r.lo.z = __shfl_sync(0xffffffffu, b.lo.z, src); r.hi.x = __shfl_sync(0xffffffffu, b.hi.x, src);
+  r.hi.y = __shfl_sync(0xffffffffu, b.hi.y, src); r.hi.z = __shfl_sync(0xffffffffu, b.hi.z, src);
+  return r;
+}
+BT_INLINE Aabb bvh_shfl_xor(const Aabb& b, int m) {
+  Aabb r;
+  r.lo.x = __shfl_xor_sync(0xffffffffu, b.lo.x, m); r.lo.y = __shfl_xor_sync(0xffffffffu, b.lo.y, m);
+  r.lo.z = __shfl_xor_sync(0xffffffffu, b.lo.z, m); r.hi.x = __shfl_xor_sync(0xffffffffu, b.hi.x, m);
+  r.hi.y = __shfl_xor_sync(0xffffffffu, b.hi.y, m); r.hi.z = __shfl_xor_sync(0xffffffffu, b.hi.z, m);
+  return r;
+}
+BT_INLINE Aabb bvh_shfl_up(const Aabb& b, unsigned d) {
+  Aabb r;
+  r.lo.x = __shfl_up_sync(0xffffffffu, b.lo.x, d); r.lo.y = __shfl_up_sync(0xffffffffu, b.lo.y, d);
+  r.lo.z = __shfl_up_sync(0xffffffffu, b.lo.z, d); r.hi.x = __shfl_up_sync(0xffffffffu, b.hi.x, d);
+  r.hi.y = __shfl_up_sync(0xffffffffu, b.hi.y, d); r.hi.z = __shfl_up_sync(0xffffffffu, b.hi.z, d);
+  return r;
+}
+BT_INLINE Aabb bvh_shfl_down(const Aabb& b, unsigned d) {
+  Aabb r;
+  r.lo.x = __shfl_down_sync(0xffffffffu, b.lo.x, d); r.lo.y = __shfl_down_sync(0xffffffffu, b.lo.y, d);
+  r.lo.z = __shfl_down_sync(0xffffffffu, b.lo.z, d); r.hi.x = __shfl_down_sync(0xffffffffu, b.hi.x, d);
+  r.hi.y = __shfl_down_sync(0xffffffffu, b.hi.y, d); r.hi.z = __shfl_down_sync(0xffffffffu, b.hi.z, d);
+  return r;
+}
+#endif
+
+// bvh_small_node with the node's work spread over the 32 lanes of a warp (bins <= 32: lane j
+// owns bin j): strided bounds, per-lane bins, prefix/suffix scans of the bins by shuffles,
+// the (cost, axis, bin) minimum by lanes_argmin and a stable ballot partition. Bounds are
+// exact min/max and counts integers, so every choice equals the one-thread version's.
+BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, uint32_t depth,
+                                    BvhNode* out, uint32_t* split_pos, uint32_t lane) {
+#if defined(__CUDA_ARCH__)
+  Aabb box = Aabb::empty(), cbox = Aabb::empty();
+  for (uint32_t i = b + lane; i < b + c; i += 32) {
+    box.grow(P.aabb[i]);
+    cbox.grow(bvh_centroid(P.aabb[i]));
+  }
+  for (int m = 16; m > 0; m >>= 1) {
+    box.grow(bvh_shfl_xor(box, m));
+    cbox.grow(bvh_shfl_xor(cbox, m));
+  }
+  if (lane == 0) out->box = box;
+  if (P.morton && bvh_use_morton(p, depth, c)) {
+    uint32_t m = bvh_morton_split(P.morton, b, b + c);
+    if (m) { if (lane == 0) *split_pos = m; return; }
+  }
+  const float area = box.half_area();
+  const uint32_t nb = p.bins;
+  float best_cost = INFINITY;
+  int32_t best_index = -1;  // axis * 32 + bin
+  if (c > 1) {
+    for (int axis = 0; axis < 3; ++axis) {
+      const float scale = bvh_axis_scale(cbox, axis, nb);
+      if (scale == 0.f) continue;
+      const float lo = cbox.lo[axis];
+      Aabb mine = Aabb::empty();
+      uint32_t cnt = 0;
+      for (uint32_t i = b; i < b + c; ++i) {
+        const Aabb a = P.aabb[i];
+        if (bvh_bin_of(bvh_centroid(a)[axis], lo, scale, nb) == lane) { mine.grow(a); ++cnt; }
+      }
+      Aabb left = mine, right = mine;
+      uint32_t lc = cnt, rc = cnt;
+      for (unsigned d = 1; d < 32; d <<= 1) {
+        Aabb ol = bvh_shfl_up(left, d), orr = bvh_shfl_down(right, d);
+        uint32_t olc = __shfl_up_sync(0xffffffffu, lc, d), orc = __shfl_down_sync(0xffffffffu, rc, d);
+        if (lane >= d) { left.grow(ol); lc += olc; }
+        if (lane + d < 32) { right.grow(orr); rc += orc; }
+      }
+      // Split after bin `lane`: left = bins 0..lane, right = bins lane+1..nb-1.
+      Aabb r1 = bvh_shfl_down(right, 1);
+      uint32_t rc1 = __shfl_down_sync(0xffffffffu, rc, 1);
+      // No split here: (inf, kNone), so that a real split of infinite cost still wins, as
+      // BvhSplit::offer takes one when nothing better exists; NaN is never offered.
+      constexpr int32_t kNone = 1 << 30;
+      float cost = INFINITY;
+      int32_t index = kNone;
+      if (lane + 1 < nb && lc != 0 && rc1 != 0) {
+        float sc = bvh_split_cost(p, area, left.half_area(), lc, r1.half_area(), rc1);
+        if (sc == sc) { cost = sc; index = axis * 32 + int32_t(lane); }
+      }
+      lanes_argmin(cost, index);
+      if (index != kNone && (cost < best_cost || best_index < 0)) { best_cost = cost; best_index = index; }
+    }
+  }
+  const bool has_split = best_index >= 0;
+  if (bvh_make_leaf(p, c, has_split, best_cost)) { if (lane == 0) *split_pos = kBvhLeafMarker; return; }
+  if (!has_split) { if (lane == 0) *split_pos = b + c / 2; return; }  // all centroids equal: middle
+  const int axis = best_index / 32;
+  const uint32_t bin = uint32_t(best_index % 32);
+  const float lo = cbox.lo[axis], scale = bvh_axis_scale(cbox, axis, nb);
+  // Stable partition, 32 primitives a round: ballot ranks within the round.
+  uint32_t nl = 0;
+  for (uint32_t i = b + lane; i < b + c; i += 32)
+    nl += bvh_bin_of(bvh_centroid(P.aabb[i])[axis], lo, scale, nb) <= bin;
+  for (int m = 16; m > 0; m >>= 1) nl += __shfl_xor_sync(0xffffffffu, nl, m);
+  uint32_t li = b, ri = b + nl;
+  const uint32_t below = (1u << lane) - 1u;
+  for (uint32_t r = b; r < b + c; r += 32) {
+    const uint32_t i = r + lane;
+    const bool valid = i < b + c;
+    Aabb a;
+    uint32_t id = 0;
+    bool left = false;
+    if (valid) {
+      a = P.aabb[i];
+      id = P.ids[i];
+      left = bvh_bin_of(bvh_centroid(a)[axis], lo, scale, nb) <= bin;
+    }
+    const uint32_t lmask = __ballot_sync(0xffffffffu, valid && left);
+    const uint32_t rmask = __ballot_sync(0xffffffffu, valid && !left);
+    if (valid) {
+      const uint32_t d = left ? li + __popc(lmask & below) : ri + __popc(rmask & below);
+      P.tmp_aabb[d] = a;
+      P.tmp_ids[d] = id;
+    }
+    li += __popc(lmask);
+    ri += __popc(rmask);
+  }
+  __syncwarp();
+  for (uint32_t i = b + lane; i < b + c; i += 32) { P.aabb[i] = P.tmp_aabb[i]; P.ids[i] = P.tmp_ids[i]; }
+  if (lane == 0) *split_pos = b + nl;
+#else
+  if (lane == 0) bvh_small_node(p, P, b, c, depth, out, split_pos);
+#endif
+}
+
 inline void bvh_max_scan(Context& c, const uint32_t* in, uint32_t* out, uint64_t n) {
   if (n == 0) return;
   ScopedLabel l(c, "bvh/chunk_owner");
@@ -110,17 +244,30 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
   const BvhPrims PP = P;
   BvhNode* on = out_nodes;
 
-  // Small nodes, one thread each.
-  parallel_for(c, "bvh/small_nodes", S, [=] BT_HD(uint64_t s) {
-    uint32_t cnt = nc[s];
-    if (cnt <= kBvhChunk) {
-      nch[s] = 0;
-      bvh_small_node(prm, PP, nb[s], cnt, depth, &on[s], &sp[s]);
-    } else {
-      nch[s] = (cnt + kBvhChunk - 1) / kBvhChunk;
-      sp[s] = kBvhPending;
-    }
-  });
+  // Small nodes: a warp each on the GPU (bins <= 32), one thread each otherwise.
+  if (kLanes == 32 && p.bins <= 32) {
+    parallel_for_lanes(c, "bvh/small_nodes", S, [=] BT_HD(uint64_t s, uint32_t lane) {
+      uint32_t cnt = nc[s];
+      if (cnt <= kBvhChunk) {
+        if (lane == 0) nch[s] = 0;
+        bvh_small_node_lanes(prm, PP, nb[s], cnt, depth, &on[s], &sp[s], lane);
+      } else if (lane == 0) {
+        nch[s] = (cnt + kBvhChunk - 1) / kBvhChunk;
+        sp[s] = kBvhPending;
+      }
+    });
+  } else {
+    parallel_for(c, "bvh/small_nodes", S, [=] BT_HD(uint64_t s) {
+      uint32_t cnt = nc[s];
+      if (cnt <= kBvhChunk) {
+        nch[s] = 0;
+        bvh_small_node(prm, PP, nb[s], cnt, depth, &on[s], &sp[s]);
+      } else {
+        nch[s] = (cnt + kBvhChunk - 1) / kBvhChunk;
+        sp[s] = kBvhPending;
+      }
+    });
+  }
 
   // Large nodes, chunk by chunk.
   {
