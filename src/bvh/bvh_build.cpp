@@ -552,7 +552,9 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
 #endif
   // Overlap needs a second input slot: smaller batches, so only where they stay useful.
   bool pipelined = o.overlap_transfers && nw == 1 && bvh_max_batch_prims(bound, p.bins, true) >= min_batch;
-  const uint64_t max_prims = bvh_max_batch_prims(bound, p.bins, pipelined);
+  uint64_t max_prims = bvh_max_batch_prims(bound, p.bins, pipelined);
+  // Testing knob: batches planned larger than the estimate allows, to exercise the rollbacks.
+  if (o.phase2_max_prims) max_prims = o.phase2_max_prims;
   if (max_prims < min_batch)
     throw MemoryLimitError("memory_limit of " + format_bytes(bound) + " is too small for an out-of-core BVH build: " +
                                "a batch of " + std::to_string(min_batch) + " primitives needs " +
@@ -586,8 +588,17 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   if (multi_gpu) bvh_phase2_multi_gpu(p, ph, pool, o, planned, batches, results, st);
 #endif
   if (!multi_gpu && pipelined) {
-    bvh_phase2_pipelined(p, ph, pool, o, planned, batches, results, st, tl);
-  } else if (!multi_gpu) {
+    try {
+      bvh_phase2_pipelined(p, ph, pool, o, planned, batches, results, st, tl);
+    } catch (const PoolExhausted& e) {
+      // The two input slots did not fit (only with batches planned past the estimate): the
+      // in-line schedule, whose per-batch rollback splits what does not fit.
+      if (e.injected || !batches.empty()) throw;
+      pipelined = false;
+      st.set("overlap_transfers", 0);
+    }
+  }
+  if (!multi_gpu && !pipelined) {
     std::vector<BvhWorker> workers(size_t(nw), BvhWorker{&pool, o.profile});
     uint64_t done = 0;
     for (size_t i = 0; i < planned.size(); ++i) {
@@ -679,7 +690,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   t.stats.set("memory_limit", double(o.memory_limit));
   t.stats.set("out_of_core", ooc ? 1 : 0);
   if (!ooc) t.stats.set("batches", 0);
-  for (const char* k : {"bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms", "transfer_ms"})
+  for (const char* k : {"bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms", "transfer_ms", "rollbacks"})
     if (!t.stats.has(k)) t.stats.set(k, 0);
   t.stats.set("morton_levels", p.morton_levels);
   t.stats.set("reserve_ms", reserve_ms);

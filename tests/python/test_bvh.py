@@ -110,6 +110,22 @@ def test_overlapped_transfers_same_tree_and_timeline(soup20k):
     assert serial.timeline() and bt.build_bvh(soup20k, device="cpu").timeline() == []
 
 
+@pytest.mark.parametrize("max_prims,overlapped", [(20_000, 1), (24_000, 0)])
+def test_phase2_rollback_same_tree(max_prims, overlapped):
+    """Batches planned past the estimate (testing knob phase2_max_prims): at 20K the two input
+    slots fit but a build's scratch does not (rollback inside the overlapped schedule); at 24K
+    the slots do not fit either (the in-line schedule takes over and rolls back). Same tree,
+    bound kept."""
+    m = bt.scene("soup", 60_000, seed=1)
+    base = bt.build_bvh(m, device="cpu")
+    t = bt.build_bvh(m, device="cpu", memory_limit="3MB", out_of_core=True, splitting_nodes=128,
+                     phase2_max_prims=max_prims)
+    assert t.stats.rollbacks > 0
+    assert t.stats.overlap_transfers == overlapped
+    assert t.stats.peak_bytes <= 3 * 2**20
+    assert t.digest() == base.digest()
+
+
 def test_auto_goes_out_of_core_under_small_bound(soup20k):
     a = bt.build_bvh(soup20k, device="cpu")
     b = bt.build_bvh(soup20k, device="cpu", memory_limit="3MB")
