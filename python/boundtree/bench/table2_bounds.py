@@ -1,7 +1,9 @@
 """Table 2: kd-tree construction under memory bounds.
 
 Per scene: unbounded, then 3/4, 1/2 and 1/3 of the unbounded Mpeak, and the smallest bound
-that builds (found from MemoryLimitError.required_bytes and bisection on success/failure).
+that builds (found from MemoryLimitError.required_bytes and bisection on success/failure);
+where the smallest bound is above 3/4 of the peak, also two bounds a third and two thirds of
+the way from it to the peak.
 Columns as in the paper: Mbound, #SNS (small node stages), Mpeak, Ttree; plus rollbacks and
 whether the tree equals the unbounded one (PBFS changes only the order of work).
 A PNG plots Mpeak and Ttree against the bound.
@@ -86,6 +88,11 @@ def run(cfg, device, budget, out_dir):
             record_error(row, e, "minimum-bound search")
         bounds = [("3/4", int(base_peak * 3 / 4)), ("1/2", int(base_peak / 2)), ("1/3", int(base_peak / 3))]
         if min_bound:
+            # Where the fractions fall under the floor, two bounds between it and the unbounded
+            # peak still show how stages and time respond to the bound.
+            if min_bound > base_peak * 3 / 4:
+                gap = base_peak - min_bound
+                bounds += [("min+2/3", int(min_bound + gap * 2 / 3)), ("min+1/3", int(min_bound + gap / 3))]
             bounds.append(("min", int(min_bound)))
         for label, lim in bounds:
             r = sec.row(scene=spec.label, paper=spec.paper, triangles=n, bound_label=label, memory_limit=lim)
