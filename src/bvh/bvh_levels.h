@@ -88,37 +88,14 @@ BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b,
   *split_pos = b + best.left;
 }
 
-// Warp helpers of bvh_small_node_lanes (CUDA; the CPU backend runs bvh_small_node instead).
-#if defined(__CUDA_ARCH__)
-BT_INLINE Aabb bvh_shfl(const Aabb& b, int src) {
+// A box through a warp shuffle, one coordinate at a time (bvh_small_node_lanes; CUDA only).
+template <class Shuffle>
+BT_INLINE Aabb bvh_shuffle_box(const Aabb& b, Shuffle shuffle) {
   Aabb r;
-  r.lo.x = __shfl_sync(0xffffffffu, b.lo.x, src); r.lo.y = __shfl_sync(0xffffffffu, b.lo.y, src);
-  r.lo.z = __shfl_sync(0xffffffffu, b.lo.z, src); r.hi.x = __shfl_sync(0xffffffffu, b.hi.x, src);
-  r.hi.y = __shfl_sync(0xffffffffu, b.hi.y, src); r.hi.z = __shfl_sync(0xffffffffu, b.hi.z, src);
+  r.lo.x = shuffle(b.lo.x); r.lo.y = shuffle(b.lo.y); r.lo.z = shuffle(b.lo.z);
+  r.hi.x = shuffle(b.hi.x); r.hi.y = shuffle(b.hi.y); r.hi.z = shuffle(b.hi.z);
   return r;
 }
-BT_INLINE Aabb bvh_shfl_xor(const Aabb& b, int m) {
-  Aabb r;
-  r.lo.x = __shfl_xor_sync(0xffffffffu, b.lo.x, m); r.lo.y = __shfl_xor_sync(0xffffffffu, b.lo.y, m);
-  r.lo.z = __shfl_xor_sync(0xffffffffu, b.lo.z, m); r.hi.x = __shfl_xor_sync(0xffffffffu, b.hi.x, m);
-  r.hi.y = __shfl_xor_sync(0xffffffffu, b.hi.y, m); r.hi.z = __shfl_xor_sync(0xffffffffu, b.hi.z, m);
-  return r;
-}
-BT_INLINE Aabb bvh_shfl_up(const Aabb& b, unsigned d) {
-  Aabb r;
-  r.lo.x = __shfl_up_sync(0xffffffffu, b.lo.x, d); r.lo.y = __shfl_up_sync(0xffffffffu, b.lo.y, d);
-  r.lo.z = __shfl_up_sync(0xffffffffu, b.lo.z, d); r.hi.x = __shfl_up_sync(0xffffffffu, b.hi.x, d);
-  r.hi.y = __shfl_up_sync(0xffffffffu, b.hi.y, d); r.hi.z = __shfl_up_sync(0xffffffffu, b.hi.z, d);
-  return r;
-}
-BT_INLINE Aabb bvh_shfl_down(const Aabb& b, unsigned d) {
-  Aabb r;
-  r.lo.x = __shfl_down_sync(0xffffffffu, b.lo.x, d); r.lo.y = __shfl_down_sync(0xffffffffu, b.lo.y, d);
-  r.lo.z = __shfl_down_sync(0xffffffffu, b.lo.z, d); r.hi.x = __shfl_down_sync(0xffffffffu, b.hi.x, d);
-  r.hi.y = __shfl_down_sync(0xffffffffu, b.hi.y, d); r.hi.z = __shfl_down_sync(0xffffffffu, b.hi.z, d);
-  return r;
-}
-#endif
 
 // bvh_small_node with the node's work spread over the 32 lanes of a warp (bins <= 32: lane j
 // owns bin j): strided bounds, per-lane bins, prefix/suffix scans of the bins by shuffles,
@@ -133,8 +110,9 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
     cbox.grow(bvh_centroid(P.aabb[i]));
   }
   for (int m = 16; m > 0; m >>= 1) {
-    box.grow(bvh_shfl_xor(box, m));
-    cbox.grow(bvh_shfl_xor(cbox, m));
+    auto across = [m](float v) { return __shfl_xor_sync(0xffffffffu, v, m); };
+    box.grow(bvh_shuffle_box(box, across));
+    cbox.grow(bvh_shuffle_box(cbox, across));
   }
   if (lane == 0) out->box = box;
   if (P.morton && bvh_use_morton(p, depth, c)) {
@@ -159,13 +137,14 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
       Aabb left = mine, right = mine;
       uint32_t lc = cnt, rc = cnt;
       for (unsigned d = 1; d < 32; d <<= 1) {
-        Aabb ol = bvh_shfl_up(left, d), orr = bvh_shfl_down(right, d);
+        Aabb ol = bvh_shuffle_box(left, [d](float v) { return __shfl_up_sync(0xffffffffu, v, d); });
+        Aabb orr = bvh_shuffle_box(right, [d](float v) { return __shfl_down_sync(0xffffffffu, v, d); });
         uint32_t olc = __shfl_up_sync(0xffffffffu, lc, d), orc = __shfl_down_sync(0xffffffffu, rc, d);
         if (lane >= d) { left.grow(ol); lc += olc; }
         if (lane + d < 32) { right.grow(orr); rc += orc; }
       }
       // Split after bin `lane`: left = bins 0..lane, right = bins lane+1..nb-1.
-      Aabb r1 = bvh_shfl_down(right, 1);
+      Aabb r1 = bvh_shuffle_box(right, [](float v) { return __shfl_down_sync(0xffffffffu, v, 1); });
       uint32_t rc1 = __shfl_down_sync(0xffffffffu, rc, 1);
       // No split here: (inf, kNone), so that a real split of infinite cost still wins, as
       // BvhSplit::offer takes one when nothing better exists; NaN is never offered.
