@@ -40,6 +40,17 @@ def _paper_table1_scenes():
         proc("terrain 2.2M", "terrain", 2_195_000, "Fig. 7(d) Soda Hall 2,195K"),
         inst("igea x15", "igea", 15, "Fig. 7(e) Neptune 4,008K"),
         inst("lucy x72", "lucy", 72, "Fig. 7(f) Asian Dragon 7,219K"),
+        # the kd-tree issue's own sizes and the shared meshes not above
+        proc("terrain 1M", "terrain", 1_000_000, "(1M procedural)"),
+        proc("terrain 4M", "terrain", 4_000_000, "(4M procedural)"),
+        proc("terrain 8M", "terrain", 8_000_000, "(8M procedural: the 150 Mtri/s goal)"),
+        shared("suzanne", "(extra: 968 tris)"),
+        shared("teapot", "(extra)"),
+        shared("pig", "(extra)"),
+        shared("bullet", "(extra)"),
+        shared("armadillo", "(extra)"),
+        shared("bunny", "(extra)"),
+        shared("lucy", "(extra)"),
     ]
 
 
