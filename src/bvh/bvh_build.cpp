@@ -306,6 +306,12 @@ class BvhTimelineRecorder {
     std::lock_guard<std::mutex> lock(mu_);
     events_.push_back({what, batch, start_ms, end, bytes});
   }
+  // Forgets every span recorded after the last one named `what`.
+  void drop_after(const char* what) {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (size_t k = events_.size(); k-- > 0;)
+      if (events_[k].what == what) { events_.resize(k + 1); return; }
+  }
   std::vector<BvhTimelineEvent> take() {
     std::lock_guard<std::mutex> lock(mu_);
     return std::move(events_);
@@ -377,6 +383,9 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
       num = bvh_build_batch_levels(c, p, ph, b, slot[i & 1].aabb.data(), slot[i & 1].ids.data(), tmp_aabb.data(),
                                    tmp_ids.data(), nodes.data());
     } catch (const PoolExhausted& e) {
+      // Kernels launched before the failed allocation may still write this slot: let them
+      // finish before the slot is refilled from another stream.
+      try { c.synchronize(); } catch (...) {}
       if (e.injected || b.j1 - b.j0 < 2) throw;
       tl.add("build (rolled back)", int64_t(i), t, 0);
       return false;
@@ -588,14 +597,18 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   if (multi_gpu) bvh_phase2_multi_gpu(p, ph, pool, o, planned, batches, results, st);
 #endif
   if (!multi_gpu && pipelined) {
+    const Stats before = st;
     try {
       bvh_phase2_pipelined(p, ph, pool, o, planned, batches, results, st, tl);
     } catch (const PoolExhausted& e) {
       // The two input slots did not fit (only with batches planned past the estimate): the
-      // in-line schedule, whose per-batch rollback splits what does not fit.
+      // in-line schedule, whose per-batch rollback splits what does not fit. Nothing was
+      // written back yet (no batch finished); its stats and spans are dropped.
       if (e.injected || !batches.empty()) throw;
       pipelined = false;
+      st = before;
       st.set("overlap_transfers", 0);
+      tl.drop_after("phase1");
     }
   }
   if (!multi_gpu && !pipelined) {

@@ -21,17 +21,27 @@ class StagedCopier {
   // Binds to the calling thread's current device; a copy may then run on any thread.
   StagedCopier() {
 #if defined(BOUNDTREE_CUDA_BACKEND)
-    BT_CUDA_CHECK(cudaGetDevice(&device_));
-    BT_CUDA_CHECK(cudaStreamCreateWithFlags(&stream_, cudaStreamNonBlocking));
-    for (int k = 0; k < 2; ++k) {
-      // Without pinned memory the copies still work, synchronously (cudaMemcpy from pageable).
-      if (cudaMallocHost(&stage_[k], kChunkBytes) != cudaSuccess) { cudaGetLastError(); release(); return; }
-      BT_CUDA_CHECK(cudaEventCreateWithFlags(&done_[k], cudaEventDisableTiming));
+    try {
+      BT_CUDA_CHECK(cudaGetDevice(&device_));
+      BT_CUDA_CHECK(cudaStreamCreateWithFlags(&stream_, cudaStreamNonBlocking));
+      for (int k = 0; k < 2; ++k) {
+        // Without pinned memory the copies still work on this stream, from pageable memory
+        // (the host waits for each).
+        if (cudaMallocHost(&stage_[k], kChunkBytes) != cudaSuccess) { cudaGetLastError(); release_staging(); return; }
+        BT_CUDA_CHECK(cudaEventCreateWithFlags(&done_[k], cudaEventDisableTiming));
+      }
+      pinned_ = true;
+    } catch (...) {
+      release_staging();
+      release_stream();
+      throw;
     }
-    pinned_ = true;
 #endif
   }
-  ~StagedCopier() { release(); }
+  ~StagedCopier() {
+    release_staging();
+    release_stream();
+  }
   StagedCopier(const StagedCopier&) = delete;
   StagedCopier& operator=(const StagedCopier&) = delete;
 
@@ -83,18 +93,23 @@ class StagedCopier {
   }
 
  private:
-  void release() {
+  void release_staging() {
 #if defined(BOUNDTREE_CUDA_BACKEND)
+    if (stream_) cudaStreamSynchronize(stream_);  // no DMA may still read or fill a chunk
     for (int k = 0; k < 2; ++k) {
       if (done_[k]) cudaEventDestroy(done_[k]);
       if (stage_[k]) cudaFreeHost(stage_[k]);
       done_[k] = nullptr;
       stage_[k] = nullptr;
     }
+#endif
+    pinned_ = false;
+  }
+  void release_stream() {
+#if defined(BOUNDTREE_CUDA_BACKEND)
     if (stream_) cudaStreamDestroy(stream_);
     stream_ = nullptr;
 #endif
-    pinned_ = false;
   }
 #if defined(BOUNDTREE_CUDA_BACKEND)
   void sync() { BT_CUDA_CHECK(cudaStreamSynchronize(stream_)); }
