@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "boundtree/bvh.h"
+#include "boundtree/config.h"
 #include "bvh/bvh_common.h"
 #include "memory/pool.h"
 
@@ -23,6 +24,12 @@ struct BvhPhase1 {
   uint32_t levels = 0;  // levels finished in phase 1
   double bytes_to_host = 0;
 };
+
+// The whole out-of-core build (src/bvh/bvh_out_of_core.cpp) on this file's backend.
+namespace BT_BACKEND {
+Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, const BvhOptions& o,
+                          Stats& st);
+}
 
 namespace cpu {
 uint64_t unbounded_bytes();  // src/exec/backend_memory.cpp

@@ -1,0 +1,65 @@
+// Memory sizes of the BVH builds (pool bytes, upper bounds used to plan before building) and
+// the builders' clock. Shared by the in-core build and the out-of-core phases.
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+
+#include "bvh/bvh_levels.h"
+#include "bvh/bvh_prepare.h"
+
+namespace boundtree {
+namespace BT_BACKEND {
+
+using bvh_clock = std::chrono::steady_clock;
+inline double bvh_ms_since(bvh_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(bvh_clock::now() - t0).count();
+}
+
+constexpr uint64_t kBvhSlack = 1ull << 20;  // thrust/cub scratch and alignment
+
+// Worst-case bytes of one level's scratch over levels holding `n` primitives.
+inline uint64_t bvh_level_bytes(uint64_t n, uint32_t bins) {
+  uint64_t chunks = 2 * n / kBvhChunk + 1;
+  return bvh_align256(36 * n) + 12 * 256 + chunks * (bvh_chunk_bytes(bins) + 12);
+}
+
+// Upper bound of the pool bytes of an in-core build of nt triangles (nodes of the final tree
+// included): decides out_of_core=auto.
+inline uint64_t bvh_incore_bytes(uint64_t nt, uint32_t bins) {
+  uint64_t n = nt;
+  uint64_t build = bvh_align256(4 * n) + bvh_align256(24 * n) + bvh_align256(8 * n) + bvh_align256(32 * (2 * n)) +
+                   bvh_align256(24 * n) + bvh_align256(4 * n) + bvh_level_bytes(n, bins);
+  return std::max(bvh_prepare_bytes(nt), build) + kBvhSlack;
+}
+
+// Pool bytes of phase 1 on the backend (no final tree: levels go to the host as they finish).
+inline uint64_t bvh_phase1_bytes(uint64_t nt, uint64_t splitting_nodes, uint32_t bins) {
+  uint64_t n = nt;
+  uint64_t build = bvh_align256(4 * n) + bvh_align256(24 * n) + bvh_align256(8 * n) + bvh_align256(24 * n) +
+                   bvh_align256(4 * n) + bvh_level_bytes(n, bins) + bvh_align256(32 * n) +
+                   32 * splitting_nodes;
+  return std::max(bvh_prepare_bytes(nt), build) + kBvhSlack;
+}
+
+// Exact-size estimate of one phase 2 batch: R primitives (gaps included), k splitting nodes.
+inline uint64_t bvh_batch_bytes(uint64_t R, uint64_t k, uint32_t bins) {
+  return bvh_align256(24 * R) + bvh_align256(4 * R) + bvh_align256(24 * R) + bvh_align256(4 * R) +
+         bvh_align256(32 * (k + 2 * R)) + bvh_align256(8 * k) + bvh_level_bytes(R, bins) + kBvhSlack;
+}
+constexpr uint64_t kBvhPerPrimBatchBytes = 24 + 4 + 24 + 4 + 32 * 3 + 8 + 36;
+
+// The largest batch (in primitives) whose phase 2 memory fits `bound`; `pipelined` adds the
+// second input slot of the overlapped schedule.
+inline uint64_t bvh_max_batch_prims(uint64_t bound, uint32_t bins, bool pipelined) {
+  auto bytes = [&](uint64_t R) {
+    return bvh_batch_bytes(R, R, bins) + (pipelined ? bvh_align256(24 * R) + bvh_align256(4 * R) : 0);
+  };
+  const uint64_t per_prim = kBvhPerPrimBatchBytes + (pipelined ? 28 : 0);
+  uint64_t max_prims = bound > kBvhSlack ? (bound - kBvhSlack) / per_prim : 0;
+  while (max_prims > 0 && bytes(max_prims) > bound) max_prims -= max_prims / 64 + 1;
+  return max_prims;
+}
+
+}  // namespace BT_BACKEND
+}  // namespace boundtree

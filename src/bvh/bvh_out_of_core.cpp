@@ -1,0 +1,548 @@
+// Out-of-core BVH construction (paper Sec. 4). Phase 1 runs the bootstrap and SAH levels until
+// a few thousand splitting nodes wait, then moves the sorted AABBs and the finished levels to
+// the host; phase 2 copies contiguous runs of splitting nodes (batches sized to the bound) to
+// the device, builds their subtrees with the in-core passes and copies them back. Batches are
+// built in order and numbered in order, so the tree is the in-core tree.
+#include <algorithm>
+#include <cstring>
+#include <future>
+#include <mutex>
+#include <vector>
+#if defined(BOUNDTREE_CUDA_BACKEND)
+#include <atomic>
+#include <exception>
+#include <memory>
+#include <thread>
+#endif
+
+#include "api/backend_api.h"
+#include "boundtree/errors.h"
+#include "bvh/bvh_budget.h"
+#include "bvh/bvh_levels.h"
+#include "bvh/bvh_out_of_core.h"
+#include "bvh/bvh_prepare.h"
+#include "core/triangle.h"
+#include "exec/exec.h"
+#include "exec/serial_worker.h"
+#include "exec/staged_copy.h"
+
+namespace boundtree {
+namespace BT_BACKEND {
+
+// Phase 1: bootstrap + SAH levels until about `splitting_nodes` nodes wait and each of them
+// fits a phase 2 batch; finished levels are downloaded as they complete.
+BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t splitting_nodes,
+                     uint64_t max_node_prims) {
+  Context c;
+  c.pool = &pool;
+  SceneArrays scene(c, mesh.vertices, mesh.num_vertices, mesh.indices, mesh.num_triangles);
+  TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
+  BvhPhase1 r;
+  BvhSorted s;
+  bvh_prepare(c, tris, s);
+  const uint64_t n = s.n;
+  r.n = n;
+  if (n == 0) return r;
+  Buffer<Aabb> tmp_aabb(c, n, "bvh: partition scratch AABBs");
+  Buffer<uint32_t> tmp_ids(c, n, "bvh: partition scratch ids");
+  BvhPrims P{s.aabb.data(), s.ids.data(), s.morton.data(), tmp_aabb.data(), tmp_ids.data()};
+  BvhLevel lv;
+  lv.begin = Buffer<uint32_t>(c, 1, "bvh level: node begins");
+  lv.count = Buffer<uint32_t>(c, 1, "bvh level: node counts");
+  write_value(c, lv.begin.data(), 0u);
+  write_value(c, lv.count.data(), uint32_t(n));
+  lv.size = 1;
+  while (lv.size) {
+    if (lv.depth >= p.morton_levels) {
+      if (s.morton.data()) { P.morton = nullptr; s.morton.reset(); }
+      if (lv.size >= splitting_nodes || lv.size * 2 > n) {
+        uint32_t biggest = reduce(c, "bvh/max_count", lv.count.data(), lv.size, 0u, thrust::maximum<uint32_t>());
+        if (biggest <= max_node_prims) break;
+      }
+    }
+    Buffer<BvhNode> out(c, lv.size, "bvh phase 1: level nodes");
+    BvhLevel next;
+    bvh_process_level(c, p, P, lv, out.data(), next);
+    r.nodes.resize(lv.first_id + lv.size);
+    copy_to_host(c, r.nodes.data() + lv.first_id, out.data(), lv.size * sizeof(BvhNode));
+    r.bytes_to_host += double(lv.size * sizeof(BvhNode));
+    lv = std::move(next);
+    ++r.levels;
+  }
+  r.depth = lv.depth;
+  r.split_first = lv.first_id;
+  r.nodes.resize(lv.first_id + lv.size);
+  r.split_begin.resize(lv.size);
+  r.split_count.resize(lv.size);
+  if (lv.size) {
+    copy_to_host(c, r.split_begin.data(), lv.begin.data(), lv.size * 4);
+    copy_to_host(c, r.split_count.data(), lv.count.data(), lv.size * 4);
+  }
+  r.aabb.resize(n);
+  r.ids.resize(n);
+  copy_to_host(c, r.aabb.data(), s.aabb.data(), n * sizeof(Aabb));
+  copy_to_host(c, r.ids.data(), s.ids.data(), n * 4);
+  r.bytes_to_host += double(n * (sizeof(Aabb) + 4) + lv.size * 8);
+  return r;
+}
+
+namespace {
+
+struct BvhBatch {
+  uint64_t j0, j1;  // splitting nodes [j0, j1) (relative to split_first)
+  uint64_t rb, re;  // primitive range, gaps of earlier leaves included
+};
+
+struct BvhBatchResult {
+  std::vector<BvhNode> nodes;  // local ids: 0..k-1 = the batch's splitting nodes
+};
+
+// One phase 2 worker. All workers of one device share its pool and run one after another;
+// the scheduler gives batches out in order and results are placed by batch index, so the
+// tree does not depend on the number of workers.
+struct BvhWorker {
+  MemoryPool* pool;
+  bool profile;
+};
+
+// Builds the subtrees of batch `bt` whose AABBs and ids are already in `aabb`/`ids` (device);
+// `nodes` holds k + 2R nodes. Returns the number of nodes written (local ids).
+uint64_t bvh_build_batch_levels(Context& c, const BvhParams& p, const BvhPhase1& ph, const BvhBatch& bt, Aabb* aabb,
+                                uint32_t* ids, Aabb* tmp_aabb, uint32_t* tmp_ids, BvhNode* nodes) {
+  const uint64_t k = bt.j1 - bt.j0;
+  BvhLevel lv;
+  lv.begin = Buffer<uint32_t>(c, k, "bvh level: node begins");
+  lv.count = Buffer<uint32_t>(c, k, "bvh level: node counts");
+  std::vector<uint32_t> lb(k);
+  for (uint64_t j = 0; j < k; ++j) lb[j] = uint32_t(ph.split_begin[bt.j0 + j] - bt.rb);
+  copy_to_device(c, lv.begin.data(), lb.data(), k * 4);
+  copy_to_device(c, lv.count.data(), ph.split_count.data() + bt.j0, k * 4);
+  lv.size = k;
+  lv.depth = ph.depth;
+  lv.first_id = 0;
+  BvhPrims P{aabb, ids, nullptr, tmp_aabb, tmp_ids};
+  while (lv.size) {
+    BvhLevel next;
+    bvh_process_level(c, p, P, lv, nodes + lv.first_id, next);
+    uint64_t total = next.first_id;
+    lv = std::move(next);
+    lv.first_id = total;
+  }
+  return lv.first_id;
+}
+
+void bvh_run_batch(BvhWorker& w, const BvhParams& p, BvhPhase1& ph, const BvhBatch& bt, BvhBatchResult& res,
+                   Stats& st) {
+  Context c;
+  c.pool = w.pool;
+  c.profile = w.profile;
+  const uint64_t R = bt.re - bt.rb, k = bt.j1 - bt.j0;
+  auto t0 = bvh_clock::now();
+  Buffer<Aabb> aabb(c, R, "bvh batch: AABBs");
+  Buffer<uint32_t> ids(c, R, "bvh batch: ids");
+  Buffer<Aabb> tmp_aabb(c, R, "bvh batch: partition scratch AABBs");
+  Buffer<uint32_t> tmp_ids(c, R, "bvh batch: partition scratch ids");
+  Buffer<BvhNode> nodes(c, k + 2 * R, "bvh batch: nodes");
+  copy_to_device(c, aabb.data(), ph.aabb.data() + bt.rb, R * sizeof(Aabb));
+  copy_to_device(c, ids.data(), ph.ids.data() + bt.rb, R * 4);
+  st.add("bytes_to_device", double(R * (sizeof(Aabb) + 4) + 8 * k));
+  st.add("transfer_ms", bvh_ms_since(t0));
+  uint64_t num = bvh_build_batch_levels(c, p, ph, bt, aabb.data(), ids.data(), tmp_aabb.data(), tmp_ids.data(),
+                                        nodes.data());
+  auto t1 = bvh_clock::now();
+  res.nodes.resize(num);
+  copy_to_host(c, res.nodes.data(), nodes.data(), num * sizeof(BvhNode));
+  copy_to_host(c, ph.ids.data() + bt.rb, ids.data(), R * 4);
+  st.add("bytes_to_host", double(num * sizeof(BvhNode) + R * 4));
+  st.add("transfer_ms", bvh_ms_since(t1));
+}
+
+// Greedy contiguous runs of splitting nodes whose primitive range fits `max_prims`.
+std::vector<BvhBatch> bvh_plan_batches(const BvhPhase1& ph, uint64_t max_prims) {
+  std::vector<BvhBatch> out;
+  const uint64_t S = ph.split_begin.size();
+  uint64_t j = 0;
+  while (j < S) {
+    BvhBatch b{j, j + 1, ph.split_begin[j], uint64_t(ph.split_begin[j]) + ph.split_count[j]};
+    while (b.j1 < S && uint64_t(ph.split_begin[b.j1]) + ph.split_count[b.j1] - b.rb <= max_prims) {
+      b.re = uint64_t(ph.split_begin[b.j1]) + ph.split_count[b.j1];
+      ++b.j1;
+    }
+    out.push_back(b);
+    j = b.j1;
+  }
+  return out;
+}
+
+// One planned batch on one worker. A batch that does not fit after all (the estimate is
+// exact up to library scratch) is split in two and retried, like the paper's rollback; the
+// parts are appended to `batches`/`results` in primitive order.
+void bvh_run_planned(BvhWorker& w, const BvhParams& p, BvhPhase1& ph, const BvhBatch& planned,
+                     std::vector<BvhBatch>& batches, std::vector<BvhBatchResult>& results, Stats& st) {
+  std::vector<BvhBatch> work{planned};
+  while (!work.empty()) {
+    BvhBatch b = work.front();
+    work.erase(work.begin());
+    BvhBatchResult part;
+    try {
+      bvh_run_batch(w, p, ph, b, part, st);
+      batches.push_back(b);
+      results.push_back(std::move(part));
+    } catch (const PoolExhausted& e) {
+      if (e.injected || b.j1 - b.j0 < 2) throw;
+      st.add("rollbacks", 1);
+      uint64_t mid = (b.j0 + b.j1) / 2;
+      BvhBatch lo{b.j0, mid, b.rb, uint64_t(ph.split_begin[mid - 1]) + ph.split_count[mid - 1]};
+      BvhBatch hi{mid, b.j1, ph.split_begin[mid], b.re};
+      work.insert(work.begin(), hi);
+      work.insert(work.begin(), lo);
+    }
+  }
+}
+
+// Spans of an out-of-core build; the transfer thread adds to it too.
+class BvhTimelineRecorder {
+ public:
+  explicit BvhTimelineRecorder(bvh_clock::time_point t0) : t0_(t0) {}
+  double now_ms() const { return bvh_ms_since(t0_); }
+  void add(const char* what, int64_t batch, double start_ms, double bytes) {
+    double end = now_ms();
+    std::lock_guard<std::mutex> lock(mu_);
+    events_.push_back({what, batch, start_ms, end, bytes});
+  }
+  // Forgets every span recorded after the last one named `what`.
+  void drop_after(const char* what) {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (size_t k = events_.size(); k-- > 0;)
+      if (events_[k].what == what) { events_.resize(k + 1); return; }
+  }
+  std::vector<BvhTimelineEvent> take() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return std::move(events_);
+  }
+ private:
+  bvh_clock::time_point t0_;
+  std::mutex mu_;
+  std::vector<BvhTimelineEvent> events_;
+};
+
+// Phase 2 on one device with transfers beside building: while batch i builds, a transfer
+// thread downloads batch i-1's ids and uploads batch i+1's primitives, through pinned chunks
+// on a stream of its own. Two input slots of the largest batch's size alternate; partition
+// scratch and the node buffer are shared (one batch builds at a time), so a batch's nodes are
+// downloaded before the next one builds. Same batches and per-batch work as the serial loop,
+// so the same tree. Pool allocations stay on this thread.
+void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, const BvhOptions& o,
+                          const std::vector<BvhBatch>& planned, std::vector<BvhBatch>& batches,
+                          std::vector<BvhBatchResult>& results, Stats& st, BvhTimelineRecorder& tl) {
+  Context c;
+  c.pool = &pool;
+  c.profile = o.profile;
+  const size_t nb = planned.size();
+  uint64_t rmax = 0, kmax = 0;
+  for (const BvhBatch& b : planned) {
+    rmax = std::max(rmax, b.re - b.rb);
+    kmax = std::max(kmax, b.j1 - b.j0);
+  }
+  struct Slot {
+    Buffer<Aabb> aabb;
+    Buffer<uint32_t> ids;
+  } slot[2];
+  for (size_t s = 0; s < std::min<size_t>(nb, 2); ++s) {
+    slot[s].aabb = Buffer<Aabb>(c, rmax, "bvh phase 2: slot AABBs");
+    slot[s].ids = Buffer<uint32_t>(c, rmax, "bvh phase 2: slot ids");
+  }
+  Buffer<Aabb> tmp_aabb(c, rmax, "bvh batch: partition scratch AABBs");
+  Buffer<uint32_t> tmp_ids(c, rmax, "bvh batch: partition scratch ids");
+  Buffer<BvhNode> nodes(c, kmax + 2 * rmax, "bvh batch: nodes");
+  StagedCopier near;  // this thread: nodes, and rollback halves
+  StagedCopier far;   // the transfer thread
+  st.set("pinned_staging", far.pinned() ? 1 : 0);
+  // Declared last: destroyed first, so tasks still queued finish before the buffers they use.
+  SerialWorker transfers;
+  auto upload = [&](size_t i) {
+    return transfers.submit([&, i] {
+      const BvhBatch& b = planned[i];
+      const uint64_t R = b.re - b.rb;
+      double t = tl.now_ms();
+      far.to_device(slot[i & 1].aabb.data(), ph.aabb.data() + b.rb, R * sizeof(Aabb));
+      far.to_device(slot[i & 1].ids.data(), ph.ids.data() + b.rb, R * 4);
+      tl.add("upload", int64_t(i), t, double(R * (sizeof(Aabb) + 4) + 8 * (b.j1 - b.j0)));
+    });
+  };
+  auto download_ids = [&](size_t i) {
+    return transfers.submit([&, i] {
+      const BvhBatch& b = planned[i];
+      const uint64_t R = b.re - b.rb;
+      double t = tl.now_ms();
+      far.to_host(ph.ids.data() + b.rb, slot[i & 1].ids.data(), R * 4);
+      tl.add("download ids", int64_t(i), t, double(R * 4));
+    });
+  };
+  // Builds batch b from slot s and downloads its nodes; false when the pool ran out.
+  auto build = [&](size_t i, const BvhBatch& b, BvhBatchResult& res) {
+    double t = tl.now_ms();
+    uint64_t num = 0;
+    try {
+      num = bvh_build_batch_levels(c, p, ph, b, slot[i & 1].aabb.data(), slot[i & 1].ids.data(), tmp_aabb.data(),
+                                   tmp_ids.data(), nodes.data());
+    } catch (const PoolExhausted& e) {
+      // Kernels launched before the failed allocation may still write this slot: let them
+      // finish before the slot is refilled from another stream.
+      try { c.synchronize(); } catch (...) {}
+      if (e.injected || b.j1 - b.j0 < 2) throw;
+      tl.add("build (rolled back)", int64_t(i), t, 0);
+      return false;
+    }
+    tl.add("build", int64_t(i), t, 0);
+    t = tl.now_ms();
+    res.nodes.resize(num);
+    near.to_host(res.nodes.data(), nodes.data(), num * sizeof(BvhNode));
+    tl.add("download nodes", int64_t(i), t, double(num * sizeof(BvhNode)));
+    return true;
+  };
+  std::vector<std::future<void>> uploaded(nb), downloaded(nb);
+  for (size_t i = 0; i < std::min<size_t>(nb, 2); ++i) uploaded[i] = upload(i);
+  uint64_t done = 0;
+  for (size_t i = 0; i < nb; ++i) {
+    uploaded[i].get();  // rethrows a failed copy
+    BvhBatchResult res;
+    if (build(i, planned[i], res)) {
+      batches.push_back(planned[i]);
+      results.push_back(std::move(res));
+      downloaded[i] = download_ids(i);
+    } else {
+      // Rollback (the estimate is exact up to library scratch): halves, one after another in
+      // the same slot, copied on this thread. The host ids of this batch are still the inputs.
+      st.add("rollbacks", 1);
+      const BvhBatch& f = planned[i];
+      uint64_t mid = (f.j0 + f.j1) / 2;
+      std::vector<BvhBatch> work{{f.j0, mid, f.rb, uint64_t(ph.split_begin[mid - 1]) + ph.split_count[mid - 1]},
+                                 {mid, f.j1, ph.split_begin[mid], f.re}};
+      while (!work.empty()) {
+        BvhBatch b = work.front();
+        work.erase(work.begin());
+        const uint64_t R = b.re - b.rb;
+        double t = tl.now_ms();
+        near.to_device(slot[i & 1].aabb.data(), ph.aabb.data() + b.rb, R * sizeof(Aabb));
+        near.to_device(slot[i & 1].ids.data(), ph.ids.data() + b.rb, R * 4);
+        tl.add("upload", int64_t(i), t, double(R * (sizeof(Aabb) + 4) + 8 * (b.j1 - b.j0)));
+        BvhBatchResult part;
+        if (!build(i, b, part)) {  // throws when b is one splitting node
+          st.add("rollbacks", 1);
+          mid = (b.j0 + b.j1) / 2;
+          work.insert(work.begin(), BvhBatch{mid, b.j1, ph.split_begin[mid], b.re});
+          work.insert(work.begin(), BvhBatch{b.j0, mid, b.rb, uint64_t(ph.split_begin[mid - 1]) + ph.split_count[mid - 1]});
+          continue;
+        }
+        t = tl.now_ms();
+        near.to_host(ph.ids.data() + b.rb, slot[i & 1].ids.data(), R * 4);
+        tl.add("download ids", int64_t(i), t, double(R * 4));
+        batches.push_back(b);
+        results.push_back(std::move(part));
+      }
+    }
+    if (i + 2 < nb) uploaded[i + 2] = upload(i + 2);  // queued after batch i's ids leave the slot
+    done += planned[i].re - planned[i].rb;
+    if (o.progress) o.progress("bvh", double(done) / double(std::max<uint64_t>(ph.n, 1)));
+  }
+  for (auto& f : downloaded)
+    if (f.valid()) f.get();
+}
+
+#if defined(BOUNDTREE_CUDA_BACKEND)
+int bvh_visible_devices() {
+  int n = 0;
+  if (cudaGetDeviceCount(&n) != cudaSuccess) { cudaGetLastError(); return 0; }
+  return n;
+}
+
+// Phase 2 on several GPUs (not run: no multi-GPU machine was available; see docs/multi-gpu.md).
+// Worker w runs on device w and takes the planned batches i with i % workers == w, as the
+// one-device scheduler hands them out; the worker on the calling thread's device uses the
+// build's pool, the others reserve a pool of the same bound on their own device. Workers
+// read the phase 1 arrays and write disjoint ranges of `ph.ids`; their results are stored
+// per planned batch and concatenated in batch order, so the tree is the one-device tree.
+void bvh_phase2_multi_gpu(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, const BvhOptions& o,
+                          const std::vector<BvhBatch>& planned, std::vector<BvhBatch>& batches,
+                          std::vector<BvhBatchResult>& results, Stats& st) {
+  const size_t nw = size_t(std::max(1, o.workers));
+  int home = 0;
+  BT_CUDA_CHECK(cudaGetDevice(&home));
+  std::vector<std::vector<BvhBatch>> part_b(planned.size());
+  std::vector<std::vector<BvhBatchResult>> part_r(planned.size());
+  std::vector<Stats> wst(nw);
+  std::vector<uint64_t> wpeak(nw, 0);
+  std::vector<std::exception_ptr> errors(nw);
+  std::atomic<bool> failed{false};
+  std::mutex progress_mu;
+  uint64_t done = 0;
+  std::vector<std::thread> threads;
+  threads.reserve(nw);
+  for (size_t w = 0; w < nw; ++w) {
+    threads.emplace_back([&, w] {
+      try {
+        BT_CUDA_CHECK(cudaSetDevice(int(w)));
+        std::unique_ptr<MemoryPool> own;
+        MemoryPool* wp = &pool;
+        if (int(w) != home) {
+          own.reset(new MemoryPool(reserve_backend_memory(pool.capacity())));
+          wp = own.get();
+        }
+        BvhWorker wk{wp, o.profile};
+        for (size_t i = w; i < planned.size() && !failed.load(); i += nw) {
+          bvh_run_planned(wk, p, ph, planned[i], part_b[i], part_r[i], wst[w]);
+          if (o.progress) {
+            std::lock_guard<std::mutex> lock(progress_mu);
+            done += planned[i].re - planned[i].rb;
+            o.progress("bvh", double(done) / double(std::max<uint64_t>(ph.n, 1)));
+          }
+        }
+        if (own) wpeak[w] = own->high_water();
+      } catch (...) {
+        errors[w] = std::current_exception();
+        failed.store(true);
+      }
+    });
+  }
+  for (auto& t : threads) t.join();
+  BT_CUDA_CHECK(cudaSetDevice(home));
+  for (auto& e : errors)
+    if (e) std::rethrow_exception(e);
+  for (size_t i = 0; i < planned.size(); ++i) {
+    for (auto& b : part_b[i]) batches.push_back(b);
+    for (auto& r : part_r[i]) results.push_back(std::move(r));
+  }
+  for (const Stats& s : wst)
+    for (const auto& kv : s.values) st.add(kv.first, kv.second);
+  st.set("phase2_devices", double(nw));
+  st.set("phase2_other_devices_peak_bytes", double(*std::max_element(wpeak.begin(), wpeak.end())));
+}
+#endif
+
+// Transfer totals of the overlapped schedule, and how much transfer time ran beside builds.
+void bvh_timeline_stats(const std::vector<BvhTimelineEvent>& ev, Stats& st) {
+  double hidden = 0, busy = 0, built = 0;
+  for (const BvhTimelineEvent& e : ev) {
+    const bool up = e.what == "upload", down = e.what.rfind("download", 0) == 0;
+    if (up) st.add("bytes_to_device", e.bytes);
+    if (down) st.add("bytes_to_host", e.bytes);
+    if (e.what.rfind("build", 0) == 0) built += e.end_ms - e.start_ms;
+    if (!up && !down) continue;
+    busy += e.end_ms - e.start_ms;
+    for (const BvhTimelineEvent& b : ev)
+      if (b.what.rfind("build", 0) == 0)
+        hidden += std::max(0.0, std::min(e.end_ms, b.end_ms) - std::max(e.start_ms, b.start_ms));
+  }
+  st.add("transfer_ms", busy);
+  st.set("transfer_hidden_ms", hidden);
+  st.set("phase2_build_ms", built);
+}
+
+}  // namespace
+
+Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, const BvhOptions& o,
+                          Stats& st) {
+  const uint64_t bound = pool.capacity();
+  const uint64_t nt = mesh.num_triangles;
+  const uint64_t min_batch = std::min<uint64_t>(std::max<uint64_t>(nt, 1), 4096);
+  int nw = std::max(1, o.workers);
+  bool multi_gpu = false;
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  // Several GPUs: one host thread per worker, worker w on device w with a pool of its own.
+  // Only where every worker has a device; otherwise the workers share this device below.
+  multi_gpu = nw > 1 && bvh_visible_devices() >= nw;
+#endif
+  // Overlap needs a second input slot: smaller batches, so only where they stay useful.
+  bool pipelined = o.overlap_transfers && nw == 1 && bvh_max_batch_prims(bound, p.bins, true) >= min_batch;
+  uint64_t max_prims = bvh_max_batch_prims(bound, p.bins, pipelined);
+  // Testing knob: batches planned larger than the estimate allows, to exercise the rollbacks.
+  if (o.phase2_max_prims) max_prims = o.phase2_max_prims;
+  if (max_prims < min_batch)
+    throw MemoryLimitError("memory_limit of " + format_bytes(bound) + " is too small for an out-of-core BVH build: " +
+                               "a batch of " + std::to_string(min_batch) + " primitives needs " +
+                               format_bytes(bvh_batch_bytes(min_batch, min_batch, p.bins)),
+                           bvh_batch_bytes(min_batch, min_batch, p.bins));
+  auto t0 = bvh_clock::now();
+  BvhTimelineRecorder tl(t0);
+  BvhPhase1 ph;
+  uint64_t sn = std::max<uint64_t>(1, o.splitting_nodes);
+  if (bvh_phase1_bytes(nt, sn, p.bins) <= bound) {
+    ph = bvh_phase1(mesh, p, pool, sn, max_prims);
+    st.set("phase1_on_host", 0);
+  } else {
+    // The primitives do not fit the bound: phase 1 runs on the host, in host memory outside
+    // the bound, with the CPU backend's passes (same code, same tree).
+    MemoryPool host_pool(reserve_host_memory(cpu::unbounded_bytes()));
+    ph = cpu::bvh_phase1(mesh, p, host_pool, sn, max_prims);
+    st.set("phase1_on_host", 1);
+    st.set("host_peak_bytes", double(host_pool.high_water()));
+  }
+  tl.add("phase1", -1, 0.0, ph.bytes_to_host);
+  st.add("bytes_to_host", ph.bytes_to_host);
+  st.set("phase1_ms", bvh_ms_since(t0));
+  st.set("splitting_nodes", double(ph.split_begin.size()));
+  auto t1 = bvh_clock::now();
+  const std::vector<BvhBatch> planned = bvh_plan_batches(ph, max_prims);
+  std::vector<BvhBatch> batches;
+  std::vector<BvhBatchResult> results;
+  st.set("overlap_transfers", pipelined && !multi_gpu ? 1 : 0);
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  if (multi_gpu) bvh_phase2_multi_gpu(p, ph, pool, o, planned, batches, results, st);
+#endif
+  if (!multi_gpu && pipelined) {
+    const Stats before = st;
+    try {
+      bvh_phase2_pipelined(p, ph, pool, o, planned, batches, results, st, tl);
+    } catch (const PoolExhausted& e) {
+      // The two input slots did not fit (only with batches planned past the estimate): the
+      // in-line schedule, whose per-batch rollback splits what does not fit. Nothing was
+      // written back yet (no batch finished); its stats and spans are dropped.
+      if (e.injected || !batches.empty()) throw;
+      pipelined = false;
+      st = before;
+      st.set("overlap_transfers", 0);
+      tl.drop_after("phase1");
+    }
+  }
+  if (!multi_gpu && !pipelined) {
+    std::vector<BvhWorker> workers(size_t(nw), BvhWorker{&pool, o.profile});
+    uint64_t done = 0;
+    for (size_t i = 0; i < planned.size(); ++i) {
+      BvhWorker& w = workers[i % size_t(nw)];
+      double t = tl.now_ms();
+      bvh_run_planned(w, p, ph, planned[i], batches, results, st);
+      tl.add("upload, build, download", int64_t(i), t, 0);
+      done += planned[i].re - planned[i].rb;
+      if (o.progress) o.progress("bvh", double(done) / double(std::max<uint64_t>(ph.n, 1)));
+    }
+  }
+  st.set("workers", double(nw));
+  st.set("batches", double(batches.size()));
+  // Assemble: phase 1 nodes keep their ids; each batch's new nodes are appended in batch order.
+  Bvh t;
+  t.nodes = std::move(ph.nodes);
+  uint64_t base = t.nodes.size();
+  for (size_t i = 0; i < batches.size(); ++i) {
+    const BvhBatch& b = batches[i];
+    const uint64_t k = b.j1 - b.j0;
+    std::vector<BvhNode>& L = results[i].nodes;
+    auto map = [&](uint64_t local) { return local < k ? ph.split_first + b.j0 + local : base + local - k; };
+    t.nodes.resize(base + (L.size() - k));
+    for (uint64_t l = 0; l < L.size(); ++l) {
+      BvhNode nd = L[l];
+      if (nd.is_leaf()) nd.first += uint32_t(b.rb);
+      else nd.first = uint32_t(map(nd.first));
+      t.nodes[map(l)] = nd;
+    }
+    base += L.size() - k;
+  }
+  t.prim_indices = std::move(ph.ids);
+  st.set("phase2_ms", bvh_ms_since(t1));
+  t.timeline = tl.take();
+  if (pipelined && !multi_gpu) bvh_timeline_stats(t.timeline, st);
+  return t;
+}
+
+}  // namespace BT_BACKEND
+}  // namespace boundtree
