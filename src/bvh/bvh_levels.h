@@ -37,6 +37,17 @@ struct BvhLevel {
   uint64_t first_id = 0;
 };
 
+// The first level of a build: one node holding all n primitives.
+inline BvhLevel bvh_root_level(Context& c, uint64_t n) {
+  BvhLevel lv;
+  lv.begin = Buffer<uint32_t>(c, 1, "bvh level: node begins");
+  lv.count = Buffer<uint32_t>(c, 1, "bvh level: node counts");
+  write_value(c, lv.begin.data(), 0u);
+  write_value(c, lv.count.data(), uint32_t(n));
+  lv.size = 1;
+  return lv;
+}
+
 // Bytes per node of one level's scratch, and per chunk of large nodes (for memory estimates).
 constexpr uint64_t kBvhLevelBytesPerNode = 6 * 4 + 2 * 2 * 4;
 inline uint64_t bvh_chunk_bytes(uint32_t bins) { return 2 * sizeof(Aabb) + 3 * 4 + 3ull * bins * sizeof(BvhBin); }

@@ -46,12 +46,7 @@ BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
   Buffer<Aabb> tmp_aabb(c, n, "bvh: partition scratch AABBs");
   Buffer<uint32_t> tmp_ids(c, n, "bvh: partition scratch ids");
   BvhPrims P{s.aabb.data(), s.ids.data(), s.morton.data(), tmp_aabb.data(), tmp_ids.data()};
-  BvhLevel lv;
-  lv.begin = Buffer<uint32_t>(c, 1, "bvh level: node begins");
-  lv.count = Buffer<uint32_t>(c, 1, "bvh level: node counts");
-  write_value(c, lv.begin.data(), 0u);
-  write_value(c, lv.count.data(), uint32_t(n));
-  lv.size = 1;
+  BvhLevel lv = bvh_root_level(c, n);
   while (lv.size) {
     if (lv.depth >= p.morton_levels) {
       if (s.morton.data()) { P.morton = nullptr; s.morton.reset(); }
