@@ -17,8 +17,18 @@
 // boundtree::cpu (g++ + Thrust's OpenMP system) or boundtree::cuda (nvcc + Thrust/CUB).
 #if defined(BOUNDTREE_CUDA_BACKEND)
 #define BT_BACKEND cuda
+#elif defined(BOUNDTREE_WARP_EMULATION)
+#define BT_BACKEND warp_emulation  // tests/cpp/warp_emulation.h: warp code run by 32 host threads
 #else
 #define BT_BACKEND cpu
+#endif
+
+// BT_WARP_CODE: the warp-cooperative branches (shuffles, ballots) are compiled, on the GPU or
+// under the host warp emulation of the tests.
+#if defined(__CUDA_ARCH__) || defined(BOUNDTREE_WARP_EMULATION)
+#define BT_WARP_CODE 1
+#else
+#define BT_WARP_CODE 0
 #endif
 
 #include <cstring>

@@ -99,7 +99,7 @@ BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b,
   *split_pos = b + best.left;
 }
 
-// A box through a warp shuffle, one coordinate at a time (bvh_small_node_lanes; CUDA only).
+// A box through a warp shuffle, one coordinate at a time (bvh_small_node_lanes).
 template <class Shuffle>
 BT_INLINE Aabb bvh_shuffle_box(const Aabb& b, Shuffle shuffle) {
   Aabb r;
@@ -114,7 +114,7 @@ BT_INLINE Aabb bvh_shuffle_box(const Aabb& b, Shuffle shuffle) {
 // exact min/max and counts integers, so every choice equals the one-thread version's.
 BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, uint32_t depth,
                                     BvhNode* out, uint32_t* split_pos, uint32_t lane) {
-#if defined(__CUDA_ARCH__)
+#if BT_WARP_CODE
   Aabb box = Aabb::empty(), cbox = Aabb::empty();
   for (uint32_t i = b + lane; i < b + c; i += 32) {
     box.grow(P.aabb[i]);

@@ -153,8 +153,8 @@ void parallel_for_lanes(Context& c, const char* label, uint64_t n, F body) {
 // every lane: the same choice a single lane makes scanning all indices in increasing order and
 // keeping strict improvements. NaN costs must not be passed in (a lane never keeps one).
 BT_INLINE void lanes_argmin(float& cost, int32_t& index) {
-#if defined(__CUDA_ARCH__)
-  for (uint32_t off = kLanes / 2; off > 0; off >>= 1) {
+#if BT_WARP_CODE
+  for (uint32_t off = 16; off > 0; off >>= 1) {
     const float oc = __shfl_xor_sync(0xffffffffu, cost, off);
     const int32_t oi = __shfl_xor_sync(0xffffffffu, index, off);
     if (oc < cost || (oc == cost && oi < index)) {

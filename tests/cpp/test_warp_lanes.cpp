@@ -1,0 +1,109 @@
+// The GPU's warp-per-node code against the one-thread code it must equal, on the host through
+// the warp emulation: the BVH small-node pass (bounds, bins, sweep, leaf rule, stable
+// partition) and lanes_argmin, on random, tied and degenerate inputs.
+#include "warp_emulation.h"  // first: selects the emulated backend namespace
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <vector>
+
+#include "bvh/bvh_levels.h"
+
+namespace {
+
+using namespace boundtree;
+using namespace boundtree::warp_emulation;
+
+// Primitive boxes of one node: kind 0 random, 1 on a coarse grid (equal centroids and tied
+// costs), 2 flat in z (a zero-extent centroid axis), 3 all the same box.
+std::vector<Aabb> node_boxes(std::mt19937& rng, uint32_t c, int kind) {
+  std::uniform_real_distribution<float> u(-10.f, 10.f), w(0.f, 2.f);
+  std::uniform_int_distribution<int> grid(0, 3);
+  std::vector<Aabb> out(c);
+  for (uint32_t i = 0; i < c; ++i) {
+    Vec3 p{u(rng), u(rng), u(rng)};
+    Vec3 e{w(rng), w(rng), w(rng)};
+    if (kind == 1) { p = {float(grid(rng)), float(grid(rng)), float(grid(rng))}; e = {1.f, 1.f, 1.f}; }
+    if (kind == 2) { p.z = 1.5f; e.z = 0.f; }
+    if (kind == 3) { p = {1.f, 2.f, 3.f}; e = {0.5f, 0.5f, 0.5f}; }
+    out[i].lo = p;
+    out[i].hi = {p.x + e.x, p.y + e.y, p.z + e.z};
+  }
+  return out;
+}
+
+bool same_bits(const void* a, const void* b, size_t n) { return std::memcmp(a, b, n) == 0; }
+
+TEST(WarpLanes, BvhSmallNodeEqualsOneThread) {
+  std::mt19937 rng(7);
+  const uint32_t sizes[] = {1, 2, 3, 5, 8, 9, 31, 32, 33, 64, 100, 200, 256};
+  const uint32_t bins_choices[] = {2, 7, 16, 32};
+  int cases = 0;
+  for (uint32_t c : sizes)
+    for (int kind = 0; kind < 4; ++kind)
+      for (uint32_t bins : bins_choices) {
+        BvhParams p;
+        p.bins = bins;
+        p.max_leaf = 1 + (c % 8);
+        p.ci = kind == 1 ? 1.f : 1.5f;
+        const uint32_t off = 3;  // the node does not start at 0
+        std::vector<Aabb> boxes = node_boxes(rng, c, kind);
+        std::vector<Aabb> a1(off + c), a2(off + c), t1(off + c), t2(off + c);
+        std::vector<uint32_t> i1(off + c), i2(off + c), u1(off + c), u2(off + c);
+        for (uint32_t k = 0; k < c; ++k) {
+          a1[off + k] = a2[off + k] = boxes[k];
+          i1[off + k] = i2[off + k] = 1000 + k;
+        }
+        BvhPrims P1{a1.data(), i1.data(), nullptr, t1.data(), u1.data()};
+        BvhPrims P2{a2.data(), i2.data(), nullptr, t2.data(), u2.data()};
+        BvhNode n1{}, n2{};
+        uint32_t s1 = 0, s2 = 0;
+        bvh_small_node(p, P1, off, c, 4, &n1, &s1);
+        run_warp([&](uint32_t lane) { bvh_small_node_lanes(p, P2, off, c, 4, &n2, &s2, lane); });
+        SCOPED_TRACE("c=" + std::to_string(c) + " kind=" + std::to_string(kind) + " bins=" + std::to_string(bins));
+        EXPECT_TRUE(same_bits(&n1.box, &n2.box, sizeof(Aabb)));
+        EXPECT_EQ(s1, s2);
+        EXPECT_TRUE(same_bits(a1.data() + off, a2.data() + off, c * sizeof(Aabb)));
+        EXPECT_EQ(i1, i2);
+        ++cases;
+      }
+  EXPECT_GT(cases, 100);
+}
+
+TEST(WarpLanes, ArgminIsTheInOrderScan) {
+  std::mt19937 rng(11);
+  std::uniform_int_distribution<int> level(0, 3);
+  for (int trial = 0; trial < 40; ++trial) {
+    float cost[32];
+    int32_t index[32];
+    for (int l = 0; l < 32; ++l) {
+      int v = level(rng);  // few distinct values: many ties
+      cost[l] = v == 3 ? INFINITY : float(v);
+      index[l] = (trial % 3 == 0 && l % 5 == 0) ? -1 : 32 * (trial % 4) + (31 - l);
+    }
+    float best_cost = cost[0];
+    int32_t best_index = index[0];
+    for (int l = 1; l < 32; ++l)
+      if (cost[l] < best_cost || (cost[l] == best_cost && index[l] < best_index)) {
+        best_cost = cost[l];
+        best_index = index[l];
+      }
+    float got_cost[32];
+    int32_t got_index[32];
+    run_warp([&](uint32_t lane) {
+      float c = cost[lane];
+      int32_t i = index[lane];
+      lanes_argmin(c, i);
+      got_cost[lane] = c;
+      got_index[lane] = i;
+    });
+    for (int l = 0; l < 32; ++l) {
+      EXPECT_EQ(got_index[l], best_index) << "lane " << l;
+      EXPECT_TRUE(got_cost[l] == best_cost) << "lane " << l;
+    }
+  }
+}
+
+}  // namespace
