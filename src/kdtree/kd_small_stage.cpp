@@ -16,26 +16,11 @@
 #include <vector>
 
 #include "kdtree/kd_build_state.h"
+#include "kdtree/kd_small_sah.h"
 
 namespace boundtree {
 namespace BT_BACKEND {
 
-struct KdCandMask {
-  uint64_t left, right;
-};
-static_assert(sizeof(KdCandMask) + sizeof(float) == 20, "candidate size is part of the exact precomputed size");
-
-// End (exclusive, relative to the root's first candidate) of each axis' sorted candidates.
-struct KdCandEnds {
-  uint32_t end[3], pad;
-};
-static_assert(sizeof(KdCandEnds) == 16, "per-root candidate ends are part of the exact size");
-
-struct KdSmallNode {
-  Aabb cell;
-  uint64_t mask;
-  uint32_t root, depth, node, pad;
-};
 static_assert(sizeof(KdSmallNode) + sizeof(KdCandEnds) + sizeof(uint64_t) == kKdSmallBytesPerRoot,
               "per-root data is part of the exact size");
 static_assert(sizeof(float) + sizeof(KdCandMask) == kKdSmallBytesPerCand, "per-candidate data is part of the exact size");
@@ -86,43 +71,13 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
         if (lane == 0) pre[N] = 0;
         return;
       }
-      KdSmallNode nd = cur[j];
-      int n = kd_popc(nd.mask);
-      int32_t best = -1;
-      float area = nd.cell.half_area();
-      float best_cost = ci * float(n);
-      if (nd.depth < maxd && n > 0 && area > 0.f) {
-        const uint64_t cb = coff[nd.root];
-        const float* cs = cpos + cb;
-        const KdCandMask* cm = cmask + cb;
-        const KdCandEnds e = cend[nd.root];
-        uint32_t begin = 0;
-        for (int a = 0; a < 3; ++a) {
-          const uint32_t end = e.end[a];
-          const float lo_a = nd.cell.lo[a], hi_a = nd.cell.hi[a];
-          uint32_t lo = begin, hi = end;  // first candidate > the cell's low side
-          while (lo < hi) {
-            uint32_t m = (lo + hi) / 2;
-            if (cs[m] <= lo_a) lo = m + 1; else hi = m;
-          }
-          for (uint32_t q = lo + lane; q < end; q += kLanes) {
-            const float s = cs[q];
-            if (!(s < hi_a)) break;
-            Aabb lc = nd.cell, rc = nd.cell;
-            lc.hi[a] = s;
-            rc.lo[a] = s;
-            KdCandMask m = cm[q];
-            float nl = float(kd_popc(nd.mask & m.left)), nr = float(kd_popc(nd.mask & m.right));
-            float cost = ct + ci * (nl * lc.half_area() + nr * rc.half_area()) / area;
-            if (cost < best_cost) { best_cost = cost; best = int32_t(q); }
-          }
-          begin = end;
-        }
-      }
+      int32_t best;
+      float best_cost;
+      kd_small_node_sah(cur[j], coff, cpos, cmask, cend, ct, ci, maxd, lane, kLanes, best_cost, best);
       lanes_argmin(best_cost, best);
       if (lane != 0) return;
       choice[j] = best;
-      pre[j] = best >= 0 ? (1ull << 32) : uint64_t(n);
+      pre[j] = best >= 0 ? (1ull << 32) : uint64_t(kd_popc(cur[j].mask));
     });
     exclusive_scan(c, "kd small: scan", pre, pre, N + 1, uint64_t(0));
     const uint64_t total = read_value(c, pre + N);

@@ -1,15 +1,18 @@
 // The GPU's warp-per-node code against the one-thread code it must equal, on the host through
 // the warp emulation: the BVH small-node pass (bounds, bins, sweep, leaf rule, stable
-// partition) and lanes_argmin, on random, tied and degenerate inputs.
+// partition), the kd-tree small-node SAH choice and lanes_argmin, on random, tied and
+// degenerate inputs.
 #include "warp_emulation.h"  // first: selects the emulated backend namespace
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 #include <vector>
 
 #include "bvh/bvh_levels.h"
+#include "kdtree/kd_small_sah.h"
 
 namespace {
 
@@ -70,6 +73,58 @@ TEST(WarpLanes, BvhSmallNodeEqualsOneThread) {
         ++cases;
       }
   EXPECT_GT(cases, 100);
+}
+
+// A small root's candidates on a coarse grid (many equal costs), random masks, and nodes with
+// random sub-cells: the warp's choice (strided lanes + lanes_argmin) is the one-lane scan's.
+TEST(WarpLanes, KdSmallNodeSahEqualsOneLane) {
+  std::mt19937_64 rng(5);
+  std::uniform_int_distribution<int> gridpos(1, 15), count(0, 40);
+  const float ct = 1.f, ci = 1.5f;
+  int compared = 0, split = 0;
+  for (int trial = 0; trial < 120; ++trial) {
+    std::vector<float> cpos;
+    KdCandEnds ends{};
+    for (int a = 0; a < 3; ++a) {
+      std::vector<float> axis;
+      for (int k = count(rng); k > 0; --k) axis.push_back(float(gridpos(rng)) * (trial % 2 ? 0.5f : 1.f));
+      std::sort(axis.begin(), axis.end());
+      axis.erase(std::unique(axis.begin(), axis.end()), axis.end());
+      cpos.insert(cpos.end(), axis.begin(), axis.end());
+      ends.end[a] = uint32_t(cpos.size());
+    }
+    std::vector<KdCandMask> masks(cpos.size() + 1);
+    for (auto& m : masks) m = {rng(), rng()};
+    const uint64_t coff = 0;
+    KdSmallNode nd{};
+    std::uniform_int_distribution<int> lo(0, 7), hi(8, 16);
+    nd.cell.lo = {float(lo(rng)), float(lo(rng)), float(lo(rng))};
+    nd.cell.hi = {float(hi(rng)), float(hi(rng)), float(hi(rng))};
+    nd.mask = trial % 7 == 0 ? 0 : rng();
+    nd.depth = trial % 11 == 0 ? 40 : 3;
+    nd.root = 0;
+    float c1;
+    int32_t b1;
+    kd_small_node_sah(nd, &coff, cpos.data(), masks.data(), &ends, ct, ci, 32, 0, 1, c1, b1);
+    float c2[32];
+    int32_t b2[32];
+    run_warp([&](uint32_t lane) {
+      float c;
+      int32_t b;
+      kd_small_node_sah(nd, &coff, cpos.data(), masks.data(), &ends, ct, ci, 32, lane, 32, c, b);
+      lanes_argmin(c, b);
+      c2[lane] = c;
+      b2[lane] = b;
+    });
+    for (int l = 0; l < 32; ++l) {
+      EXPECT_EQ(b2[l], b1) << "trial " << trial << " lane " << l;
+      EXPECT_TRUE(c2[l] == c1) << "trial " << trial << " lane " << l;
+    }
+    ++compared;
+    split += b1 >= 0;
+  }
+  EXPECT_EQ(compared, 120);
+  EXPECT_GT(split, 30);  // most nodes split: the candidate scan is exercised, not only leaves
 }
 
 TEST(WarpLanes, ArgminIsTheInOrderScan) {
