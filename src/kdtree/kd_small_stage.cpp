@@ -234,11 +234,13 @@ void kd_small_stage(KdBuild& b, uint64_t R, uint64_t MR) {
   const uint32_t* refs = b.pend_refs.data() + b.pref_head;
   // The stage runs over consecutive groups of its roots, one group's precomputation and BFS
   // after another: the candidates and the widest BFS level of a group are only its share
-  // (about 1/16 of the stage) and its room is free again for the next group. Every subtree
-  // depends only on its root, so the tree does not depend on the grouping (only the order the
-  // nodes are stored in does, as with any PBFS schedule); the scheduler's exact size (all of
-  // the stage's precomputed data at once) stays an upper bound of what the stage allocates.
-  const uint64_t group_refs = std::max<uint64_t>(MR / 16, 16384);
+  // (about 1/8 of the stage) and its room is free again for the next group. Each group is a BFS
+  // of its own (a round of launches and one host read per level on the GPU); 1/16 gave no
+  // smaller peak on the shared scans (turbineblade 155 B/tri both, igea 155 vs 158). Every
+  // subtree depends only on its root, so the tree does not depend on the grouping (only the
+  // order the nodes are stored in does, as with any PBFS schedule); the scheduler's exact size
+  // (all of the stage's precomputed data at once) stays an upper bound of what it allocates.
+  const uint64_t group_refs = std::max<uint64_t>(MR / 8, 16384);
   for (uint64_t r0 = 0, p0 = 0; r0 < R;) {
     uint64_t r1 = r0, grefs = 0;
     while (r1 < R && (r1 == r0 || grefs + b.pend_counts[r1] <= group_refs)) grefs += b.pend_counts[r1++];
