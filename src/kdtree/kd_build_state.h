@@ -108,6 +108,51 @@ BT_INLINE uint32_t kd_axis_candidates(const Aabb* boxes, uint32_t count, int a, 
   return n;
 }
 
+// kd_axis_candidates spread over the 32 lanes of a warp (BT_WARP_CODE only): the same list.
+// Face i (lo, hi of box i/2 alternately) is kept when strictly inside (clo, chi) and no earlier
+// face has its value (ballots, one bit per face); a kept face goes to position start + (number of
+// kept faces with a smaller value). Returns start + the number kept; writes cs only if `write`.
+// box(k) gives ref k's box (k < count <= kKdSmallMaxRefs).
+template <class Boxes>
+BT_INLINE uint32_t kd_axis_candidates_lanes(const Boxes& box, uint32_t count, int a, float clo, float chi, float* cs,
+                                            uint32_t start, bool write, uint32_t lane) {
+#if BT_WARP_CODE
+  const uint32_t m = 2 * (count < kKdSmallMaxRefs ? count : kKdSmallMaxRefs);
+  auto face = [&](uint32_t i) {
+    const Aabb b = box(i / 2);
+    const float s = (i & 1) ? b.hi[a] : b.lo[a];
+    return s == 0.f ? 0.f : s;  // -0 -> +0
+  };
+  uint32_t keep[2 * kKdSmallMaxRefs / 32];
+  uint32_t total = 0;
+  for (uint32_t r = 0; r < 2 * kKdSmallMaxRefs / 32; ++r) {
+    keep[r] = 0;
+    if (r * 32 >= m) continue;  // the same for every lane
+    const uint32_t i = r * 32 + lane;
+    bool kept = false;
+    if (i < m) {
+      const float s = face(i);
+      kept = clo < s && s < chi;
+      for (uint32_t j = 0; kept && j < i; ++j) kept = face(j) != s;
+    }
+    keep[r] = __ballot_sync(0xffffffffu, kept);
+    total += uint32_t(__popc(keep[r]));
+  }
+  if (write)
+    for (uint32_t r = 0; r * 32 < m; ++r) {
+      if (!((keep[r] >> lane) & 1u)) continue;
+      const float s = face(r * 32 + lane);
+      uint32_t rank = 0;
+      for (uint32_t j = 0; j < m; ++j) rank += ((keep[j / 32] >> (j % 32)) & 1u) && face(j) < s;
+      cs[start + rank] = s;
+    }
+  return start + total;
+#else
+  (void)box; (void)count; (void)a; (void)clo; (void)chi; (void)cs; (void)write; (void)lane;
+  return start;  // the one-thread backends call kd_axis_candidates
+#endif
+}
+
 // Exact bytes of a root's precomputed small-stage data: its distinct candidates, counted when
 // it was queued, are what the stage allocates.
 inline uint64_t kd_root_exact(uint32_t refs, uint32_t cands) {

@@ -31,6 +31,19 @@ void kd_count_small_candidates(KdBuild& b, uint64_t first, uint64_t R, uint32_t*
   const KdSlotView slots = b.slots;
   const KdTask* roots = b.pend_roots.data() + first;
   const uint32_t* prefs = b.pend_refs.data();
+  if (kLanes == 32) {
+    // A warp per root: faces compared across lanes instead of insertion sorts in local memory.
+    parallel_for_lanes(b.ctx, "kd small: count candidates", R, [=] BT_HD(uint64_t r, uint32_t lane) {
+      const KdTask t = roots[r];
+      const uint32_t n = t.ref_count < kKdSmallMaxRefs ? t.ref_count : kKdSmallMaxRefs;
+      auto box = [&](uint32_t k) { return slots[prefs[t.ref_off + k]].box; };
+      uint32_t total = 0;
+      for (int a = 0; a < 3; ++a)
+        total = kd_axis_candidates_lanes(box, n, a, t.cell.lo[a], t.cell.hi[a], nullptr, total, false, lane);
+      if (lane == 0) out[r] = total;
+    });
+    return;
+  }
   parallel_for(b.ctx, "kd small: count candidates", R, [=] BT_HD(uint64_t r) {
     KdTask t = roots[r];
     float cs[2 * kKdSmallMaxRefs];
@@ -167,21 +180,39 @@ void kd_small_group(KdBuild& b, uint64_t r0, uint64_t R, uint64_t p0, uint64_t M
   float* cpos = cpos_b.data();
   KdCandMask* cmask = cmask_b.data();
   KdCandEnds* cend = cend_b.data();
-  // One thread per root: per axis an insertion into a sorted, duplicate-free list (<= 128
-  // positions per axis), written at the root's offset (exactly its queued count).
-  parallel_for(c, "kd small: sort candidates", R, [=] BT_HD(uint64_t r) {
-    KdTask t = roots[r];
-    const Aabb* rb = rbox + (t.ref_off - rbase);
-    float* cs = cpos + coff[r];
-    uint32_t n = 0;
-    KdCandEnds e;
-    for (int a = 0; a < 3; ++a) {
-      n = kd_axis_candidates(rb, t.ref_count, a, t.cell.lo[a], t.cell.hi[a], cs, n);
-      e.end[a] = n;
-    }
-    e.pad = 0;
-    cend[r] = e;
-  });
+  // Per root and axis a sorted, duplicate-free list (<= 128 positions per axis), written at the
+  // root's offset (exactly its queued count): a warp per root on the GPU, else one thread's
+  // insertions.
+  if (kLanes == 32) {
+    parallel_for_lanes(c, "kd small: sort candidates", R, [=] BT_HD(uint64_t r, uint32_t lane) {
+      const KdTask t = roots[r];
+      const Aabb* rb = rbox + (t.ref_off - rbase);
+      auto box = [rb](uint32_t k) { return rb[k]; };
+      float* cs = cpos + coff[r];
+      uint32_t n = 0;
+      KdCandEnds e;
+      for (int a = 0; a < 3; ++a) {
+        n = kd_axis_candidates_lanes(box, t.ref_count, a, t.cell.lo[a], t.cell.hi[a], cs, n, true, lane);
+        e.end[a] = n;
+      }
+      e.pad = 0;
+      if (lane == 0) cend[r] = e;
+    });
+  } else {
+    parallel_for(c, "kd small: sort candidates", R, [=] BT_HD(uint64_t r) {
+      KdTask t = roots[r];
+      const Aabb* rb = rbox + (t.ref_off - rbase);
+      float* cs = cpos + coff[r];
+      uint32_t n = 0;
+      KdCandEnds e;
+      for (int a = 0; a < 3; ++a) {
+        n = kd_axis_candidates(rb, t.ref_count, a, t.cell.lo[a], t.cell.hi[a], cs, n);
+        e.end[a] = n;
+      }
+      e.pad = 0;
+      cend[r] = e;
+    });
+  }
   parallel_for(c, "kd small: candidates", NC, [=] BT_HD(uint64_t q) {
     // The root owning candidate q: the last r < R with coff[r] <= q (roots without candidates
     // share their offset with the next root and are skipped).

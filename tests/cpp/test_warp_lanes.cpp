@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "bvh/bvh_levels.h"
+#include "kdtree/kd_build_state.h"
 #include "kdtree/kd_small_sah.h"
 
 namespace {
@@ -125,6 +126,47 @@ TEST(WarpLanes, KdSmallNodeSahEqualsOneLane) {
   }
   EXPECT_EQ(compared, 120);
   EXPECT_GT(split, 30);  // most nodes split: the candidate scan is exercised, not only leaves
+}
+
+// A small root's candidate list per axis: ballots and ranks across the warp give the one
+// thread's insertion-sorted, duplicate-free list, bit for bit (grid values for duplicates,
+// faces outside the cell, -0 and +0 faces), and the count-only call gives its length.
+TEST(WarpLanes, KdCandidatesEqualInsertionSort) {
+  std::mt19937 rng(3);
+  std::uniform_int_distribution<int> grid(-4, 4), count(0, 64);
+  std::uniform_real_distribution<float> u(-3.f, 3.f);
+  for (int trial = 0; trial < 150; ++trial) {
+    const uint32_t n = trial < 3 ? uint32_t(trial) : (trial % 10 == 0 ? 64u : uint32_t(count(rng)));
+    std::vector<Aabb> boxes(n);
+    for (auto& b : boxes)
+      for (int a = 0; a < 3; ++a) {
+        float lo = trial % 2 ? float(grid(rng)) * 0.5f : u(rng);
+        float hi = lo + (trial % 3 == 0 ? 0.f : (trial % 2 ? 0.5f * float(1 + grid(rng) % 2) : std::fabs(u(rng))));
+        if (lo == 0.f && trial % 4 == 1) lo = -0.f;
+        b.lo[a] = lo;
+        b.hi[a] = hi;
+      }
+    const float clo = -2.f, chi = 2.5f;
+    float ref[3 * 2 * kKdSmallMaxRefs + 1], got[3 * 2 * kKdSmallMaxRefs + 1];
+    uint32_t ref_end[3], got_end[32][3], count_only[32];
+    uint32_t m = 0;
+    for (int a = 0; a < 3; ++a) ref_end[a] = m = kd_axis_candidates(boxes.data(), n, a, clo, chi, ref, m);
+    run_warp([&](uint32_t lane) {
+      auto box = [&](uint32_t k) { return boxes[k]; };
+      uint32_t e = 0, t = 0;
+      for (int a = 0; a < 3; ++a) {
+        got_end[lane][a] = e = kd_axis_candidates_lanes(box, n, a, clo, chi, got, e, true, lane);
+        t = kd_axis_candidates_lanes(box, n, a, clo, chi, nullptr, t, false, lane);
+      }
+      count_only[lane] = t;
+    });
+    SCOPED_TRACE("trial " + std::to_string(trial) + " refs " + std::to_string(n));
+    for (uint32_t l = 0; l < 32; ++l) {
+      for (int a = 0; a < 3; ++a) EXPECT_EQ(got_end[l][a], ref_end[a]);
+      EXPECT_EQ(count_only[l], m);
+    }
+    EXPECT_TRUE(same_bits(ref, got, m * sizeof(float)));
+  }
 }
 
 TEST(WarpLanes, ArgminIsTheInOrderScan) {
