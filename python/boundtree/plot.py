@@ -262,7 +262,7 @@ def timeline_png(path, events, title="", width=1000):
             if e["what"] in kinds:
                 x0, x1 = px(e["start_ms"]), max(px(e["end_ms"]), px(e["start_ms"]) + 1)
                 c = colors[e["what"]]
-                if e.get("batch", 0) % 2:  # alternate shades: neighbouring batches stay apart
+                if e.get("batch", -1) >= 0 and e["batch"] % 2:  # alternate shades: neighbouring batches stay apart
                     c = tuple(int(v + (255 - v) * 0.45) for v in c)
                 cv.rect(x0, y0 + 6, x1, y0 + lane_h - 6, c)
     cv.rect(left, top, left, bottom, axis)
