@@ -169,6 +169,14 @@ std::vector<BvhBatch> bvh_plan_batches(const BvhPhase1& ph, uint64_t max_prims) 
   return out;
 }
 
+// Rollback of batch b: its two halves (by splitting nodes) go to the front of `work`, in order.
+void bvh_push_halves(const BvhPhase1& ph, const BvhBatch& b, std::vector<BvhBatch>& work) {
+  const uint64_t mid = (b.j0 + b.j1) / 2;
+  const BvhBatch lo{b.j0, mid, b.rb, uint64_t(ph.split_begin[mid - 1]) + ph.split_count[mid - 1]};
+  const BvhBatch hi{mid, b.j1, ph.split_begin[mid], b.re};
+  work.insert(work.begin(), {lo, hi});
+}
+
 // One planned batch on one worker. A batch that does not fit after all (the estimate is
 // exact up to library scratch) is split in two and retried, like the paper's rollback; the
 // parts are appended to `batches`/`results` in primitive order.
@@ -186,11 +194,7 @@ void bvh_run_planned(BvhWorker& w, const BvhParams& p, BvhPhase1& ph, const BvhB
     } catch (const PoolExhausted& e) {
       if (e.injected || b.j1 - b.j0 < 2) throw;
       st.add("rollbacks", 1);
-      uint64_t mid = (b.j0 + b.j1) / 2;
-      BvhBatch lo{b.j0, mid, b.rb, uint64_t(ph.split_begin[mid - 1]) + ph.split_count[mid - 1]};
-      BvhBatch hi{mid, b.j1, ph.split_begin[mid], b.re};
-      work.insert(work.begin(), hi);
-      work.insert(work.begin(), lo);
+      bvh_push_halves(ph, b, work);
     }
   }
 }
@@ -310,10 +314,8 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
       // Rollback (the estimate is exact up to library scratch): halves, one after another in
       // the same slot, copied on this thread. The host ids of this batch are still the inputs.
       st.add("rollbacks", 1);
-      const BvhBatch& f = planned[i];
-      uint64_t mid = (f.j0 + f.j1) / 2;
-      std::vector<BvhBatch> work{{f.j0, mid, f.rb, uint64_t(ph.split_begin[mid - 1]) + ph.split_count[mid - 1]},
-                                 {mid, f.j1, ph.split_begin[mid], f.re}};
+      std::vector<BvhBatch> work;
+      bvh_push_halves(ph, planned[i], work);
       while (!work.empty()) {
         BvhBatch b = work.front();
         work.erase(work.begin());
@@ -325,9 +327,7 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
         BvhBatchResult part;
         if (!build(i, b, part)) {  // throws when b is one splitting node
           st.add("rollbacks", 1);
-          mid = (b.j0 + b.j1) / 2;
-          work.insert(work.begin(), BvhBatch{mid, b.j1, ph.split_begin[mid], b.re});
-          work.insert(work.begin(), BvhBatch{b.j0, mid, b.rb, uint64_t(ph.split_begin[mid - 1]) + ph.split_count[mid - 1]});
+          bvh_push_halves(ph, b, work);
           continue;
         }
         t = tl.now_ms();
