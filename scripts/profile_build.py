@@ -3,6 +3,10 @@
 the synchronised per-label times of every exec-layer call (top labels by total ms).
 
     python3 scripts/profile_build.py [--device cuda] [--tree kd,bvh] [--sizes 1M,4M,8M] [--json FILE]
+                                     [--compare-warp]
+
+--compare-warp also times the same builds with BOUNDTREE_WARP_KERNELS=0 (the GPU's one-thread
+twins of its warp-cooperative kernels) in the same run, and checks that the trees are equal.
 
 Scenes are instanced copies of the procedural terrain (``boundtree.scene("instances", n)``).
 Profiled builds synchronise after every labelled call, so their total is slower than an
@@ -10,6 +14,7 @@ unprofiled build; the unprofiled median is the figure to quote, the labels say w
 """
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -39,6 +44,7 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--top", type=int, default=14)
     ap.add_argument("--json")
+    ap.add_argument("--compare-warp", action="store_true")
     a = ap.parse_args()
     out = []
     for size in a.sizes.split(","):
@@ -64,12 +70,27 @@ def main():
                     "large_iterations", "small_node_stages", "nodes", "peak_bytes", "batches", "pool_allocations")},
                 "profile": dict(sorted(prof.items(), key=lambda kv: -kv[1])),
             }
+            if a.compare_warp:
+                os.environ["BOUNDTREE_WARP_KERNELS"] = "0"
+                try:
+                    twins = []
+                    for _ in range(a.repeats):
+                        tt, _w = build(tree, mesh, a.device)
+                        twins.append(tt.stats["build_ms"])
+                    row["twins_build_ms"] = statistics.median(twins)
+                    row["warp_speedup"] = row["twins_build_ms"] / row["build_ms"]
+                    row["twins_same_tree"] = tt.digest() == t.digest()
+                finally:
+                    del os.environ["BOUNDTREE_WARP_KERNELS"]
             out.append(row)
             print(f"\n== {tree} {a.scene} {mesh.num_triangles:,} tris on {row['backend']}: "
                   f"build {row['build_ms']:.1f} ms ({row['mtri_s']:.1f} Mtri/s), wall {row['wall_ms']:.1f} ms; "
                   f"profiled {wp:.1f} ms, labels sum {row['labels_ms']:.1f} ms")
             print("   " + ", ".join(f"{k}={v:.1f}" if isinstance(v, float) else f"{k}={v}"
                                    for k, v in row["stats"].items()))
+            if "twins_build_ms" in row:
+                print(f"   one-thread twins (BOUNDTREE_WARP_KERNELS=0): build {row['twins_build_ms']:.1f} ms, "
+                      f"warp kernels {row['warp_speedup']:.2f}x faster, same tree: {row['twins_same_tree']}")
             for k, v in list(row["profile"].items())[: a.top]:
                 calls = tp._native.stats.get("calls." + k)
                 print(f"   {v:9.2f} ms  {int(calls or 0):6d} calls  {k}")

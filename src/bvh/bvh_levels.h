@@ -235,7 +235,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
   BvhNode* on = out_nodes;
 
   // Small nodes: a warp each on the GPU (bins <= 32), one thread each otherwise.
-  if (kLanes == 32 && p.bins <= 32) {
+  if (warp_kernels() && p.bins <= 32) {
     parallel_for_lanes(c, "bvh/small_nodes", S, [=] BT_HD(uint64_t s, uint32_t lane) {
       uint32_t cnt = nc[s];
       if (cnt <= kBvhChunk) {

@@ -11,6 +11,7 @@
 #pragma once
 
 #include <chrono>
+#include <cstdlib>
 #include <cstring>
 #include <map>
 #include <string>
@@ -135,18 +136,34 @@ __global__ void bt_lanes_kernel(uint64_t n, F body) {
 constexpr uint32_t kLanes = 1;
 #endif
 
+// Whether the GPU runs its warp-cooperative kernels (the default) or their one-thread twins,
+// which the CPU backend always runs: BOUNDTREE_WARP_KERNELS=0 selects the twins, so that one
+// GPU run can compare both (same trees, their speeds). Read at every call: a test may switch.
+inline bool warp_kernels() {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  const char* e = std::getenv("BOUNDTREE_WARP_KERNELS");
+  return !(e && e[0] == '0');
+#else
+  return false;
+#endif
+}
+// Lanes per item of parallel_for_lanes right now (kLanes, or 1 with the one-thread twins).
+inline uint32_t item_lanes() { return warp_kernels() ? kLanes : 1u; }
+
 template <class F>
 void parallel_for_lanes(Context& c, const char* label, uint64_t n, F body) {
   if (n == 0) return;
   ScopedLabel l(c, label);
 #if defined(BOUNDTREE_CUDA_BACKEND)
-  constexpr uint32_t block = 128;
-  const uint64_t blocks = (n * kLanes + block - 1) / block;
-  bt_lanes_kernel<<<unsigned(blocks), block, 0, c.stream>>>(n, body);
-  BT_CUDA_CHECK(cudaGetLastError());
-#else
-  thrust::for_each_n(policy(c), thrust::counting_iterator<uint64_t>(0), n, [=](uint64_t i) { body(i, 0u); });
+  if (warp_kernels()) {
+    constexpr uint32_t block = 128;
+    const uint64_t blocks = (n * kLanes + block - 1) / block;
+    bt_lanes_kernel<<<unsigned(blocks), block, 0, c.stream>>>(n, body);
+    BT_CUDA_CHECK(cudaGetLastError());
+    return;
+  }
 #endif
+  thrust::for_each_n(policy(c), thrust::counting_iterator<uint64_t>(0), n, [=] BT_HD(uint64_t i) { body(i, 0u); });
 }
 
 // The lanes' lowest (cost, index) pair, lexicographically (lowest index on equal costs), in

@@ -31,7 +31,7 @@ void kd_count_small_candidates(KdBuild& b, uint64_t first, uint64_t R, uint32_t*
   const KdSlotView slots = b.slots;
   const KdTask* roots = b.pend_roots.data() + first;
   const uint32_t* prefs = b.pend_refs.data();
-  if (kLanes == 32) {
+  if (warp_kernels()) {
     // A warp per root: faces compared across lanes instead of insertion sorts in local memory.
     parallel_for_lanes(b.ctx, "kd small: count candidates", R, [=] BT_HD(uint64_t r, uint32_t lane) {
       const KdTask t = roots[r];
@@ -79,6 +79,7 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
     // One item per node; on the GPU its candidates are spread over a warp's lanes (the
     // candidate arrays of a root are read coalesced) and the lanes agree on the lowest
     // (cost, index), the choice one thread makes scanning all of them in order.
+    const uint32_t lanes = item_lanes();
     parallel_for_lanes(c, "kd small: SAH", N + 1, [=] BT_HD(uint64_t j, uint32_t lane) {
       if (j == N) {
         if (lane == 0) pre[N] = 0;
@@ -86,8 +87,8 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
       }
       int32_t best;
       float best_cost;
-      kd_small_node_sah(cur[j], coff, cpos, cmask, cend, ct, ci, maxd, lane, kLanes, best_cost, best);
-      lanes_argmin(best_cost, best);
+      kd_small_node_sah(cur[j], coff, cpos, cmask, cend, ct, ci, maxd, lane, lanes, best_cost, best);
+      if (lanes > 1) lanes_argmin(best_cost, best);
       if (lane != 0) return;
       choice[j] = best;
       pre[j] = best >= 0 ? (1ull << 32) : uint64_t(kd_popc(cur[j].mask));
@@ -183,7 +184,7 @@ void kd_small_group(KdBuild& b, uint64_t r0, uint64_t R, uint64_t p0, uint64_t M
   // Per root and axis a sorted, duplicate-free list (<= 128 positions per axis), written at the
   // root's offset (exactly its queued count): a warp per root on the GPU, else one thread's
   // insertions.
-  if (kLanes == 32) {
+  if (warp_kernels()) {
     parallel_for_lanes(c, "kd small: sort candidates", R, [=] BT_HD(uint64_t r, uint32_t lane) {
       const KdTask t = roots[r];
       const Aabb* rb = rbox + (t.ref_off - rbase);

@@ -145,3 +145,18 @@ def test_bvh_out_of_core_overlap_on_gpu():
     assert ov.stats.transfer_hidden_ms > 0
     kinds = {e["what"] for e in ov.timeline()}
     assert {"phase1", "upload", "build", "download nodes", "download ids"} <= kinds
+
+
+@pytest.mark.parametrize("name", ["c3d_igea.ply", "of_motorBike.obj"])
+def test_warp_kernels_and_their_one_thread_twins_agree(name, monkeypatch):
+    """BOUNDTREE_WARP_KERNELS=0 runs the one-thread twins of the GPU's warp kernels (kd
+    candidates and SAH, BVH small nodes): both give the CPU tree, so a mismatch points at one."""
+    if not os.path.exists(os.path.join(SCENES_DIR, name)):
+        pytest.skip("shared scene missing")
+    m = _mesh(name)
+    cpu = (bt.build_kdtree(m, device="cpu").digest(), bt.build_bvh(m, device="cpu").digest())
+    warp = (bt.build_kdtree(m, device="cuda").digest(), bt.build_bvh(m, device="cuda").digest())
+    monkeypatch.setenv("BOUNDTREE_WARP_KERNELS", "0")
+    twins = (bt.build_kdtree(m, device="cuda").digest(), bt.build_bvh(m, device="cuda").digest())
+    assert twins == cpu, "one-thread twins on the GPU differ from the CPU"
+    assert warp == cpu, "warp kernels differ from the CPU (the twins agree)"
