@@ -108,7 +108,8 @@ BT_INLINE uint32_t kd_axis_candidates(const Aabb* boxes, uint32_t count, int a, 
   return n;
 }
 
-// kd_axis_candidates spread over the 32 lanes of a warp (BT_WARP_CODE only): the same list.
+// kd_axis_candidates spread over the 32 lanes of a warp: the same list (without BT_WARP_CODE,
+// one thread computes it with kd_axis_candidates).
 // Face i (lo, hi of box i/2 alternately) is kept when strictly inside (clo, chi) and no earlier
 // face has its value (ballots, one bit per face); a kept face goes to position start + (number of
 // kept faces with a smaller value). Returns start + the number kept; writes cs only if `write`.
@@ -148,8 +149,16 @@ BT_INLINE uint32_t kd_axis_candidates_lanes(const Boxes& box, uint32_t count, in
     }
   return start + total;
 #else
-  (void)box; (void)count; (void)a; (void)clo; (void)chi; (void)cs; (void)write; (void)lane;
-  return start;  // the one-thread backends call kd_axis_candidates
+  // One thread (lane 0 of a one-lane item): kd_axis_candidates on a copy of the boxes.
+  (void)lane;
+  const uint32_t n = count < kKdSmallMaxRefs ? count : kKdSmallMaxRefs;
+  Aabb bx[kKdSmallMaxRefs];
+  float list[2 * kKdSmallMaxRefs];
+  for (uint32_t k = 0; k < n; ++k) bx[k] = box(k);
+  const uint32_t kept = kd_axis_candidates(bx, n, a, clo, chi, list, 0);
+  if (write)
+    for (uint32_t k = 0; k < kept; ++k) cs[start + k] = list[k];
+  return start + kept;
 #endif
 }
 

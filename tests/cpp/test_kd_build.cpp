@@ -10,6 +10,7 @@
 #include "api/backend_api.h"
 #include "boundtree/errors.h"
 #include "boundtree/kd_checks.h"
+#include "kdtree/kd_build_state.h"
 
 using namespace boundtree;
 
@@ -62,6 +63,33 @@ void expect_valid(const KdTree& t, const Mesh& m) {
 }
 
 }  // namespace
+
+// Without warp code the lane version of the candidate list is the one-thread list (its warp
+// branch is tested under the emulation in test_warp_lanes.cpp).
+TEST(KdBuild, CandidateListLaneVersionOnOneThread) {
+  std::mt19937 rng(9);
+  std::uniform_int_distribution<int> grid(-4, 4);
+  for (int trial = 0; trial < 30; ++trial) {
+    const uint32_t n = uint32_t(trial * 2 % 65);
+    std::vector<Aabb> boxes(n);
+    for (auto& b : boxes)
+      for (int a = 0; a < 3; ++a) {
+        b.lo[a] = float(grid(rng)) * 0.5f;
+        b.hi[a] = b.lo[a] + 0.5f * float(trial % 3);
+      }
+    float ref[6 * 64], got[6 * 64];
+    uint32_t e_ref = 0, e_got = 0, e_count = 0;
+    auto box = [&](uint32_t k) { return boxes[k]; };
+    for (int a = 0; a < 3; ++a) {
+      e_ref = cpu::kd_axis_candidates(boxes.data(), n, a, -1.5f, 1.75f, ref, e_ref);
+      e_got = cpu::kd_axis_candidates_lanes(box, n, a, -1.5f, 1.75f, got, e_got, true, 0);
+      e_count = cpu::kd_axis_candidates_lanes(box, n, a, -1.5f, 1.75f, nullptr, e_count, false, 0);
+    }
+    ASSERT_EQ(e_got, e_ref);
+    ASSERT_EQ(e_count, e_ref);
+    EXPECT_EQ(std::memcmp(ref, got, e_ref * sizeof(float)), 0);
+  }
+}
 
 TEST(KdBuild, EmptyAndDegenerate) {
   Mesh empty;
