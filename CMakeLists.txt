@@ -143,8 +143,17 @@ if(BOUNDTREE_TESTS)
   if(GTest_FOUND)
     enable_testing()
     file(GLOB _test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/*.cpp)
+    # The backend sources once more, with the warp-cooperative GPU code run by 32 host threads
+    # per item (tests/cpp/warp_emulation.h): whole builds compared with the CPU backend's.
+    add_library(boundtree_warp_emulation STATIC ${BACKEND_SOURCES})
+    target_include_directories(boundtree_warp_emulation PUBLIC ${_includes})
+    target_include_directories(boundtree_warp_emulation SYSTEM PUBLIC ${BOUNDTREE_CCCL_INCLUDE})
+    target_compile_definitions(boundtree_warp_emulation PRIVATE ${BOUNDTREE_OMP_DEFS} BOUNDTREE_WARP_EMULATION=1)
+    target_compile_options(boundtree_warp_emulation PRIVATE ${BOUNDTREE_CXX_FLAGS}
+      -include ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/warp_emulation.h)
+    target_link_libraries(boundtree_warp_emulation PUBLIC OpenMP::OpenMP_CXX)
     add_executable(boundtree_tests ${_test_srcs})
-    target_link_libraries(boundtree_tests PRIVATE boundtree GTest::gtest GTest::gtest_main)
+    target_link_libraries(boundtree_tests PRIVATE boundtree boundtree_warp_emulation GTest::gtest GTest::gtest_main)
     target_compile_definitions(boundtree_tests PRIVATE ${BOUNDTREE_OMP_DEFS})
     target_compile_options(boundtree_tests PRIVATE ${BOUNDTREE_CXX_FLAGS})
     target_compile_definitions(boundtree_tests PRIVATE

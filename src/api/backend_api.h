@@ -27,6 +27,11 @@ BOUNDTREE_BACKEND_ENTRY_POINTS
 namespace cuda {
 BOUNDTREE_BACKEND_ENTRY_POINTS
 }
+// Tests only: the backend sources compiled once more with the GPU's warp code run by host
+// threads (tests/cpp/warp_emulation.h), to compare whole builds with the CPU backend's.
+namespace warp_emulation {
+BOUNDTREE_BACKEND_ENTRY_POINTS
+}
 
 // Host-side dispatch to a resolved device (host library only: BOUNDTREE_HAS_CUDA is defined
 // for the `boundtree` target when the CUDA backend is built, never for the backends).

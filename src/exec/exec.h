@@ -132,6 +132,8 @@ __global__ void bt_lanes_kernel(uint64_t n, F body) {
   const uint64_t i = (uint64_t(blockIdx.x) * blockDim.x + threadIdx.x) / kLanes;
   if (i < n) body(i, threadIdx.x % kLanes);  // blockDim is a multiple of kLanes: whole warps exit
 }
+#elif defined(BOUNDTREE_WARP_EMULATION)
+constexpr uint32_t kLanes = 32;  // tests: an item's lanes are 32 host threads (warp_emulation.h)
 #else
 constexpr uint32_t kLanes = 1;
 #endif
@@ -143,6 +145,8 @@ inline bool warp_kernels() {
 #if defined(BOUNDTREE_CUDA_BACKEND)
   const char* e = std::getenv("BOUNDTREE_WARP_KERNELS");
   return !(e && e[0] == '0');
+#elif defined(BOUNDTREE_WARP_EMULATION)
+  return true;
 #else
   return false;
 #endif
@@ -162,6 +166,12 @@ void parallel_for_lanes(Context& c, const char* label, uint64_t n, F body) {
     BT_CUDA_CHECK(cudaGetLastError());
     return;
   }
+#elif defined(BOUNDTREE_WARP_EMULATION)
+  // One warp of 32 threads takes the items in order, all lanes together.
+  run_warp([&](uint32_t lane) {
+    for (uint64_t i = 0; i < n; ++i) body(i, lane);
+  });
+  return;
 #endif
   thrust::for_each_n(policy(c), thrust::counting_iterator<uint64_t>(0), n, [=] BT_HD(uint64_t i) { body(i, 0u); });
 }
