@@ -259,25 +259,22 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   st.set("pinned_staging", far.pinned() ? 1 : 0);
   // Declared last: destroyed first, so tasks still queued finish before the buffers they use.
   SerialWorker transfers;
-  auto upload = [&](size_t i) {
-    return transfers.submit([&, i] {
-      const BvhBatch& b = planned[i];
-      const uint64_t R = b.re - b.rb;
-      double t = tl.now_ms();
-      far.to_device(slot[i & 1].aabb.data(), ph.aabb.data() + b.rb, R * sizeof(Aabb));
-      far.to_device(slot[i & 1].ids.data(), ph.ids.data() + b.rb, R * 4);
-      tl.add("upload", int64_t(i), t, double(R * (sizeof(Aabb) + 4) + 8 * (b.j1 - b.j0)));
-    });
+  // Batch b's primitives into slot i & 1, and its ids back, through `copier`, as timeline spans.
+  auto copy_in = [&](StagedCopier& copier, size_t i, const BvhBatch& b) {
+    const uint64_t R = b.re - b.rb;
+    double t = tl.now_ms();
+    copier.to_device(slot[i & 1].aabb.data(), ph.aabb.data() + b.rb, R * sizeof(Aabb));
+    copier.to_device(slot[i & 1].ids.data(), ph.ids.data() + b.rb, R * 4);
+    tl.add("upload", int64_t(i), t, double(R * (sizeof(Aabb) + 4) + 8 * (b.j1 - b.j0)));
   };
-  auto download_ids = [&](size_t i) {
-    return transfers.submit([&, i] {
-      const BvhBatch& b = planned[i];
-      const uint64_t R = b.re - b.rb;
-      double t = tl.now_ms();
-      far.to_host(ph.ids.data() + b.rb, slot[i & 1].ids.data(), R * 4);
-      tl.add("download ids", int64_t(i), t, double(R * 4));
-    });
+  auto copy_out_ids = [&](StagedCopier& copier, size_t i, const BvhBatch& b) {
+    const uint64_t R = b.re - b.rb;
+    double t = tl.now_ms();
+    copier.to_host(ph.ids.data() + b.rb, slot[i & 1].ids.data(), R * 4);
+    tl.add("download ids", int64_t(i), t, double(R * 4));
   };
+  auto upload = [&](size_t i) { return transfers.submit([&, i] { copy_in(far, i, planned[i]); }); };
+  auto download_ids = [&](size_t i) { return transfers.submit([&, i] { copy_out_ids(far, i, planned[i]); }); };
   // Builds batch b from slot s and downloads its nodes; false when the pool ran out.
   auto build = [&](size_t i, const BvhBatch& b, BvhBatchResult& res) {
     double t = tl.now_ms();
@@ -319,20 +316,14 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
       while (!work.empty()) {
         BvhBatch b = work.front();
         work.erase(work.begin());
-        const uint64_t R = b.re - b.rb;
-        double t = tl.now_ms();
-        near.to_device(slot[i & 1].aabb.data(), ph.aabb.data() + b.rb, R * sizeof(Aabb));
-        near.to_device(slot[i & 1].ids.data(), ph.ids.data() + b.rb, R * 4);
-        tl.add("upload", int64_t(i), t, double(R * (sizeof(Aabb) + 4) + 8 * (b.j1 - b.j0)));
+        copy_in(near, i, b);
         BvhBatchResult part;
         if (!build(i, b, part)) {  // throws when b is one splitting node
           st.add("rollbacks", 1);
           bvh_push_halves(ph, b, work);
           continue;
         }
-        t = tl.now_ms();
-        near.to_host(ph.ids.data() + b.rb, slot[i & 1].ids.data(), R * 4);
-        tl.add("download ids", int64_t(i), t, double(R * 4));
+        copy_out_ids(near, i, b);
         batches.push_back(b);
         results.push_back(std::move(part));
       }
