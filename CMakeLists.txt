@@ -63,9 +63,9 @@ find_package(OpenMP REQUIRED COMPONENTS CXX)
 set(BOUNDTREE_CXX_FLAGS -ffp-contract=off -fno-fast-math)
 
 # ---- sources -------------------------------------------------------------------------------
-# src/{exec,kdtree,bvh,trace}/*.cpp hold code compiled once per backend; files ending in
+# src/{exec,kdtree,bvh,trace,mesh}/*.cpp hold code compiled once per backend; files ending in
 # _host.cpp (and everything in memory/, scene/, api/) are host-only and compiled once.
-set(_backend_dirs exec kdtree bvh trace)
+set(_backend_dirs exec kdtree bvh trace mesh)
 set(BACKEND_SOURCES)
 set(HOST_SOURCES)
 foreach(d ${_backend_dirs})

@@ -8,12 +8,16 @@
 
 namespace boundtree {
 
-// Non-owning view over host arrays: vertices (V x 3 float32), indices (T x 3 uint32).
+// Non-owning view over vertices (V x 3 float32) and indices (T x 3 uint32). With on_device
+// the arrays are CUDA device memory of the current device (zero-copy input from CuPy or
+// PyTorch): the CUDA backend reads them in place; host-only code (reference builders,
+// invariant checks, the CPU backend) refuses them with an error saying so.
 struct MeshView {
   const float* vertices = nullptr;
   uint64_t num_vertices = 0;
   const uint32_t* indices = nullptr;
   uint64_t num_triangles = 0;
+  bool on_device = false;
 };
 
 struct Mesh {
@@ -32,11 +36,15 @@ struct MeshReport {
 };
 
 // Throws InvalidMeshError naming the first triangle with an out-of-range index or a
-// non-finite vertex coordinate. Counts degenerate (zero-area) triangles.
+// non-finite vertex coordinate. Counts degenerate (zero-area) triangles. A device mesh is
+// checked on the GPU, with the same report and the same messages.
 MeshReport validate_mesh(const MeshView& mesh);
 
+// Throws Error unless `mesh` is in host memory; `what` names the host-only code that needs it.
+void require_host_mesh(const MeshView& mesh, const char* what);
+
 // True when the triangle has zero area (repeated index or collinear vertices): such
-// triangles can never be hit by the watertight test and are kept out of trees.
+// triangles can never be hit by the watertight test and are kept out of trees (host mesh).
 bool is_degenerate_triangle(const MeshView& mesh, uint64_t tri);
 
 }  // namespace boundtree

@@ -12,7 +12,9 @@
 
 namespace boundtree {
 
-// Rays as structure-of-arrays: origins and directions are n x 3 float32 (host memory).
+// Rays as n x 3 float32 origins and directions. In host memory by default; with on_device
+// they are CUDA device arrays (zero-copy from CuPy/PyTorch) and the hits go to out_t and
+// out_prim, device arrays of `count` the caller owns, instead of Hits::t and Hits::prim.
 struct RayBatch {
   const float* origins = nullptr;
   const float* directions = nullptr;
@@ -20,12 +22,15 @@ struct RayBatch {
   float tmin = 0.0f;
   float tmax = INFINITY;
   bool any_hit = false;
+  bool on_device = false;
+  float* out_t = nullptr;
+  int32_t* out_prim = nullptr;
 };
 
 // t = distance along the (unnormalised) direction, prim = triangle id or -1 on a miss
 // (t = +inf then). For any-hit, prim is some hit triangle and t its distance.
 struct Hits {
-  std::vector<float> t;
+  std::vector<float> t;      // empty when the rays were on the device (see RayBatch)
   std::vector<int32_t> prim;
   Stats stats;  // backend, rays, ms
 };

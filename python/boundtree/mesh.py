@@ -6,6 +6,7 @@ import os
 
 import numpy as np
 
+from . import arrays
 from ._native import load as _load_core
 
 _core = _load_core()
@@ -13,8 +14,8 @@ from .errors import Error, InvalidMeshError
 
 
 def _as_array(a, dtype, name):
-    # DLPack producers (CuPy, PyTorch) are brought to host memory here; builders read host
-    # arrays and upload them themselves.
+    # Host DLPack producers (CuPy/PyTorch CPU arrays) become NumPy views; GPU arrays are
+    # handled by _as_device_array.
     if not isinstance(a, np.ndarray):
         if hasattr(a, "__dlpack__"):
             try:
@@ -28,22 +29,70 @@ def _as_array(a, dtype, name):
     return np.ascontiguousarray(a, dtype=dtype)
 
 
+def _as_device_array(a, dtype, name):
+    if len(a.shape) != 2 or a.shape[1] != 3:
+        raise InvalidMeshError(f"{name} must have shape (N, 3), got {tuple(a.shape)}")
+    try:
+        return arrays.to_device_dtype(a, dtype, name)
+    except TypeError as e:
+        raise InvalidMeshError(str(e)) from e
+
+
+def _check_index_dtype(kind: str):
+    if kind == "f":
+        raise InvalidMeshError("indices must be integers (int32 or uint32), got floating point")
+
+
 class Mesh:
-    """A triangle mesh: ``vertices`` (V, 3) float32 and ``indices`` (T, 3) uint32."""
+    """A triangle mesh: ``vertices`` (V, 3) float32 and ``indices`` (T, 3) uint32.
+
+    Arrays may be NumPy (or any host array) or CUDA arrays from CuPy or PyTorch (DLPack): a
+    mesh of CUDA arrays stays on the GPU (``on_device``), and the CUDA backend builds and
+    traces it in place, without a copy. Host-only work reads ``to_host()``."""
 
     def __init__(self, vertices, indices, name: str = "mesh"):
+        dv, di = arrays.cuda_device_of(vertices), arrays.cuda_device_of(indices)
+        self.name = name
+        self._report = None
+        self._host = None
+        if dv is not None or di is not None:
+            if dv != di:
+                where = lambda d: "host memory" if d is None else f"cuda:{d}"  # noqa: E731
+                raise InvalidMeshError(f"vertices are in {where(dv)} but indices in {where(di)}: "
+                                       "pass both from the same place")
+            self.device = dv
+            self.vertices = _as_device_array(vertices, "float32", "vertices")
+            _check_index_dtype(np.dtype(str(indices.dtype).replace("torch.", "")).kind)
+            if str(indices.dtype).replace("torch.", "").startswith("int") and int(indices.shape[0]) and bool((indices < 0).any()):
+                host = arrays.to_host(indices).reshape(-1, 3)
+                t = int(np.argwhere(host < 0)[0][0])
+                raise InvalidMeshError(f"triangle {t} has a negative vertex index {int(host[t].min())}")
+            self.indices = _as_device_array(indices, "uint32", "indices")
+            return
+        self.device = None
         v = _as_array(vertices, np.float32, "vertices")
         raw_i = indices if isinstance(indices, np.ndarray) else np.asarray(indices)
         if raw_i.size and raw_i.dtype.kind == "i" and raw_i.min() < 0:
             t = int(np.argwhere(raw_i < 0)[0][0])
             raise InvalidMeshError(f"triangle {t} has a negative vertex index {int(raw_i.reshape(-1, 3)[t].min())}")
-        if raw_i.dtype.kind == "f":
-            raise InvalidMeshError("indices must be integers (int32 or uint32), got floating point")
+        _check_index_dtype(raw_i.dtype.kind)
         i = _as_array(raw_i, np.uint32, "indices")
         self.vertices = v
         self.indices = i
-        self.name = name
-        self._report = None
+
+    @property
+    def on_device(self) -> bool:
+        """True when the arrays are in GPU memory (see the class docstring)."""
+        return self.device is not None
+
+    def to_host(self) -> "Mesh":
+        """This mesh with NumPy arrays: itself for a host mesh, else a host copy (made once)."""
+        if not self.on_device:
+            return self
+        if self._host is None:
+            arrays.synchronize(self.vertices)
+            self._host = Mesh(arrays.to_host(self.vertices), arrays.to_host(self.indices), name=self.name)
+        return self._host
 
     @property
     def num_triangles(self) -> int:
@@ -58,6 +107,8 @@ class Mesh:
     def validate(self) -> dict:
         """Checks indices and coordinates (raises InvalidMeshError); counts degenerate triangles."""
         if self._report is None:
+            if self.on_device:
+                arrays.synchronize(self.vertices)
             self._report = _core.validate_mesh(self.vertices, self.indices)
         return self._report
 
@@ -68,7 +119,8 @@ class Mesh:
         return np.array(r["bounds_lo"], np.float32), np.array(r["bounds_hi"], np.float32)
 
     def __repr__(self):
-        return f"Mesh({self.name!r}, triangles={self.num_triangles}, vertices={self.num_vertices})"
+        where = f", device='cuda:{self.device}'" if self.on_device else ""
+        return f"Mesh({self.name!r}, triangles={self.num_triangles}, vertices={self.num_vertices}{where})"
 
 
 def load_mesh(path) -> Mesh:

@@ -101,6 +101,8 @@ def render(tree_or_mesh, mesh: Mesh | None = None, width=1024, height=1024, came
         if m is None:
             raise Error("this tree was loaded without its mesh: pass mesh=... to render it")
         m.validate()
+        if m.on_device and device == "cpu":
+            m = m.to_host()
         fn = _core.render_kdtree if isinstance(tree_or_mesh, KdTree) else _core.render_bvh
         img, stats = fn(tree_or_mesh._native, m.vertices, m.indices, opts)
         stats["tree"] = "kdtree" if isinstance(tree_or_mesh, KdTree) else "bvh"
@@ -113,6 +115,8 @@ def render(tree_or_mesh, mesh: Mesh | None = None, width=1024, height=1024, came
         if tests > _BRUTEFORCE_LIMIT:
             raise Error(f"brute-force rendering of {m.num_triangles} triangles at {opts['width']}x{opts['height']} "
                         "would take very long: build a tree first (bt.build_kdtree / bt.build_bvh)")
+        if m.on_device and device == "cpu":
+            m = m.to_host()
         img, stats = _core.render_bruteforce(m.vertices, m.indices, opts)
         stats["tree"] = "bruteforce"
     else:

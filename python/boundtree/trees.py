@@ -10,6 +10,7 @@ import re
 
 import numpy as np
 
+from . import arrays
 from ._native import load as _load_core
 
 _core = _load_core()
@@ -73,11 +74,37 @@ def stats_object(name: str, values: dict):
 
 
 def _rays(origins, directions):
-    o = np.ascontiguousarray(np.asarray(origins, dtype=np.float32).reshape(-1, 3))
-    d = np.ascontiguousarray(np.asarray(directions, dtype=np.float32).reshape(-1, 3))
-    if o.shape != d.shape:
-        raise Error(f"origins {o.shape} and directions {d.shape} must have the same shape (N, 3)")
+    """(origins, directions) as (N, 3) float32 C-contiguous arrays: NumPy for host input, the
+    same library's CUDA arrays for GPU input (never moved between the two)."""
+    do, dd = arrays.cuda_device_of(origins), arrays.cuda_device_of(directions)
+    if do is not None or dd is not None:
+        if do != dd:
+            raise Error("origins and directions must both be host arrays or both GPU arrays on one device")
+        o = arrays.to_device_dtype(origins.reshape(-1, 3), "float32", "origins")
+        d = arrays.to_device_dtype(directions.reshape(-1, 3), "float32", "directions")
+    else:
+        o = np.ascontiguousarray(np.asarray(origins, dtype=np.float32).reshape(-1, 3))
+        d = np.ascontiguousarray(np.asarray(directions, dtype=np.float32).reshape(-1, 3))
+    if tuple(o.shape) != tuple(d.shape):
+        raise Error(f"origins {tuple(o.shape)} and directions {tuple(d.shape)} must have the same shape (N, 3)")
     return o, d
+
+
+def _trace_call(fn, mesh: Mesh, origins, directions, tmin, tmax, any_hit, device):
+    """Runs a native trace: host rays give NumPy hits; GPU rays give hits in GPU arrays of
+    their own library (written in place, no copies). A GPU mesh traced on the CPU backend
+    reads its host copy."""
+    o, d = _rays(origins, directions)
+    m = mesh.to_host() if mesh.on_device and device == "cpu" else mesh
+    if arrays.cuda_device_of(o) is None:
+        if m.on_device:
+            arrays.synchronize(m.vertices)
+        return fn(m.vertices, m.indices, o, d, float(tmin), float(tmax), bool(any_hit), device)
+    n = int(o.shape[0])
+    out_t, out_prim = arrays.empty(o, n, "float32"), arrays.empty(o, n, "int32")
+    arrays.synchronize(o)
+    _, _, stats = fn(m.vertices, m.indices, o, d, float(tmin), float(tmax), bool(any_hit), device, out_t, out_prim)
+    return out_t, out_prim, stats
 
 
 def trace_bruteforce(mesh: Mesh, origins, directions, tmin=0.0, tmax=math.inf, device="auto", any_hit=False):
@@ -88,10 +115,10 @@ def trace_bruteforce(mesh: Mesh, origins, directions, tmin=0.0, tmax=math.inf, d
     need not be 1). any_hit=False (default) finds the closest hit, ties going to the smaller
     triangle id; any_hit=True stops at the first hit found. device: 'auto' (default: a GPU
     if present), 'cpu' or 'cuda'. Returns (t float32 (N,), prim int32 (N,)); a miss has
-    prim -1 and t inf."""
+    prim -1 and t inf. Rays given as CUDA arrays (CuPy, PyTorch) are read in place and the
+    hits come back as CUDA arrays of the same library."""
     mesh.validate()
-    o, d = _rays(origins, directions)
-    t, prim, _ = _core.trace_bruteforce(mesh.vertices, mesh.indices, o, d, float(tmin), float(tmax), bool(any_hit), device)
+    t, prim, _ = _trace_call(_core.trace_bruteforce, mesh, origins, directions, tmin, tmax, any_hit, device)
     return t, prim
 
 
@@ -126,12 +153,12 @@ class _Tree:
         arguments and defaults: tmin=0, tmax=inf, any_hit=False, device='auto'). mesh: the
         mesh the tree was built over (default: the one it was built or loaded with). Returns
         (t float32 (N,), prim int32 (N,)); a miss has prim -1 and t inf. Timing stats of
-        the call are kept in ``last_trace_stats``."""
+        the call are kept in ``last_trace_stats``. GPU rays (CuPy, PyTorch CUDA arrays) give
+        GPU hits, and a GPU mesh is not uploaded: see boundtree.arrays."""
         m = mesh or self.mesh
         if m is None:
             raise Error("this tree was loaded without its mesh: pass mesh=... to trace")
-        o, d = _rays(origins, directions)
-        t, prim, stats = self._native.trace(m.vertices, m.indices, o, d, float(tmin), float(tmax), bool(any_hit), device)
+        t, prim, stats = _trace_call(self._native.trace, m, origins, directions, tmin, tmax, any_hit, device)
         self.last_trace_stats = stats
         return t, prim
 
@@ -196,6 +223,17 @@ def _device_string(device) -> str:
     return device
 
 
+def _build_source(mesh: Mesh, kw: dict) -> Mesh:
+    """The arrays a build reads: a GPU mesh in place on the CUDA backend, its host copy for
+    the CPU backend and the (host) reference builders."""
+    if not mesh.on_device:
+        return mesh
+    if kw.get("method") == "reference" or kw["device"] == "cpu":
+        return mesh.to_host()
+    arrays.synchronize(mesh.vertices)
+    return mesh
+
+
 def build_kdtree(mesh: Mesh, memory_limit=None, device="auto", **options) -> KdTree:
     """Builds an SAH kd-tree whose build never holds more than ``memory_limit`` of backend
     memory (bytes, or a string such as '64MB', see parse_memory; default None: unbounded).
@@ -215,7 +253,8 @@ def build_kdtree(mesh: Mesh, memory_limit=None, device="auto", **options) -> KdT
     kw = dict(options)
     kw["memory_limit"] = parse_memory(memory_limit)
     kw["device"] = _device_string(device)
-    return KdTree(_core.build_kdtree(mesh.vertices, mesh.indices, kw), mesh)
+    src = _build_source(mesh, kw)
+    return KdTree(_core.build_kdtree(src.vertices, src.indices, kw), mesh)
 
 
 def build_bvh(mesh: Mesh, memory_limit=None, device="auto", out_of_core="auto", **options) -> Bvh:
@@ -239,7 +278,8 @@ def build_bvh(mesh: Mesh, memory_limit=None, device="auto", out_of_core="auto", 
     kw["memory_limit"] = parse_memory(memory_limit)
     kw["device"] = _device_string(device)
     kw["out_of_core"] = {True: "on", False: "off"}.get(out_of_core, str(out_of_core))
-    return Bvh(_core.build_bvh(mesh.vertices, mesh.indices, kw), mesh)
+    src = _build_source(mesh, kw)
+    return Bvh(_core.build_bvh(src.vertices, src.indices, kw), mesh)
 
 
 def load_tree(path, mesh: Mesh | None = None):

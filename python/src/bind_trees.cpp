@@ -10,8 +10,9 @@
 
 namespace boundtree::py {
 
-RayBatch ray_batch(const Rays& o, const Rays& d, float tmin, float tmax, bool any_hit);
-nb::tuple hits_to_numpy(Hits&& h);
+RayBatch ray_batch(const Rays& o, const Rays& d, float tmin, float tmax, bool any_hit,
+                   const std::optional<HitDistances>& out_t, const std::optional<HitTriangles>& out_prim);
+nb::tuple hits_to_numpy(Hits&& h, bool on_device);
 
 namespace {
 
@@ -137,16 +138,19 @@ void bind_trees(nb::module_& m) {
                               nb::make_tuple(t.bounds.hi.x, t.bounds.hi.y, t.bounds.hi.z));
       })
       .def("trace", [](const KdTree& t, const Vertices& v, const Indices& i, const Rays& o, const Rays& d,
-                       float tmin, float tmax, bool any_hit, const std::string& device) {
-        RayBatch b = ray_batch(o, d, tmin, tmax, any_hit);
+                       float tmin, float tmax, bool any_hit, const std::string& device,
+                       std::optional<HitDistances> out_t, std::optional<HitTriangles> out_prim) {
+        RayBatch b = ray_batch(o, d, tmin, tmax, any_hit, out_t, out_prim);
         Device dev = parse_device(device);
         Hits h;
         {
           nb::gil_scoped_release nogil;
           h = trace_kdtree(t, mesh_view(v, i), b, dev);
         }
-        return hits_to_numpy(std::move(h));
-      })
+        return hits_to_numpy(std::move(h), b.on_device);
+      }, nb::arg("vertices"), nb::arg("indices"), nb::arg("origins"), nb::arg("directions"), nb::arg("tmin"),
+         nb::arg("tmax"), nb::arg("any_hit"), nb::arg("device"), nb::arg("out_t") = nb::none(),
+         nb::arg("out_prim") = nb::none())
       .def("save", [](const KdTree& t, const std::string& path) { save_kdtree(t, path); });
 
   nb::class_<Bvh>(m, "Bvh")
@@ -183,16 +187,19 @@ void bind_trees(nb::module_& m) {
       })
       .def("prim_indices", [](const Bvh& t) { return to_numpy(std::vector<uint32_t>(t.prim_indices), {t.prim_indices.size()}); })
       .def("trace", [](const Bvh& t, const Vertices& v, const Indices& i, const Rays& o, const Rays& d,
-                       float tmin, float tmax, bool any_hit, const std::string& device) {
-        RayBatch b = ray_batch(o, d, tmin, tmax, any_hit);
+                       float tmin, float tmax, bool any_hit, const std::string& device,
+                       std::optional<HitDistances> out_t, std::optional<HitTriangles> out_prim) {
+        RayBatch b = ray_batch(o, d, tmin, tmax, any_hit, out_t, out_prim);
         Device dev = parse_device(device);
         Hits h;
         {
           nb::gil_scoped_release nogil;
           h = trace_bvh(t, mesh_view(v, i), b, dev);
         }
-        return hits_to_numpy(std::move(h));
-      })
+        return hits_to_numpy(std::move(h), b.on_device);
+      }, nb::arg("vertices"), nb::arg("indices"), nb::arg("origins"), nb::arg("directions"), nb::arg("tmin"),
+         nb::arg("tmax"), nb::arg("any_hit"), nb::arg("device"), nb::arg("out_t") = nb::none(),
+         nb::arg("out_prim") = nb::none())
       .def("save", [](const Bvh& t, const std::string& path) { save_bvh(t, path); });
 
   m.def("build_kdtree", [](const Vertices& v, const Indices& i, const nb::dict& kw) {

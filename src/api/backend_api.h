@@ -19,6 +19,7 @@ namespace boundtree {
   Image render_bruteforce_job(const MeshView& mesh, const RenderJob& job);                           \
   Image render_kdtree_job(const KdTree& tree, const MeshView& mesh, const RenderJob& job);           \
   Image render_bvh_job(const Bvh& tree, const MeshView& mesh, const RenderJob& job);                 \
+  MeshReport validate_mesh_on_backend(const MeshView& mesh);                                         \
   bool device_present();
 
 namespace cpu {

@@ -35,7 +35,7 @@ BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
                      uint64_t max_node_prims) {
   Context c;
   c.pool = &pool;
-  SceneArrays scene(c, mesh.vertices, mesh.num_vertices, mesh.indices, mesh.num_triangles);
+  SceneArrays scene(c, mesh);
   TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
   BvhPhase1 r;
   BvhSorted s;
@@ -458,9 +458,21 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
     st.set("phase1_on_host", 0);
   } else {
     // The primitives do not fit the bound: phase 1 runs on the host, in host memory outside
-    // the bound, with the CPU backend's passes (same code, same tree).
+    // the bound, with the CPU backend's passes (same code, same tree). A device mesh is
+    // copied to host memory for it.
+    Mesh host_copy;
+    MeshView host_mesh = mesh;
+    if (mesh.on_device) {
+      host_copy.vertices.resize(mesh.num_vertices * 3);
+      host_copy.indices.resize(mesh.num_triangles * 3);
+      Context c;
+      copy_to_host(c, host_copy.vertices.data(), mesh.vertices, host_copy.vertices.size() * sizeof(float));
+      copy_to_host(c, host_copy.indices.data(), mesh.indices, host_copy.indices.size() * sizeof(uint32_t));
+      host_mesh = host_copy.view();
+      st.add("bytes_to_host", double((host_copy.vertices.size() + host_copy.indices.size()) * 4));
+    }
     MemoryPool host_pool(reserve_host_memory(cpu::unbounded_bytes()));
-    ph = cpu::bvh_phase1(mesh, p, host_pool, sn, max_prims);
+    ph = cpu::bvh_phase1(host_mesh, p, host_pool, sn, max_prims);
     st.set("phase1_on_host", 1);
     st.set("host_peak_bytes", double(host_pool.high_water()));
   }

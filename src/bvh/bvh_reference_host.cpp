@@ -16,6 +16,7 @@ namespace boundtree {
 
 Bvh build_bvh_reference(const MeshView& mesh, const BvhOptions& o) {
   auto t0 = std::chrono::steady_clock::now();
+  require_host_mesh(mesh, "method='reference'");
   if (!(o.traversal_cost >= 0) || !(o.intersection_cost > 0))
     throw Error("traversal_cost must be >= 0 and intersection_cost > 0");
   BvhParams p;

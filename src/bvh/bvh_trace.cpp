@@ -47,7 +47,7 @@ Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays) {
   uint64_t tree_bytes = tree.nodes.size() * sizeof(BvhNode) + tree.prim_indices.size() * 4;
   require_device_room("the BVH", tree_bytes);
   RayArrays io(c, rays);
-  SceneArrays scene(c, mesh.vertices, mesh.num_vertices, mesh.indices, mesh.num_triangles);
+  SceneArrays scene(c, mesh);
   BvhOnBackend bvh(c, tree);
   TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
   h = trace_rays(c, "bvh_trace", tris, io, rays, BvhTraceIsect{bvh.view()});

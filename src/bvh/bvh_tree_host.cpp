@@ -148,6 +148,7 @@ BvhCheckReport check_bvh(const Bvh& t, const MeshView& mesh) {
     r.ok = false;
     if (r.errors.size() < 20) r.errors.push_back(m);
   };
+  require_host_mesh(mesh, "the BVH invariant check");
   TriangleArrays tris{mesh.vertices, mesh.indices, mesh.num_triangles};
   std::vector<uint8_t> degenerate(mesh.num_triangles, 0);
   for (uint64_t i = 0; i < mesh.num_triangles; ++i) {

@@ -47,14 +47,39 @@ void* backend_malloc(uint64_t bytes) {
 }
 void backend_free(void* p) { cudaFree(p); }
 
-SceneArrays::SceneArrays(Context& c, const float* vertices, uint64_t nv, const uint32_t* indices, uint64_t nt) {
-  uint64_t vb = nv * 3 * sizeof(float), ib = nt * 3 * sizeof(uint32_t);
+void check_backend_pointer(const void* p, const char* what) {
+  if (!p) return;
+  cudaPointerAttributes a{};
+  if (cudaPointerGetAttributes(&a, p) != cudaSuccess) {
+    cudaGetLastError();
+    throw Error(std::string(what) + " is not memory CUDA knows");
+  }
+  if (a.type != cudaMemoryTypeDevice && a.type != cudaMemoryTypeManaged)
+    throw Error(std::string(what) + " is marked as GPU memory but is " +
+                (a.type == cudaMemoryTypeHost ? "pinned host memory" : "host memory"));
+  int current = 0;
+  BT_CUDA_CHECK(cudaGetDevice(&current));
+  if (a.device != current)
+    throw Error(std::string(what) + " is on cuda:" + std::to_string(a.device) + ", but boundtree runs on cuda:" +
+                std::to_string(current) + " (make that device current, e.g. `with cupy.cuda.Device(" +
+                std::to_string(a.device) + "):`)");
+}
+
+SceneArrays::SceneArrays(Context& c, const MeshView& mesh) {
+  uint64_t vb = mesh.num_vertices * 3 * sizeof(float), ib = mesh.num_triangles * 3 * sizeof(uint32_t);
   bytes_ = vb + ib;
   if (bytes_ == 0) return;
+  if (mesh.on_device) {
+    check_backend_pointer(mesh.vertices, "the mesh's vertices");
+    check_backend_pointer(mesh.indices, "the mesh's indices");
+    v_ = mesh.vertices;
+    i_ = mesh.indices;
+    return;
+  }
   owned_ = backend_malloc(bytes_);
   char* p = static_cast<char*>(owned_);
-  copy_to_device(c, p, vertices, vb);
-  copy_to_device(c, p + vb, indices, ib);
+  copy_to_device(c, p, mesh.vertices, vb);
+  copy_to_device(c, p + vb, mesh.indices, ib);
   v_ = reinterpret_cast<const float*>(p);
   i_ = reinterpret_cast<const uint32_t*>(p + vb);
 }
@@ -79,8 +104,14 @@ void* backend_malloc(uint64_t bytes) {
 }
 void backend_free(void* p) { std::free(p); }
 
-SceneArrays::SceneArrays(Context&, const float* vertices, uint64_t, const uint32_t* indices, uint64_t)
-    : v_(vertices), i_(indices) {}
+void check_backend_pointer(const void*, const char*) {}
+
+SceneArrays::SceneArrays(Context&, const MeshView& mesh) : v_(mesh.vertices), i_(mesh.indices) {
+  if (mesh.on_device)
+    throw Error("the mesh is in GPU memory, which the CPU backend cannot read (use device='cuda', or copy it "
+                "to host arrays: Mesh.to_host() in Python)");
+  bytes_ = (mesh.num_vertices + mesh.num_triangles) * 3 * 4;
+}
 SceneArrays::~SceneArrays() {}
 
 #endif

@@ -22,11 +22,13 @@
 #include <thrust/for_each.h>
 #include <thrust/iterator/counting_iterator.h>
 #include <thrust/reduce.h>
+#include <thrust/transform_reduce.h>
 #include <thrust/scan.h>
 #include <thrust/sort.h>
 
 #include "boundtree/config.h"
 #include "boundtree/errors.h"
+#include "boundtree/mesh.h"
 #include "memory/pool.h"
 
 #if defined(BOUNDTREE_CUDA_BACKEND)
@@ -315,6 +317,15 @@ T reduce(Context& c, const char* label, const T* in, uint64_t n, T init, Op op) 
   return thrust::reduce(policy(c), in, in + n, init, op);
 }
 
+// Reduces map(i) for i in [0, n) with op (associative and commutative; exact for determinism).
+template <class T, class Map, class Op>
+T transform_reduce(Context& c, const char* label, uint64_t n, Map map, T init, Op op) {
+  ScopedLabel l(c, label);
+  if (n == 0) return init;
+  return thrust::transform_reduce(policy(c), thrust::counting_iterator<uint64_t>(0),
+                                  thrust::counting_iterator<uint64_t>(n), map, init, op);
+}
+
 // Stream compaction: keeps in[i] where flags[i] != 0, in order; returns the count.
 template <class T, class F>
 uint64_t compact(Context& c, const char* label, const T* in, const F* flags, uint64_t n, T* out) {
@@ -406,22 +417,39 @@ Reservation reserve_backend_memory(uint64_t bytes);
 uint64_t unbounded_bytes();
 
 // Scene data live outside the pool (the paper's Mpeak counts the tree, not the scene): on
-// CUDA they are uploaded once per build, on the CPU they are used in place.
+// CUDA a host mesh is uploaded once per build and a device mesh (MeshView::on_device) is read
+// in place; on the CPU a host mesh is used in place and a device mesh is refused.
 class SceneArrays {
  public:
-  SceneArrays(Context& c, const float* vertices, uint64_t nv, const uint32_t* indices, uint64_t nt);
+  SceneArrays(Context& c, const MeshView& mesh);
   ~SceneArrays();
   SceneArrays(const SceneArrays&) = delete;
   SceneArrays& operator=(const SceneArrays&) = delete;
   const float* vertices() const { return v_; }
   const uint32_t* indices() const { return i_; }
   uint64_t bytes() const { return bytes_; }
+  uint64_t uploaded_bytes() const { return owned_ ? bytes_ : 0; }  // 0 when read in place
  private:
   const float* v_ = nullptr;
   const uint32_t* i_ = nullptr;
   void* owned_ = nullptr;
   uint64_t bytes_ = 0;
 };
+
+// Bytes a build copies to the backend for the scene: a host mesh on CUDA; nothing on the CPU
+// or for a device mesh (read in place).
+inline uint64_t scene_upload_bytes(const MeshView& mesh) {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  return mesh.on_device ? 0 : (mesh.num_vertices + mesh.num_triangles) * 3 * 4;
+#else
+  (void)mesh;
+  return 0;
+#endif
+}
+
+// Throws Error unless p (when not null) is memory this backend's kernels can read: on CUDA,
+// device or managed memory of the current device; `what` names the array in the message.
+void check_backend_pointer(const void* p, const char* what);
 
 }  // namespace BT_BACKEND
 }  // namespace boundtree

@@ -83,6 +83,7 @@ KdCheckReport check_kdtree(const KdTree& tree, const MeshView& mesh, int max_exa
     r.sah_cost = NAN;
     return r;
   }
+  require_host_mesh(mesh, "the kd-tree invariant check");
   TriangleArrays tris{mesh.vertices, mesh.indices, mesh.num_triangles};
   std::vector<uint8_t> degenerate(mesh.num_triangles, 0);
   for (uint64_t i = 0; i < mesh.num_triangles; ++i) {

@@ -330,7 +330,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
   const double reserve_ms = kd_ms_since(t_start);
   ctx.pool = &pool;
   if (opt.fail_allocation >= 0) pool.fail_allocation(opt.fail_allocation);
-  SceneArrays scene(ctx, mesh.vertices, mesh.num_vertices, mesh.indices, n);
+  SceneArrays scene(ctx, mesh);
   KdBuild b(ctx, pool, opt);
   b.tris = TriangleArrays{scene.vertices(), scene.indices(), n};
   b.threshold = opt.large_node_threshold;
@@ -486,6 +486,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
   st.set("small_stage_ms", b.small_ms);
   st.set("reserve_ms", reserve_ms);   // the pool's one device reservation
   st.set("setup_ms", setup_ms);       // reservation, scene upload, initial references
+  st.set("scene_upload_bytes", double(scene_upload_bytes(mesh)));
   st.set("copy_out_ms", copy_out_ms);
   st.set("peak_bytes", double(peak));
   st.set("memory_limit", double(pool.capacity()));

@@ -24,7 +24,7 @@ Hits trace_kdtree(const KdTree& tree, const MeshView& mesh, const RayBatch& rays
   require_device_room("the kd-tree", tree_bytes);
   Context c;
   RayArrays io(c, rays);
-  SceneArrays scene(c, mesh.vertices, mesh.num_vertices, mesh.indices, mesh.num_triangles);
+  SceneArrays scene(c, mesh);
   KdTreeOnBackend dtree(c, tree);
   TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
   Hits h = trace_rays(c, "kd_trace", tris, io, rays, KdTraceIsect{dtree.view()});

@@ -120,6 +120,7 @@ double half_area_d(const Aabb& b) {
 
 KdTree build_kdtree_reference(const MeshView& mesh, const KdTreeOptions& options) {
   auto t_start = std::chrono::steady_clock::now();
+  require_host_mesh(mesh, "method='reference'");
   if (!(options.traversal_cost >= 0) || !(options.intersection_cost > 0))
     throw Error("traversal_cost must be >= 0 and intersection_cost > 0");
   if (mesh.num_triangles >= (1ull << 30))

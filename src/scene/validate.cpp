@@ -5,7 +5,9 @@
 
 #include "boundtree/errors.h"
 #include "boundtree/mesh.h"
+#include "api/backend_api.h"
 #include "core/triangle.h"
+#include "scene/validate_triangle.h"
 
 namespace boundtree {
 
@@ -16,6 +18,28 @@ bool is_degenerate_triangle(const MeshView& m, uint64_t t) {
   return triangle_is_degenerate(a, b, c);
 }
 
+void check_triangle_values(uint64_t t, const uint32_t idx[3], const float coords[3][3], uint64_t num_vertices) {
+  for (int k = 0; k < 3; ++k) {
+    uint32_t v = idx[k];
+    if (v >= num_vertices)
+      throw InvalidMeshError("triangle " + std::to_string(t) + " has vertex index " + std::to_string(v) +
+                             " out of range (mesh has " + std::to_string(num_vertices) + " vertices)");
+    for (int a = 0; a < 3; ++a) {
+      float x = coords[k][a];
+      if (!std::isfinite(x))
+        throw InvalidMeshError("triangle " + std::to_string(t) + " uses vertex " + std::to_string(v) +
+                               " whose coordinate " + "xyz"[a] + " is " + std::to_string(x) +
+                               " (non-finite coordinates are not allowed)");
+    }
+  }
+}
+
+void require_host_mesh(const MeshView& m, const char* what) {
+  if (m.on_device)
+    throw Error(std::string(what) + " reads the mesh on the host, but this mesh is in GPU memory " +
+                "(copy it to host arrays first: Mesh.to_host() in Python)");
+}
+
 MeshReport validate_mesh(const MeshView& m) {
   MeshReport r;
   r.triangles = m.num_triangles;
@@ -24,25 +48,27 @@ MeshReport validate_mesh(const MeshView& m) {
   if (m.num_triangles >= (1ull << 31))
     throw InvalidMeshError("mesh has " + std::to_string(m.num_triangles) +
                            " triangles; at most 2^31 - 1 are supported (triangle ids are int32)");
+  if (m.on_device) {
+#if defined(BOUNDTREE_HAS_CUDA)
+    if (!cuda::device_present())
+      throw BackendError("the mesh is in GPU memory, but no CUDA device is present");
+    return cuda::validate_mesh_on_backend(m);
+#else
+    throw BackendError("the mesh is in GPU memory, but this build of boundtree has no CUDA backend");
+#endif
+  }
+  TriangleArrays tris{m.vertices, m.indices, m.num_triangles};
   for (uint64_t t = 0; t < m.num_triangles; ++t) {
-    for (int k = 0; k < 3; ++k) {
-      uint32_t v = m.indices[3 * t + k];
-      if (v >= m.num_vertices)
-        throw InvalidMeshError("triangle " + std::to_string(t) + " has vertex index " + std::to_string(v) +
-                               " out of range (mesh has " + std::to_string(m.num_vertices) + " vertices)");
-      for (int a = 0; a < 3; ++a) {
-        float x = m.vertices[3 * uint64_t(v) + a];
-        if (!std::isfinite(x))
-          throw InvalidMeshError("triangle " + std::to_string(t) + " uses vertex " + std::to_string(v) +
-                                 " whose coordinate " + "xyz"[a] + " is " + std::to_string(x) +
-                                 " (non-finite coordinates are not allowed)");
-      }
-    }
+    const uint32_t* idx = m.indices + 3 * t;
+    float coords[3][3] = {};
+    for (int k = 0; k < 3; ++k)
+      if (idx[k] < m.num_vertices)
+        for (int a = 0; a < 3; ++a) coords[k][a] = m.vertices[3 * uint64_t(idx[k]) + a];
+    check_triangle_values(t, idx, coords, m.num_vertices);
     if (is_degenerate_triangle(m, t)) {
       if (r.degenerate == 0) r.first_degenerate = int64_t(t);
       ++r.degenerate;
     } else {
-      TriangleArrays tris{m.vertices, m.indices, m.num_triangles};
       r.bounds.grow(tris.bounds(t));
     }
   }

@@ -18,7 +18,7 @@ Hits trace_bruteforce(const MeshView& mesh, const RayBatch& rays) {
   auto t0 = std::chrono::steady_clock::now();
   Context c;
   RayArrays io(c, rays);
-  SceneArrays scene(c, mesh.vertices, mesh.num_vertices, mesh.indices, mesh.num_triangles);
+  SceneArrays scene(c, mesh);
   TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
   Hits h = trace_rays(c, "bruteforce", tris, io, rays, BruteForceIsect{});
   h.stats.set("ms", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());

@@ -1,4 +1,5 @@
-// Rays and hits on the backend: uploaded from host SoA arrays, results downloaded.
+// Rays and hits on the backend: host arrays are uploaded and the hits downloaded; device
+// arrays (RayBatch::on_device) are used in place.
 #pragma once
 
 #include <chrono>
@@ -14,24 +15,45 @@ struct RayArrays {
   UnpooledArray<float> org, dir, t;
   UnpooledArray<int32_t> prim;
   uint64_t n = 0;
-  RayArrays(Context& c, const RayBatch& rays) : n(rays.count) {
+  const float* origins = nullptr;
+  const float* directions = nullptr;
+  float* out_t = nullptr;
+  int32_t* out_prim = nullptr;
+  bool on_device = false;
+  RayArrays(Context& c, const RayBatch& rays) : n(rays.count), on_device(rays.on_device) {
+    if (on_device) {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+      if (n && (!rays.out_t || !rays.out_prim)) throw Error("device rays need device arrays for the hits");
+      check_backend_pointer(rays.origins, "the ray origins");
+      check_backend_pointer(rays.directions, "the ray directions");
+      check_backend_pointer(rays.out_t, "the hit distances");
+      check_backend_pointer(rays.out_prim, "the hit triangles");
+      origins = rays.origins;
+      directions = rays.directions;
+      out_t = rays.out_t;
+      out_prim = rays.out_prim;
+      return;
+#else
+      throw Error("the rays are in GPU memory, which the CPU backend cannot read (use device='cuda')");
+#endif
+    }
 #if defined(BOUNDTREE_CUDA_BACKEND)
     org = UnpooledArray<float>(c, rays.origins, 3 * n);
     dir = UnpooledArray<float>(c, rays.directions, 3 * n);
-    t = UnpooledArray<float>(n);
-    prim = UnpooledArray<int32_t>(n);
 #else
     (void)c;
+#endif
     t = UnpooledArray<float>(n);
     prim = UnpooledArray<int32_t>(n);
-#endif
     origins = org.data() ? org.data() : rays.origins;
     directions = dir.data() ? dir.data() : rays.directions;
+    out_t = t.data();
+    out_prim = prim.data();
   }
-  const float* origins = nullptr;
-  const float* directions = nullptr;
+  // Host rays: the hits copied back. Device rays: nothing to copy (they are in out_t/out_prim).
   Hits download(Context& c) {
     Hits h;
+    if (on_device) return h;
     h.t.resize(n);
     h.prim.resize(n);
     copy_to_host(c, h.t.data(), t.data(), n * sizeof(float));
@@ -57,8 +79,8 @@ Hits trace_rays(Context& c, const char* label, const TriangleArrays& tris, RayAr
                 Isect isect) {
   const float* org = io.origins;
   const float* dir = io.directions;
-  float* out_t = io.t.data();
-  int32_t* out_prim = io.prim.data();
+  float* out_t = io.out_t;
+  int32_t* out_prim = io.out_prim;
   float tmin = rays.tmin, tmax = rays.tmax;
   bool any_hit = rays.any_hit;
   auto t1 = std::chrono::steady_clock::now();

@@ -218,7 +218,7 @@ struct RenderScene {
   explicit RenderScene(const MeshView& mesh)
       : pool(reserve_backend_memory(16ull << 20)),
         c{&pool},
-        scene(c, mesh.vertices, mesh.num_vertices, mesh.indices, mesh.num_triangles),
+        scene(c, mesh),
         tris{scene.vertices(), scene.indices(), mesh.num_triangles} {}
 };
 

@@ -1,0 +1,139 @@
+"""Zero-copy GPU arrays (run by scripts/gpu-check; skipped without a CUDA device and CuPy).
+
+A mesh of CuPy (or PyTorch) CUDA arrays builds the same trees as the host mesh without being
+uploaded; CUDA rays come back as CUDA hits equal to the host hits; validation of a GPU mesh
+names the same triangle with the same message; host-only paths read a host copy.
+"""
+
+import os
+
+import numpy as np
+import pytest
+
+import boundtree as bt
+from conftest import SCENES_DIR, devices, random_rays
+
+cupy = pytest.importorskip("cupy") if "cuda" in devices() else None
+pytestmark = pytest.mark.skipif("cuda" not in devices(), reason="no CUDA device")
+
+SCENE = "c3d_igea.ply"
+
+
+def _host_mesh():
+    path = os.path.join(SCENES_DIR, SCENE)
+    if not os.path.exists(path):
+        return bt.scene("terrain", triangles=50_000)
+    return bt.load_mesh(path)
+
+
+def _gpu_mesh(m):
+    return bt.Mesh(cupy.asarray(m.vertices), cupy.asarray(m.indices.astype(np.int64)), name=m.name)
+
+
+def test_gpu_mesh_builds_the_host_trees_without_upload():
+    m = _host_mesh()
+    g = _gpu_mesh(m)
+    assert g.on_device and g.device == 0 and g.num_triangles == m.num_triangles
+    assert g.validate()["degenerate"] == m.validate()["degenerate"]
+    assert np.array_equal(g.bounds[0], m.bounds[0]) and np.array_equal(g.bounds[1], m.bounds[1])
+    for build in (bt.build_kdtree, bt.build_bvh):
+        host = build(m, device="cuda")
+        dev = build(g, device="cuda")
+        assert dev.digest() == host.digest()
+        assert host.stats.scene_upload_bytes > 0
+        assert dev.stats.scene_upload_bytes == 0
+        # Host-only paths read the host copy: the CPU backend and the reference builder.
+        assert build(g, device="cpu").digest() == host.digest()
+        assert build(g, method="reference").digest() == build(m, method="reference").digest()
+
+
+def test_gpu_mesh_under_a_bound_and_out_of_core():
+    m = _host_mesh()
+    g = _gpu_mesh(m)
+    kd = bt.build_kdtree(m, device="cuda")
+    bound = int(kd.stats.peak_bytes * 0.95)
+    assert bt.build_kdtree(g, memory_limit=bound, device="cuda").digest() == kd.digest()
+    bvh = bt.build_bvh(m, device="cuda")
+    # 4 MB: phase 1 does not fit, so it runs on the host from a host copy of the GPU mesh.
+    for limit in (16 << 20, 4 << 20):
+        ooc = bt.build_bvh(g, memory_limit=limit, device="cuda", out_of_core=True)
+        assert ooc.digest() == bvh.digest(), limit
+        assert ooc.stats.peak_bytes <= limit
+
+
+@pytest.mark.parametrize("tree", ["kd", "bvh", "bruteforce"])
+def test_gpu_rays_give_gpu_hits_equal_to_host_hits(tree):
+    m = _host_mesh()
+    g = _gpu_mesh(m)
+    org, d = random_rays(m, 50_000, seed=11)
+    if tree == "bruteforce":
+        trace = lambda mesh, o, dd, **kw: bt.trace_bruteforce(mesh, o, dd, device="cuda", **kw)  # noqa: E731
+    else:
+        t_host = (bt.build_kdtree if tree == "kd" else bt.build_bvh)(g, device="cuda")
+        trace = lambda mesh, o, dd, **kw: t_host.trace(o, dd, device="cuda", mesh=mesh, **kw)  # noqa: E731
+    for any_hit in (False, True):
+        th, ph = trace(m, org, d, any_hit=any_hit)
+        td, pd = trace(g, cupy.asarray(org), cupy.asarray(d), any_hit=any_hit)
+        assert isinstance(td, cupy.ndarray) and isinstance(pd, cupy.ndarray)
+        assert td.dtype == cupy.float32 and pd.dtype == cupy.int32
+        assert np.array_equal(cupy.asnumpy(pd), ph) and np.array_equal(cupy.asnumpy(td), th)
+        # Host rays against the GPU mesh: NumPy hits, same values.
+        tm, pm = trace(g, org, d, any_hit=any_hit)
+        assert isinstance(pm, np.ndarray) and np.array_equal(pm, ph)
+
+
+def test_gpu_rays_on_a_non_default_stream_and_float64():
+    m = _host_mesh()
+    bvh = bt.build_bvh(m, device="cuda")
+    org, d = random_rays(m, 20_000, seed=12)
+    th, ph = bvh.trace(org, d, device="cuda")
+    s = cupy.cuda.Stream(non_blocking=True)
+    with s:
+        o64 = cupy.asarray(org, dtype=cupy.float64)
+        d64 = cupy.asarray(d, dtype=cupy.float64)
+        td, pd = bvh.trace(o64, d64, device="cuda")
+    assert np.array_equal(cupy.asnumpy(pd), ph)
+
+
+def test_gpu_mesh_validation_names_the_same_triangle():
+    m = bt.scene("terrain", triangles=5_000)
+    v = m.vertices.copy()
+    v[m.indices[1234, 1], 2] = np.nan
+    with pytest.raises(bt.InvalidMeshError) as host_err:
+        bt.Mesh(v, m.indices).validate()
+    with pytest.raises(bt.InvalidMeshError) as dev_err:
+        bt.Mesh(cupy.asarray(v), cupy.asarray(m.indices)).validate()
+    assert str(dev_err.value) == str(host_err.value)
+    i = m.indices.astype(np.int64)
+    i[777, 2] = m.num_vertices + 5
+    with pytest.raises(bt.InvalidMeshError, match="triangle 777 has vertex index"):
+        bt.build_bvh(bt.Mesh(cupy.asarray(m.vertices), cupy.asarray(i)), device="cuda")
+    i[700, 0] = -1
+    with pytest.raises(bt.InvalidMeshError, match="triangle 700 has a negative vertex index"):
+        bt.Mesh(cupy.asarray(m.vertices), cupy.asarray(i))
+
+
+def test_gpu_rays_on_the_cpu_backend_are_refused():
+    m = bt.scene("terrain", triangles=2_000)
+    bvh = bt.build_bvh(m, device="cpu")
+    org, d = random_rays(m, 100, seed=1)
+    with pytest.raises(bt.Error, match="GPU memory"):
+        bvh.trace(cupy.asarray(org), cupy.asarray(d), device="cpu")
+
+
+def test_torch_tensors_build_and_trace_in_place():
+    torch = pytest.importorskip("torch")
+    if not torch.cuda.is_available():
+        pytest.skip("torch without CUDA")
+    m = _host_mesh()
+    try:
+        g = bt.Mesh(torch.from_numpy(m.vertices).cuda(), torch.from_numpy(m.indices.astype(np.int64)).cuda())
+    except bt.InvalidMeshError as e:  # PyTorch without a uint32 view
+        pytest.skip(str(e))
+    kd = bt.build_kdtree(g, device="cuda")
+    assert kd.digest() == bt.build_kdtree(m, device="cuda").digest()
+    org, d = random_rays(m, 10_000, seed=13)
+    th, ph = kd.trace(org, d, device="cuda")
+    td, pd = kd.trace(torch.from_numpy(org).cuda(), torch.from_numpy(d).cuda(), device="cuda")
+    assert isinstance(pd, torch.Tensor) and pd.is_cuda
+    assert np.array_equal(pd.cpu().numpy(), ph)
