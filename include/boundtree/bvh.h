@@ -2,6 +2,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -66,6 +67,9 @@ struct Bvh {
   BvhOptions options;
   Stats stats;
   std::vector<BvhTimelineEvent> timeline;  // out-of-core builds only
+  // The CUDA copy the first trace made, reused by later traces while the tree lives
+  // (src/trace/resident_tree.h); empty on the CPU and for trees not traced on a GPU.
+  mutable std::shared_ptr<const void> traversal_cache;
   BvhView host_view() const { return {nodes.data(), prim_indices.data(), uint32_t(nodes.size())}; }
   std::string digest() const;
   double sah_cost() const;

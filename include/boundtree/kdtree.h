@@ -3,6 +3,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -75,6 +76,9 @@ struct KdTree {
   uint64_t num_triangles = 0;
   KdTreeOptions options;
   Stats stats;
+  // The CUDA copy the first trace made, reused by later traces while the tree lives
+  // (src/trace/resident_tree.h); empty on the CPU and for trees not traced on a GPU.
+  mutable std::shared_ptr<const void> traversal_cache;
   KdTreeView host_view() const {
     return {nodes.data(), leaf_indices.data(), bounds, uint32_t(nodes.size())};
   }

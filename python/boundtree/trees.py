@@ -154,13 +154,19 @@ class _Tree:
         mesh the tree was built over (default: the one it was built or loaded with). Returns
         (t float32 (N,), prim int32 (N,)); a miss has prim -1 and t inf. Timing stats of
         the call are kept in ``last_trace_stats``. GPU rays (CuPy, PyTorch CUDA arrays) give
-        GPU hits, and a GPU mesh is not uploaded: see boundtree.arrays."""
+        GPU hits, and a GPU mesh is not uploaded: see boundtree.arrays. On CUDA the first trace
+        uploads the tree and keeps it on the GPU for later traces (``tree_upload_bytes`` in
+        the stats is 0 then) until the tree is freed or release_device_copy() is called."""
         m = mesh or self.mesh
         if m is None:
             raise Error("this tree was loaded without its mesh: pass mesh=... to trace")
         t, prim, stats = _trace_call(self._native.trace, m, origins, directions, tmin, tmax, any_hit, device)
         self.last_trace_stats = stats
         return t, prim
+
+    def release_device_copy(self):
+        """Frees the GPU copy that tracing keeps (the next GPU trace uploads the tree again)."""
+        self._native.release_device_copy()
 
     def save(self, path):
         """Writes the tree (without its mesh) to ``path``; read it back with load_tree."""

@@ -151,6 +151,7 @@ void bind_trees(nb::module_& m) {
       }, nb::arg("vertices"), nb::arg("indices"), nb::arg("origins"), nb::arg("directions"), nb::arg("tmin"),
          nb::arg("tmax"), nb::arg("any_hit"), nb::arg("device"), nb::arg("out_t") = nb::none(),
          nb::arg("out_prim") = nb::none())
+      .def("release_device_copy", [](KdTree& t) { t.traversal_cache.reset(); })
       .def("save", [](const KdTree& t, const std::string& path) { save_kdtree(t, path); });
 
   nb::class_<Bvh>(m, "Bvh")
@@ -200,6 +201,7 @@ void bind_trees(nb::module_& m) {
       }, nb::arg("vertices"), nb::arg("indices"), nb::arg("origins"), nb::arg("directions"), nb::arg("tmin"),
          nb::arg("tmax"), nb::arg("any_hit"), nb::arg("device"), nb::arg("out_t") = nb::none(),
          nb::arg("out_prim") = nb::none())
+      .def("release_device_copy", [](Bvh& t) { t.traversal_cache.reset(); })
       .def("save", [](const Bvh& t, const std::string& path) { save_bvh(t, path); });
 
   m.def("build_kdtree", [](const Vertices& v, const Indices& i, const nb::dict& kw) {

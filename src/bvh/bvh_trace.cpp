@@ -6,7 +6,7 @@
 #include "boundtree/errors.h"
 #include "bvh/bvh_on_backend.h"
 #include "bvh/bvh_traverse.h"
-#include "trace/device_room.h"
+#include "trace/resident_tree.h"
 #include "trace/ray_arrays.h"
 
 namespace boundtree {
@@ -45,14 +45,16 @@ Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays) {
   Context c;
   Hits h;
   uint64_t tree_bytes = tree.nodes.size() * sizeof(BvhNode) + tree.prim_indices.size() * 4;
-  require_device_room("the BVH", tree_bytes);
+  uint64_t tree_uploaded = 0;
+  auto bvh = resident_on_backend<BvhOnBackend>(c, tree, tree_bytes, "the BVH", tree_uploaded);
   RayArrays io(c, rays);
   SceneArrays scene(c, mesh);
-  BvhOnBackend bvh(c, tree);
   TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
-  h = trace_rays(c, "bvh_trace", tris, io, rays, BvhTraceIsect{bvh.view()});
+  h = trace_rays(c, "bvh_trace", tris, io, rays, BvhTraceIsect{bvh->view()});
   h.stats.set("ms", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   h.stats.set("tree_bytes", double(tree_bytes));
+  h.stats.set("tree_upload_bytes", double(tree_uploaded));
+  h.stats.set("scene_upload_bytes", double(scene.uploaded_bytes()));
   h.stats.set("depth", double(depth));
   return h;
 }

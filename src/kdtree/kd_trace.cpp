@@ -4,7 +4,7 @@
 #include "api/backend_api.h"
 #include "kdtree/kd_on_backend.h"
 #include "kdtree/kd_traverse.h"
-#include "trace/device_room.h"
+#include "trace/resident_tree.h"
 #include "trace/ray_arrays.h"
 
 namespace boundtree {
@@ -21,15 +21,17 @@ struct KdTraceIsect {
 Hits trace_kdtree(const KdTree& tree, const MeshView& mesh, const RayBatch& rays) {
   auto t0 = std::chrono::steady_clock::now();
   const uint64_t tree_bytes = tree.nodes.size() * sizeof(KdNode) + tree.leaf_indices.size() * sizeof(uint32_t);
-  require_device_room("the kd-tree", tree_bytes);
   Context c;
+  uint64_t tree_uploaded = 0;
+  auto dtree = resident_on_backend<KdTreeOnBackend>(c, tree, tree_bytes, "the kd-tree", tree_uploaded);
   RayArrays io(c, rays);
   SceneArrays scene(c, mesh);
-  KdTreeOnBackend dtree(c, tree);
   TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
-  Hits h = trace_rays(c, "kd_trace", tris, io, rays, KdTraceIsect{dtree.view()});
+  Hits h = trace_rays(c, "kd_trace", tris, io, rays, KdTraceIsect{dtree->view()});
   h.stats.set("ms", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   h.stats.set("tree_bytes", double(tree_bytes));
+  h.stats.set("tree_upload_bytes", double(tree_uploaded));
+  h.stats.set("scene_upload_bytes", double(scene.uploaded_bytes()));
   return h;
 }
 

@@ -20,6 +20,7 @@
 #include "bvh/bvh_traverse.h"
 #include "kdtree/kd_on_backend.h"
 #include "kdtree/kd_traverse.h"
+#include "trace/resident_tree.h"
 #include "trace/ray_arrays.h"
 #include "trace/render_job.h"
 #include "trace/shading.h"
@@ -249,15 +250,19 @@ Image render_bruteforce_job(const MeshView& mesh, const RenderJob& job) {
 Image render_kdtree_job(const KdTree& tree, const MeshView& mesh, const RenderJob& job) {
   auto t0 = std::chrono::steady_clock::now();
   RenderScene rs(mesh);
-  KdTreeOnBackend on(rs.c, tree);
-  return render_uploaded(rs, RenderKdIsect{on.view(), rs.tris}, job, t0);
+  uint64_t uploaded = 0;
+  auto on = resident_on_backend<KdTreeOnBackend>(
+      rs.c, tree, tree.nodes.size() * sizeof(KdNode) + tree.leaf_indices.size() * 4, "the kd-tree", uploaded);
+  return render_uploaded(rs, RenderKdIsect{on->view(), rs.tris}, job, t0);
 }
 
 Image render_bvh_job(const Bvh& tree, const MeshView& mesh, const RenderJob& job) {
   auto t0 = std::chrono::steady_clock::now();
   RenderScene rs(mesh);
-  BvhOnBackend on(rs.c, tree);
-  return render_uploaded(rs, RenderBvhIsect{on.view(), rs.tris}, job, t0);
+  uint64_t uploaded = 0;
+  auto on = resident_on_backend<BvhOnBackend>(
+      rs.c, tree, tree.nodes.size() * sizeof(BvhNode) + tree.prim_indices.size() * 4, "the BVH", uploaded);
+  return render_uploaded(rs, RenderBvhIsect{on->view(), rs.tris}, job, t0);
 }
 
 }  // namespace BT_BACKEND

@@ -137,3 +137,24 @@ def test_torch_tensors_build_and_trace_in_place():
     td, pd = kd.trace(torch.from_numpy(org).cuda(), torch.from_numpy(d).cuda(), device="cuda")
     assert isinstance(pd, torch.Tensor) and pd.is_cuda
     assert np.array_equal(pd.cpu().numpy(), ph)
+
+
+@pytest.mark.parametrize("build", [bt.build_kdtree, bt.build_bvh])
+def test_trees_stay_on_the_gpu_between_traces(build):
+    m = _host_mesh()
+    g = _gpu_mesh(m)
+    tree = build(g, device="cuda")
+    org, d = random_rays(m, 20_000, seed=14)
+    o, dd = cupy.asarray(org), cupy.asarray(d)
+    t1, p1 = tree.trace(o, dd, device="cuda")
+    assert tree.last_trace_stats["tree_upload_bytes"] > 0
+    t2, p2 = tree.trace(o, dd, device="cuda")
+    assert tree.last_trace_stats["tree_upload_bytes"] == 0
+    assert tree.last_trace_stats["scene_upload_bytes"] == 0
+    assert bool((p1 == p2).all()) and bool((t1 == t2).all())
+    tree.release_device_copy()
+    tree.trace(o, dd, device="cuda")
+    assert tree.last_trace_stats["tree_upload_bytes"] > 0
+    # The CPU backend traverses the host arrays: nothing is uploaded there.
+    tree.trace(org, d, device="cpu")
+    assert tree.last_trace_stats["tree_upload_bytes"] == 0
