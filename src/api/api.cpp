@@ -182,18 +182,41 @@ Hits trace_bruteforce(const MeshView& mesh, const RayBatch& rays, Device device)
   return BT_DISPATCH(dev, trace_bruteforce(mesh, rays));
 }
 
+namespace {
+// device="auto" traces on the GPU when the tree fits its free memory. When it does not (the
+// GPU holds other data), host arrays are traced on the CPU instead and the stats say so
+// (gpu_fallback = 1, with the tree's bytes and the room the GPU had); device="cuda" keeps
+// the MemoryLimitError. GPU arrays cannot move to the CPU unasked: they keep the error too.
+template <class Gpu, class Cpu>
+Hits trace_auto(Device asked, const MeshView& mesh, const RayBatch& rays, Gpu gpu, Cpu cpu_trace) {
+  Device dev = resolve_device(asked);
+  if (dev == Device::CPU) return cpu_trace();
+  try {
+    Hits h = gpu();
+    h.stats.set("gpu_fallback", 0);
+    return h;
+  } catch (const MemoryLimitError& e) {
+    if (asked != Device::Auto || mesh.on_device || rays.on_device) throw;
+    Hits h = cpu_trace();
+    h.stats.set("gpu_fallback", 1);
+    h.stats.set("gpu_needed_bytes", double(e.required_bytes));
+    return h;
+  }
+}
+}  // namespace
+
 Hits trace_kdtree(const KdTree& tree, const MeshView& mesh, const RayBatch& rays, Device device) {
   check_rays(rays);
   check_tree_matches_mesh(tree.num_triangles, mesh);
-  Device dev = resolve_device(device);
-  return BT_DISPATCH(dev, trace_kdtree(tree, mesh, rays));
+  return trace_auto(device, mesh, rays, [&] { return BT_DISPATCH(Device::CUDA, trace_kdtree(tree, mesh, rays)); },
+                    [&] { return cpu::trace_kdtree(tree, mesh, rays); });
 }
 
 Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays, Device device) {
   check_rays(rays);
   check_tree_matches_mesh(tree.num_triangles, mesh);
-  Device dev = resolve_device(device);
-  return BT_DISPATCH(dev, trace_bvh(tree, mesh, rays));
+  return trace_auto(device, mesh, rays, [&] { return BT_DISPATCH(Device::CUDA, trace_bvh(tree, mesh, rays)); },
+                    [&] { return cpu::trace_bvh(tree, mesh, rays); });
 }
 
 }  // namespace boundtree

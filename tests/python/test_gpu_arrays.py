@@ -158,3 +158,27 @@ def test_trees_stay_on_the_gpu_between_traces(build):
     # The CPU backend traverses the host arrays: nothing is uploaded there.
     tree.trace(org, d, device="cpu")
     assert tree.last_trace_stats["tree_upload_bytes"] == 0
+
+
+def test_trace_falls_back_to_the_cpu_when_the_tree_does_not_fit_the_gpu():
+    m = bt.scene("soup", triangles=400_000, seed=3)
+    bvh = bt.build_bvh(m, device="cuda")
+    org, d = random_rays(m, 5_000, seed=15)
+    th, ph = bvh.trace(org, d, device="cuda")
+    assert bvh.last_trace_stats["gpu_fallback"] == 0
+    bvh.release_device_copy()
+    need = int(bvh.last_trace_stats["tree_bytes"])
+    free = cupy.cuda.runtime.memGetInfo()[0]
+    pool = cupy.get_default_memory_pool()
+    hog = cupy.empty(max(0, free - need // 2), dtype=cupy.uint8)  # leaves less room than the tree needs
+    try:
+        with pytest.raises(bt.MemoryLimitError, match="does not fit the device's free memory"):
+            bvh.trace(org, d, device="cuda")
+        t, p = bvh.trace(org, d)  # device="auto": traced on the CPU, and the stats say so
+        assert bvh.last_trace_stats["gpu_fallback"] == 1
+        assert bvh.last_trace_stats["backend"] == "cpu"
+        assert bvh.last_trace_stats["gpu_needed_bytes"] == need
+        assert np.array_equal(p, ph)
+    finally:
+        del hog
+        pool.free_all_blocks()
