@@ -2,7 +2,6 @@
 #pragma once
 
 #include <cstdint>
-#include <memory>
 #include <string>
 #include <vector>
 
@@ -11,6 +10,7 @@
 #include "boundtree/math.h"
 #include "boundtree/mesh.h"
 #include "boundtree/stats.h"
+#include "boundtree/traversal_cache.h"
 
 namespace boundtree {
 
@@ -68,8 +68,9 @@ struct Bvh {
   Stats stats;
   std::vector<BvhTimelineEvent> timeline;  // out-of-core builds only
   // The CUDA copy the first trace made, reused by later traces while the tree lives
-  // (src/trace/resident_tree.h); empty on the CPU and for trees not traced on a GPU.
-  mutable std::shared_ptr<const void> traversal_cache;
+  // (src/trace/resident_tree.h); empty on the CPU, for trees not traced on a GPU and for
+  // copies. Edit nodes only in a copy (or reset() this) once a tree was traced on a GPU.
+  TraversalCache traversal_cache;
   BvhView host_view() const { return {nodes.data(), prim_indices.data(), uint32_t(nodes.size())}; }
   std::string digest() const;
   double sah_cost() const;

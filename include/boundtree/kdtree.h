@@ -3,7 +3,6 @@
 
 #include <cstdint>
 #include <functional>
-#include <memory>
 #include <string>
 #include <vector>
 
@@ -11,6 +10,7 @@
 #include "boundtree/math.h"
 #include "boundtree/mesh.h"
 #include "boundtree/stats.h"
+#include "boundtree/traversal_cache.h"
 
 namespace boundtree {
 
@@ -77,8 +77,9 @@ struct KdTree {
   KdTreeOptions options;
   Stats stats;
   // The CUDA copy the first trace made, reused by later traces while the tree lives
-  // (src/trace/resident_tree.h); empty on the CPU and for trees not traced on a GPU.
-  mutable std::shared_ptr<const void> traversal_cache;
+  // (src/trace/resident_tree.h); empty on the CPU, for trees not traced on a GPU and for
+  // copies. Edit nodes only in a copy (or reset() this) once a tree was traced on a GPU.
+  TraversalCache traversal_cache;
   KdTreeView host_view() const {
     return {nodes.data(), leaf_indices.data(), bounds, uint32_t(nodes.size())};
   }

@@ -51,7 +51,10 @@ def to_device_dtype(a, dtype: str, name: str):
     if lib == "torch":
         import torch
 
+        a = a.detach()  # DLPack refuses tensors that require grad
         if dtype == "uint32":
+            if a.dtype == getattr(torch, "uint32", None):
+                return a.contiguous()
             t = a.to(torch.int32).contiguous()
             try:
                 return t.view(torch.uint32)
@@ -72,6 +75,9 @@ def empty(like, n: int, dtype: str):
         import torch
 
         return torch.empty(n, dtype=_torch_dtype(torch, dtype), device=like.device)
+    if lib != "cupy":
+        raise TypeError(f"GPU rays of type {type(like).__name__}: boundtree returns hits in CuPy or PyTorch "
+                        "arrays; pass the rays as one of those (both import any DLPack array)")
     import cupy
 
     with cupy.cuda.Device(cuda_device_of(like)):

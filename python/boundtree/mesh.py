@@ -68,6 +68,8 @@ class Mesh:
                 t = int(np.argwhere(host < 0)[0][0])
                 raise InvalidMeshError(f"triangle {t} has a negative vertex index {int(host[t].min())}")
             self.indices = _as_device_array(indices, "uint32", "indices")
+            # The conversions ran on the stream current now; later calls may use another.
+            arrays.synchronize(self.vertices)
             return
         self.device = None
         v = _as_array(vertices, np.float32, "vertices")

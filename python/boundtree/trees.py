@@ -101,7 +101,10 @@ def _trace_call(fn, mesh: Mesh, origins, directions, tmin, tmax, any_hit, device
             arrays.synchronize(m.vertices)
         return fn(m.vertices, m.indices, o, d, float(tmin), float(tmax), bool(any_hit), device)
     n = int(o.shape[0])
-    out_t, out_prim = arrays.empty(o, n, "float32"), arrays.empty(o, n, "int32")
+    try:
+        out_t, out_prim = arrays.empty(o, n, "float32"), arrays.empty(o, n, "int32")
+    except TypeError as e:
+        raise Error(str(e)) from e
     arrays.synchronize(o)
     _, _, stats = fn(m.vertices, m.indices, o, d, float(tmin), float(tmax), bool(any_hit), device, out_t, out_prim)
     return out_t, out_prim, stats

@@ -463,6 +463,9 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
     Mesh host_copy;
     MeshView host_mesh = mesh;
     if (mesh.on_device) {
+#if !defined(BOUNDTREE_CUDA_BACKEND)
+      require_host_mesh(mesh, "the CPU backend");
+#endif
       host_copy.vertices.resize(mesh.num_vertices * 3);
       host_copy.indices.resize(mesh.num_triangles * 3);
       Context c;

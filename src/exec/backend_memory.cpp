@@ -42,7 +42,15 @@ Reservation reserve_backend_memory(uint64_t bytes) {
 
 void* backend_malloc(uint64_t bytes) {
   void* p = nullptr;
-  BT_CUDA_CHECK(cudaMalloc(&p, bytes));
+  cudaError_t e = cudaMalloc(&p, bytes);
+  if (e != cudaSuccess) {
+    (void)cudaGetLastError();  // clear it, or the next launch check reports it
+    size_t free_b = 0, total_b = 0;
+    cudaMemGetInfo(&free_b, &total_b);
+    throw MemoryLimitError("cannot allocate " + format_bytes(bytes) + " of GPU memory outside the build pool (" +
+                               format_bytes(free_b) + " free): " + cudaGetErrorString(e),
+                           bytes);
+  }
   return p;
 }
 void backend_free(void* p) { cudaFree(p); }

@@ -66,6 +66,10 @@ MeshReport validate_mesh_on_backend(const MeshView& mesh) {
   r.triangles = mesh.num_triangles;
   r.vertices = mesh.num_vertices;
   if (mesh.num_triangles == 0) return r;
+  // A pointer that is not this device's memory would fault inside the kernel (and leave the
+  // CUDA context unusable): refuse it with a message first.
+  check_backend_pointer(mesh.vertices, "the mesh's vertices");
+  check_backend_pointer(mesh.indices, "the mesh's indices");
   // The reduction's scratch (a few KB) comes from a small pool of its own, like every other
   // backend allocation; the mesh itself is read in place.
   MemoryPool pool(reserve_backend_memory(1ull << 20));

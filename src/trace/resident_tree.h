@@ -5,7 +5,6 @@
 // build) and is freed with the tree. The CPU backend traverses the host arrays in place.
 #pragma once
 
-#include <atomic>
 #include <memory>
 
 #include "exec/exec.h"
@@ -30,7 +29,7 @@ std::shared_ptr<const OnBackend> resident_on_backend(Context& c, const Tree& tre
 #if defined(BOUNDTREE_CUDA_BACKEND)
   int device = 0;
   BT_CUDA_CHECK(cudaGetDevice(&device));
-  auto cached = std::static_pointer_cast<const ResidentCopy>(std::atomic_load(&tree.traversal_cache));
+  auto cached = std::static_pointer_cast<const ResidentCopy>(tree.traversal_cache.load());
   if (cached && cached->device == device) return std::static_pointer_cast<const OnBackend>(cached->copy);
   require_device_room(what, tree_bytes);
   auto fresh = std::make_shared<const OnBackend>(c, tree);
@@ -39,7 +38,7 @@ std::shared_ptr<const OnBackend> resident_on_backend(Context& c, const Tree& tre
   auto entry = std::make_shared<ResidentCopy>();
   entry->device = device;
   entry->copy = fresh;
-  std::atomic_store(&tree.traversal_cache, std::shared_ptr<const void>(std::move(entry)));
+  tree.traversal_cache.store(std::move(entry));
   return fresh;
 #else
   (void)tree_bytes;

@@ -168,10 +168,13 @@ def test_trace_falls_back_to_the_cpu_when_the_tree_does_not_fit_the_gpu():
     assert bvh.last_trace_stats["gpu_fallback"] == 0
     bvh.release_device_copy()
     need = int(bvh.last_trace_stats["tree_bytes"])
-    free = cupy.cuda.runtime.memGetInfo()[0]
     pool = cupy.get_default_memory_pool()
+    pool.free_all_blocks()
+    free = cupy.cuda.runtime.memGetInfo()[0]
     hog = cupy.empty(max(0, free - need // 2), dtype=cupy.uint8)  # leaves less room than the tree needs
     try:
+        if cupy.cuda.runtime.memGetInfo()[0] >= need:
+            pytest.skip("could not take enough of the GPU's memory to leave less room than the tree")
         with pytest.raises(bt.MemoryLimitError, match="does not fit the device's free memory"):
             bvh.trace(org, d, device="cuda")
         t, p = bvh.trace(org, d)  # device="auto": traced on the CPU, and the stats say so
