@@ -108,3 +108,26 @@ TEST(MeshOnBackend, GpuMarkedMeshIsRefusedByHostPaths) {
 }
 
 }  // namespace
+
+namespace {
+
+// A tree's GPU copy belongs to that tree: a copy (which may be edited) starts without it, a
+// move keeps it, and assignment drops what the target held.
+TEST(TraversalCache, CopiesStartEmptyMovesKeep) {
+  boundtree::KdTree a;
+  auto token = std::make_shared<int>(7);
+  a.traversal_cache.store(token);
+  boundtree::KdTree b = a;
+  EXPECT_EQ(b.traversal_cache.load(), nullptr);
+  EXPECT_EQ(a.traversal_cache.load(), token);
+  b.traversal_cache.store(std::make_shared<int>(8));
+  b = a;
+  EXPECT_EQ(b.traversal_cache.load(), nullptr);
+  boundtree::KdTree c = std::move(a);
+  EXPECT_EQ(c.traversal_cache.load(), token);
+  c.traversal_cache.reset();
+  EXPECT_EQ(c.traversal_cache.load(), nullptr);
+  EXPECT_EQ(token.use_count(), 1);  // nothing else holds it
+}
+
+}  // namespace
