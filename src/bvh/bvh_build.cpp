@@ -33,12 +33,13 @@ BvhParams bvh_params(const BvhOptions& o, uint64_t nt) {
 }
 
 Bvh bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, const BvhOptions& o,
-                     Timings* timings) {
+                     Timings* timings, Stats& st) {
   Context c;
   c.pool = &pool;
   c.profile = o.profile;
   c.timings = timings;
   SceneArrays scene(c, mesh);
+  st.set("scene_upload_bytes", double(scene.uploaded_bytes()));
   TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
   BvhSorted s;
   bvh_prepare(c, tris, s);
@@ -100,7 +101,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   Bvh t;
   if (!ooc) {
     try {
-      t = bvh_build_incore(mesh, p, pool, o, &timings);
+      t = bvh_build_incore(mesh, p, pool, o, &timings, st);
     } catch (const PoolExhausted& e) {
       if (e.injected || o.out_of_core != OutOfCore::Auto) {
         if (e.injected) throw;
@@ -123,8 +124,6 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   t.stats.set("peak_bytes", double(pool.high_water()));
   t.stats.set("memory_limit", double(o.memory_limit));
   t.stats.set("out_of_core", ooc ? 1 : 0);
-  // A host phase 1 of an out-of-core build reads the mesh where it is: nothing is uploaded.
-  t.stats.set("scene_upload_bytes", t.stats.get("phase1_on_host") ? 0.0 : double(scene_upload_bytes(mesh)));
   if (!ooc) t.stats.set("batches", 0);
   for (const char* k : {"bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms", "transfer_ms", "rollbacks"})
     if (!t.stats.has(k)) t.stats.set(k, 0);

@@ -38,6 +38,7 @@ BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
   SceneArrays scene(c, mesh);
   TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
   BvhPhase1 r;
+  r.scene_upload_bytes = double(scene.uploaded_bytes());
   BvhSorted s;
   bvh_prepare(c, tris, s);
   const uint64_t n = s.n;
@@ -481,6 +482,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   }
   tl.add("phase1", -1, 0.0, ph.bytes_to_host);
   st.add("bytes_to_host", ph.bytes_to_host);
+  st.set("scene_upload_bytes", ph.scene_upload_bytes);
   st.set("phase1_ms", bvh_ms_since(t0));
   st.set("splitting_nodes", double(ph.split_begin.size()));
   auto t1 = bvh_clock::now();

@@ -23,6 +23,7 @@ struct BvhPhase1 {
   uint32_t depth = 0;   // depth of the splitting nodes
   uint32_t levels = 0;  // levels finished in phase 1
   double bytes_to_host = 0;
+  double scene_upload_bytes = 0;  // what phase 1 copied of the mesh to its backend
 };
 
 // The whole out-of-core build (src/bvh/bvh_out_of_core.cpp) on this file's backend.

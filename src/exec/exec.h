@@ -436,17 +436,6 @@ class SceneArrays {
   uint64_t bytes_ = 0;
 };
 
-// Bytes a build copies to the backend for the scene: a host mesh on CUDA; nothing on the CPU
-// or for a device mesh (read in place).
-inline uint64_t scene_upload_bytes(const MeshView& mesh) {
-#if defined(BOUNDTREE_CUDA_BACKEND)
-  return mesh.on_device ? 0 : (mesh.num_vertices + mesh.num_triangles) * 3 * 4;
-#else
-  (void)mesh;
-  return 0;
-#endif
-}
-
 // Throws Error unless p (when not null) is memory this backend's kernels can read: on CUDA,
 // device or managed memory of the current device; `what` names the array in the message.
 void check_backend_pointer(const void* p, const char* what);

@@ -486,7 +486,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
   st.set("small_stage_ms", b.small_ms);
   st.set("reserve_ms", reserve_ms);   // the pool's one device reservation
   st.set("setup_ms", setup_ms);       // reservation, scene upload, initial references
-  st.set("scene_upload_bytes", double(scene_upload_bytes(mesh)));
+  st.set("scene_upload_bytes", double(scene.uploaded_bytes()));
   st.set("copy_out_ms", copy_out_ms);
   st.set("peak_bytes", double(peak));
   st.set("memory_limit", double(pool.capacity()));
