@@ -62,8 +62,9 @@ class Mesh:
                                        "pass both from the same place")
             self.device = dv
             self.vertices = _as_device_array(vertices, "float32", "vertices")
-            _check_index_dtype(np.dtype(str(indices.dtype).replace("torch.", "")).kind)
-            if str(indices.dtype).replace("torch.", "").startswith("int") and int(indices.shape[0]) and bool((indices < 0).any()):
+            kind = np.dtype(str(indices.dtype).replace("torch.", "")).kind  # CuPy and torch dtypes
+            _check_index_dtype(kind)
+            if kind == "i" and int(indices.shape[0]) and bool((indices < 0).any()):
                 host = arrays.to_host(indices).reshape(-1, 3)
                 t = int(np.argwhere(host < 0)[0][0])
                 raise InvalidMeshError(f"triangle {t} has a negative vertex index {int(host[t].min())}")
@@ -86,6 +87,10 @@ class Mesh:
     def on_device(self) -> bool:
         """True when the arrays are in GPU memory (see the class docstring)."""
         return self.device is not None
+
+    def readable_on(self, device: str) -> "Mesh":
+        """This mesh as the backend `device` reads it: the host copy for 'cpu', else itself."""
+        return self.to_host() if self.on_device and device == "cpu" else self
 
     def to_host(self) -> "Mesh":
         """This mesh with NumPy arrays: itself for a host mesh, else a host copy (made once)."""

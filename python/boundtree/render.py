@@ -101,8 +101,7 @@ def render(tree_or_mesh, mesh: Mesh | None = None, width=1024, height=1024, came
         if m is None:
             raise Error("this tree was loaded without its mesh: pass mesh=... to render it")
         m.validate()
-        if m.on_device and device == "cpu":
-            m = m.to_host()
+        m = m.readable_on(device)
         fn = _core.render_kdtree if isinstance(tree_or_mesh, KdTree) else _core.render_bvh
         img, stats = fn(tree_or_mesh._native, m.vertices, m.indices, opts)
         stats["tree"] = "kdtree" if isinstance(tree_or_mesh, KdTree) else "bvh"
@@ -115,8 +114,7 @@ def render(tree_or_mesh, mesh: Mesh | None = None, width=1024, height=1024, came
         if tests > _BRUTEFORCE_LIMIT:
             raise Error(f"brute-force rendering of {m.num_triangles} triangles at {opts['width']}x{opts['height']} "
                         "would take very long: build a tree first (bt.build_kdtree / bt.build_bvh)")
-        if m.on_device and device == "cpu":
-            m = m.to_host()
+        m = m.readable_on(device)
         img, stats = _core.render_bruteforce(m.vertices, m.indices, opts)
         stats["tree"] = "bruteforce"
     else:

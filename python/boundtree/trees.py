@@ -95,7 +95,7 @@ def _trace_call(fn, mesh: Mesh, origins, directions, tmin, tmax, any_hit, device
     their own library (written in place, no copies). A GPU mesh traced on the CPU backend
     reads its host copy."""
     o, d = _rays(origins, directions)
-    m = mesh.to_host() if mesh.on_device and device == "cpu" else mesh
+    m = mesh.readable_on(device)
     if arrays.cuda_device_of(o) is None:
         if m.on_device:
             arrays.synchronize(m.vertices)
@@ -235,12 +235,11 @@ def _device_string(device) -> str:
 def _build_source(mesh: Mesh, kw: dict) -> Mesh:
     """The arrays a build reads: a GPU mesh in place on the CUDA backend, its host copy for
     the CPU backend and the (host) reference builders."""
-    if not mesh.on_device:
-        return mesh
-    if kw.get("method") == "reference" or kw["device"] == "cpu":
+    if kw.get("method") == "reference":
         return mesh.to_host()
-    arrays.synchronize(mesh.vertices)
-    return mesh
+    if mesh.on_device:
+        arrays.synchronize(mesh.vertices)
+    return mesh.readable_on(kw["device"])
 
 
 def build_kdtree(mesh: Mesh, memory_limit=None, device="auto", **options) -> KdTree:
