@@ -78,28 +78,44 @@ struct BvhSplit {
   }
 };
 
-// Sweeps one axis's bins (already reduced over the node) and offers every split.
-// `right` is scratch of at least `bins` floats.
-BT_INLINE void bvh_sweep_axis(const BvhParams& p, float node_area, int axis, const BvhBin* bins, float* right_area,
-                              uint32_t* right_count, BvhSplit& best) {
-  uint32_t nb = p.bins;
+// Sweeps one axis's bins (already reduced over the node) and offers every split between
+// occupied bins; `occupied` has bit k set for every bin k holding a primitive, and only those
+// bins are read. Skipping empty bins changes nothing: a split after an empty bin has the same
+// sides, boxes and cost as the split after the occupied bin before it, which has the smaller
+// bin index that BvhSplit::offer prefers on ties, and growing a box by an empty bin leaves its
+// bits unchanged. Small nodes (far fewer primitives than bins) touch only their few bins.
+BT_INLINE void bvh_sweep_axis(const BvhParams& p, float node_area, int axis, const BvhBin* bins, uint64_t occupied,
+                              BvhSplit& best) {
+  uint8_t order[kBvhMaxBins];
+  uint32_t m = 0;
+  for (uint32_t k = 0; k < p.bins; ++k)
+    if ((occupied >> k) & 1u) order[m++] = uint8_t(k);
+  float right_area[kBvhMaxBins];
+  uint32_t right_count[kBvhMaxBins];
   Aabb acc = Aabb::empty();
   uint32_t cnt = 0;
-  for (int i = int(nb) - 1; i >= 1; --i) {
-    acc.grow(bins[i].box);
-    cnt += bins[i].count;
-    right_area[i] = acc.half_area();
-    right_count[i] = cnt;
+  for (uint32_t t = m; t-- > 1;) {
+    acc.grow(bins[order[t]].box);
+    cnt += bins[order[t]].count;
+    right_area[t] = acc.half_area();
+    right_count[t] = cnt;
   }
   acc = Aabb::empty();
   cnt = 0;
-  for (uint32_t i = 0; i + 1 < nb; ++i) {
-    acc.grow(bins[i].box);
-    cnt += bins[i].count;
-    uint32_t rc = right_count[i + 1];
-    if (cnt == 0 || rc == 0) continue;
-    best.offer(axis, i, cnt, bvh_split_cost(p, node_area, acc.half_area(), cnt, right_area[i + 1], rc));
+  for (uint32_t t = 0; t + 1 < m; ++t) {
+    acc.grow(bins[order[t]].box);
+    cnt += bins[order[t]].count;
+    best.offer(axis, order[t], cnt,
+               bvh_split_cost(p, node_area, acc.half_area(), cnt, right_area[t + 1], right_count[t + 1]));
   }
+}
+
+// The occupancy mask of bvh_sweep_axis for a dense array of `nb` bins.
+BT_INLINE uint64_t bvh_occupied_bins(const BvhBin* bins, uint32_t nb) {
+  uint64_t occupied = 0;
+  for (uint32_t k = 0; k < nb; ++k)
+    if (bins[k].count) occupied |= 1ull << k;
+  return occupied;
 }
 
 // Leaf rule shared with the reference builder: one primitive is a leaf; up to max_leaf a

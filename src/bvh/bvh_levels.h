@@ -52,36 +52,6 @@ inline BvhLevel bvh_root_level(Context& c, uint64_t n) {
 constexpr uint64_t kBvhLevelBytesPerNode = 6 * 4 + 2 * 2 * 4;
 inline uint64_t bvh_chunk_bytes(uint32_t bins) { return 2 * sizeof(Aabb) + 3 * 4 + 3ull * bins * sizeof(BvhBin); }
 
-// bvh_sweep_axis over the occupied bins only (small nodes have far fewer primitives than
-// bins). The same best split: a split after an empty bin has the same sides, boxes and cost
-// as the split after the occupied bin before it, which has the smaller bin index that
-// BvhSplit::offer prefers on ties; growing a box by an empty bin leaves its bits unchanged.
-BT_INLINE void bvh_sweep_occupied(const BvhParams& p, float node_area, int axis, const BvhBin* bins,
-                                  uint64_t occupied, BvhSplit& best) {
-  uint8_t order[kBvhMaxBins];
-  uint32_t m = 0;
-  for (uint32_t k = 0; k < p.bins; ++k)
-    if ((occupied >> k) & 1u) order[m++] = uint8_t(k);
-  float right_area[kBvhMaxBins];
-  uint32_t right_count[kBvhMaxBins];
-  Aabb acc = Aabb::empty();
-  uint32_t cnt = 0;
-  for (uint32_t t = m; t-- > 1;) {
-    acc.grow(bins[order[t]].box);
-    cnt += bins[order[t]].count;
-    right_area[t] = acc.half_area();
-    right_count[t] = cnt;
-  }
-  acc = Aabb::empty();
-  cnt = 0;
-  for (uint32_t t = 0; t + 1 < m; ++t) {
-    acc.grow(bins[order[t]].box);
-    cnt += bins[order[t]].count;
-    best.offer(axis, order[t], cnt,
-               bvh_split_cost(p, node_area, acc.half_area(), cnt, right_area[t + 1], right_count[t + 1]));
-  }
-}
-
 // Whole small node in one thread. Writes the node's box and its split position
 // (kBvhLeafMarker for a leaf); partitions [b, b+c) stably through the tmp arrays.
 BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, uint32_t depth,
@@ -115,7 +85,7 @@ BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b,
         bins[k].box.grow(P.aabb[i]);
         bins[k].count++;
       }
-      bvh_sweep_occupied(p, area, axis, bins, occupied, best);
+      bvh_sweep_axis(p, area, axis, bins, occupied, best);
     }
   }
   if (bvh_make_leaf(p, c, best.axis >= 0, best.cost)) { *split_pos = kBvhLeafMarker; return; }
@@ -383,11 +353,11 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
         if (!nch[s] || sp[s] != kBvhPending) return;
         uint32_t k0 = off[s];
         float area = cb[2 * k0].half_area();
-        float ra[kBvhMaxBins];
-        uint32_t rc[kBvhMaxBins];
         BvhSplit best = BvhSplit::none();
-        for (int axis = 0; axis < 3; ++axis)
-          bvh_sweep_axis(prm, area, axis, bins + (uint64_t(k0) * 3 + axis) * NB, ra, rc, best);
+        for (int axis = 0; axis < 3; ++axis) {
+          const BvhBin* axis_bins = bins + (uint64_t(k0) * 3 + axis) * NB;
+          bvh_sweep_axis(prm, area, axis, axis_bins, bvh_occupied_bins(axis_bins, NB), best);
+        }
         uint32_t cnt = nc[s];
         if (bvh_make_leaf(prm, cnt, best.axis >= 0, best.cost)) { sp[s] = kBvhLeafMarker; return; }
         if (best.axis < 0) { sp[s] = nb[s] + cnt / 2; return; }
