@@ -33,14 +33,9 @@ inline uint64_t bvh_incore_bytes(uint64_t nt, uint32_t bins) {
   return std::max(bvh_prepare_bytes(nt), build) + kBvhSlack;
 }
 
-// Pool bytes of phase 1 on the backend (no final tree: levels go to the host as they finish).
-inline uint64_t bvh_phase1_bytes(uint64_t nt, uint64_t splitting_nodes, uint32_t bins) {
-  uint64_t n = nt;
-  uint64_t build = bvh_align256(4 * n) + bvh_align256(24 * n) + bvh_align256(8 * n) + bvh_align256(24 * n) +
-                   bvh_align256(4 * n) + bvh_level_bytes(n, bins) + bvh_align256(32 * n) +
-                   32 * splitting_nodes;
-  return std::max(bvh_prepare_bytes(nt), build) + kBvhSlack;
-}
+// Pool bytes of phase 1 on the backend: the sorted primitives (the top of the tree is built
+// on the host).
+inline uint64_t bvh_phase1_bytes(uint64_t nt) { return bvh_prepare_bytes(nt) + kBvhSlack; }
 
 // Exact-size estimate of one phase 2 batch: R primitives (gaps included), k splitting nodes.
 inline uint64_t bvh_batch_bytes(uint64_t R, uint64_t k, uint32_t bins) {

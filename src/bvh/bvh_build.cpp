@@ -113,7 +113,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
       ooc = true;  // estimate was short: fall back (same tree)
     }
   }
-  if (ooc) t = bvh_build_out_of_core(mesh, p, pool, o, st);
+  if (ooc) t = bvh_build_out_of_core(mesh, p, pool, o, o.profile ? &timings : nullptr, st);
   t.num_triangles = nt;
   t.options = o;
   t.options.progress = nullptr;

@@ -29,63 +29,10 @@
 namespace boundtree {
 namespace BT_BACKEND {
 
-// Phase 1: bootstrap + SAH levels until about `splitting_nodes` nodes wait and each of them
-// fits a phase 2 batch; finished levels are downloaded as they complete.
-BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t splitting_nodes,
-                     uint64_t max_node_prims) {
-  Context c;
-  c.pool = &pool;
-  SceneArrays scene(c, mesh);
-  TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
-  BvhPhase1 r;
-  r.scene_upload_bytes = double(scene.uploaded_bytes());
-  BvhSorted s;
-  bvh_prepare(c, tris, s);
-  const uint64_t n = s.n;
-  r.n = n;
-  if (n == 0) return r;
-  Buffer<Aabb> tmp_aabb(c, n, "bvh: partition scratch AABBs");
-  Buffer<uint32_t> tmp_ids(c, n, "bvh: partition scratch ids");
-  BvhPrims P{s.aabb.data(), s.ids.data(), s.morton.data(), tmp_aabb.data(), tmp_ids.data()};
-  BvhLevel lv = bvh_root_level(c, n);
-  while (lv.size) {
-    if (lv.depth >= p.morton_levels) {
-      if (s.morton.data()) { P.morton = nullptr; s.morton.reset(); }
-      if (lv.size >= splitting_nodes || lv.size * 2 > n) {
-        uint32_t biggest = reduce(c, "bvh/max_count", lv.count.data(), lv.size, 0u, thrust::maximum<uint32_t>());
-        if (biggest <= max_node_prims) break;
-      }
-    }
-    Buffer<BvhNode> out(c, lv.size, "bvh phase 1: level nodes");
-    BvhLevel next;
-    bvh_process_level(c, p, P, lv, out.data(), next);
-    r.nodes.resize(lv.first_id + lv.size);
-    copy_to_host(c, r.nodes.data() + lv.first_id, out.data(), lv.size * sizeof(BvhNode));
-    r.bytes_to_host += double(lv.size * sizeof(BvhNode));
-    lv = std::move(next);
-    ++r.levels;
-  }
-  r.depth = lv.depth;
-  r.split_first = lv.first_id;
-  r.nodes.resize(lv.first_id + lv.size);
-  r.split_begin.resize(lv.size);
-  r.split_count.resize(lv.size);
-  if (lv.size) {
-    copy_to_host(c, r.split_begin.data(), lv.begin.data(), lv.size * 4);
-    copy_to_host(c, r.split_count.data(), lv.count.data(), lv.size * 4);
-  }
-  r.aabb.resize(n);
-  r.ids.resize(n);
-  copy_to_host(c, r.aabb.data(), s.aabb.data(), n * sizeof(Aabb));
-  copy_to_host(c, r.ids.data(), s.ids.data(), n * 4);
-  r.bytes_to_host += double(n * (sizeof(Aabb) + 4) + lv.size * 8);
-  return r;
-}
-
 namespace {
 
 struct BvhBatch {
-  uint64_t j0, j1;  // splitting nodes [j0, j1) (relative to split_first)
+  uint64_t j0, j1;  // splitting nodes [j0, j1) of the phase 1 list
   uint64_t rb, re;  // primitive range, gaps of earlier leaves included
 };
 
@@ -114,7 +61,7 @@ uint64_t bvh_build_batch_levels(Context& c, const BvhParams& p, const BvhPhase1&
   copy_to_device(c, lv.begin.data(), lb.data(), k * 4);
   copy_to_device(c, lv.count.data(), ph.split_count.data() + bt.j0, k * 4);
   lv.size = k;
-  lv.depth = ph.depth;
+  lv.depth = p.morton_levels;  // below the LBVH levels (phase 2 has no Morton codes)
   lv.first_id = 0;
   BvhPrims P{aabb, ids, nullptr, tmp_aabb, tmp_ids};
   while (lv.size) {
@@ -429,7 +376,7 @@ void bvh_timeline_stats(const std::vector<BvhTimelineEvent>& ev, Stats& st) {
 }  // namespace
 
 Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, const BvhOptions& o,
-                          Stats& st) {
+                          Timings* timings, Stats& st) {
   const uint64_t bound = pool.capacity();
   const uint64_t nt = mesh.num_triangles;
   const uint64_t min_batch = std::min<uint64_t>(std::max<uint64_t>(nt, 1), 4096);
@@ -453,9 +400,9 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   auto t0 = bvh_clock::now();
   BvhTimelineRecorder tl(t0);
   BvhPhase1 ph;
-  uint64_t sn = std::max<uint64_t>(1, o.splitting_nodes);
-  if (bvh_phase1_bytes(nt, sn, p.bins) <= bound) {
-    ph = bvh_phase1(mesh, p, pool, sn, max_prims);
+  const uint64_t sn = o.splitting_nodes;
+  if (bvh_phase1_bytes(nt) <= bound) {
+    ph = bvh_phase1(mesh, p, pool, sn, max_prims, timings);
     st.set("phase1_on_host", 0);
   } else {
     // The primitives do not fit the bound: phase 1 runs on the host, in host memory outside
@@ -476,7 +423,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
       st.add("bytes_to_host", double((host_copy.vertices.size() + host_copy.indices.size()) * 4));
     }
     MemoryPool host_pool(reserve_host_memory(cpu::unbounded_bytes()));
-    ph = cpu::bvh_phase1(host_mesh, p, host_pool, sn, max_prims);
+    ph = cpu::bvh_phase1(host_mesh, p, host_pool, sn, max_prims, timings);
     st.set("phase1_on_host", 1);
     st.set("host_peak_bytes", double(host_pool.high_water()));
   }
@@ -530,7 +477,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
     const BvhBatch& b = batches[i];
     const uint64_t k = b.j1 - b.j0;
     std::vector<BvhNode>& L = results[i].nodes;
-    auto map = [&](uint64_t local) { return local < k ? ph.split_first + b.j0 + local : base + local - k; };
+    auto map = [&](uint64_t local) { return local < k ? uint64_t(ph.split_ids[b.j0 + local]) : base + local - k; };
     t.nodes.resize(base + (L.size() - k));
     for (uint64_t l = 0; l < L.size(); ++l) {
       BvhNode nd = L[l];
@@ -540,6 +487,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
     }
     base += L.size() - k;
   }
+  bvh_fill_lbvh_boxes(ph, t.nodes);
   t.prim_indices = std::move(ph.ids);
   st.set("phase2_ms", bvh_ms_since(t1));
   t.timeline = tl.take();

@@ -11,25 +11,40 @@
 
 namespace boundtree {
 
-// Phase 1 result, in host memory: the top of the tree (BFS ids), primitives sorted to match
-// the node ranges, and the splitting nodes: ids [split_first, split_first + split_begin.size()).
+struct Timings;  // src/exec/exec.h
+
+// Phase 1 result, in host memory: the top of the tree, primitives sorted to match the node
+// ranges, and the splitting nodes phase 2 builds, in primitive order: node ids split_ids,
+// ranges [split_begin, split_begin + split_count). Nodes listed in lbvh_inner (parents before
+// children) are LBVH splits whose boxes are filled from their children once phase 2 is done.
 struct BvhPhase1 {
   std::vector<BvhNode> nodes;
   std::vector<Aabb> aabb;
   std::vector<uint32_t> ids;
   uint64_t n = 0;
-  uint64_t split_first = 0;
-  std::vector<uint32_t> split_begin, split_count;
-  uint32_t depth = 0;   // depth of the splitting nodes
-  uint32_t levels = 0;  // levels finished in phase 1
+  std::vector<uint32_t> split_ids, split_begin, split_count;
+  std::vector<uint32_t> lbvh_inner;
+  uint32_t levels = 0;  // LBVH and SAH levels of phase 1
   double bytes_to_host = 0;
   double scene_upload_bytes = 0;  // what phase 1 copied of the mesh to its backend
 };
 
-// The whole out-of-core build (src/bvh/bvh_out_of_core.cpp) on this file's backend.
+// The LBVH nodes' boxes, from their children's, once every other node is built.
+inline void bvh_fill_lbvh_boxes(const BvhPhase1& ph, std::vector<BvhNode>& nodes) {
+  for (size_t i = ph.lbvh_inner.size(); i-- > 0;) {
+    BvhNode& nd = nodes[ph.lbvh_inner[i]];
+    nd.box = merge(nodes[nd.first].box, nodes[nd.first + 1].box);
+  }
+}
+
+// The whole out-of-core build (src/bvh/bvh_out_of_core.cpp) and its phase 1
+// (src/bvh/bvh_phase1.cpp) on this file's backend.
 namespace BT_BACKEND {
+// `timings` (with o.profile) collects phase 1's per-pass times.
 Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, const BvhOptions& o,
-                          Stats& st);
+                          Timings* timings, Stats& st);
+BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t splitting_nodes,
+                     uint64_t max_node_prims, Timings* timings);
 }
 
 namespace cpu {
@@ -37,11 +52,11 @@ uint64_t unbounded_bytes();  // src/exec/backend_memory.cpp
 // Phase 1 on the CPU backend; the CUDA backend calls it with a host pool when the scene's
 // primitives do not fit the device bound (same code, so the same tree).
 BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t splitting_nodes,
-                     uint64_t max_node_prims);
-}
-namespace cuda {
-BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t splitting_nodes,
-                     uint64_t max_node_prims);
+                     uint64_t max_node_prims, Timings* timings);
+// The top of the tree from the sorted primitives (and their Morton codes, null without LBVH
+// levels) in `r`, on the host; every backend's phase 1 ends with it.
+void bvh_phase1_top(BvhPhase1& r, const uint64_t* codes, const BvhParams& p, uint64_t splitting_nodes,
+                    uint64_t max_node_prims, Timings* timings);
 }
 
 }  // namespace boundtree

@@ -46,13 +46,15 @@
 #endif
 
 namespace boundtree {
-namespace BT_BACKEND {
 
-// Per-label wall time in milliseconds (synchronised when Context::profile is set).
+// Per-label wall time in milliseconds (synchronised when Context::profile is set). Outside the backend
+// namespaces: the CUDA backend's out-of-core build hands it to the CPU backend's phase 1.
 struct Timings {
   std::map<std::string, double> ms;
   std::map<std::string, uint64_t> calls;
 };
+
+namespace BT_BACKEND {
 
 // The name of this backend, as Stats::backend reports it.
 inline const char* backend_label() {

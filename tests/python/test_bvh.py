@@ -82,6 +82,40 @@ def test_out_of_core_equals_in_core_and_oracle(soup20k, any_hit):
     assert_hits_equal(b, soup20k, o, d, any_hit=any_hit)
 
 
+@pytest.mark.parametrize("morton_levels,limit", [(3, "3MB"), (1, "2MB"), (0, "2MB")])
+def test_out_of_core_phase1_top_paths(soup20k, morton_levels, limit):
+    """Phase 1 builds the LBVH levels from the codes alone and leaves the rest to phase 2; a
+    node too large for one batch (one LBVH level: halves of 10K, 2 MB batches hold fewer; no
+    LBVH: the root) is split by SAH levels on the host first. Same tree as in-core each way."""
+    a = bt.build_bvh(soup20k, device="cpu", morton_levels=morton_levels)
+    b = bt.build_bvh(soup20k, device="cpu", morton_levels=morton_levels, memory_limit=limit, out_of_core=True)
+    assert b.stats.out_of_core == 1 and b.stats.batches > 1
+    assert a.digest() == b.digest()
+    assert b.stats.splitting_nodes >= 2
+    if morton_levels == 3:
+        assert b.stats.splitting_nodes == 8  # the LBVH levels' nodes, nothing split on the host
+    check(b, soup20k)
+
+
+def test_out_of_core_lbvh_boxes_with_signed_zeros():
+    """LBVH boxes are united from their children's after phase 2; a scene whose coordinates hold
+    both -0.0 and +0.0 on its box faces gives the same bits as the in-core build's min/max
+    (vertices are read with -0 turned to +0)."""
+    m = soup(20_000, seed=4)
+    v = m.vertices.copy()
+    rng = np.random.default_rng(0)
+    for axis in range(3):
+        low = v[:, axis] < np.quantile(v[:, axis], 0.05)
+        v[low, axis] = np.where(rng.random(low.sum()) < 0.5, np.float32(-0.0), np.float32(0.0))
+    z = bt.Mesh(v, m.indices, name="signed-zeros")
+    a = bt.build_bvh(z, device="cpu", morton_levels=4)
+    b = bt.build_bvh(z, device="cpu", morton_levels=4, memory_limit="3MB", out_of_core=True)
+    assert b.stats.out_of_core == 1
+    assert a.digest() == b.digest()
+    boxes = a.nodes()[0]
+    assert (boxes == 0).any() and not np.signbit(boxes[boxes == 0]).any()
+
+
 def test_workers_identical(soup20k):
     kw = dict(device="cpu", memory_limit="3MB", out_of_core=True, splitting_nodes=128)
     digests = {bt.build_bvh(soup20k, workers=w, **kw).digest() for w in (1, 2, 3)}

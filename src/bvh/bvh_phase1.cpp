@@ -1,0 +1,168 @@
+// Out-of-core BVH phase 1 (paper Sec. 4): every primitive's AABB and Morton code, sorted, on
+// the backend; then the top of the tree on the host, where it costs next to nothing:
+//
+// - The LBVH levels split a node at a Morton prefix, which needs only the sorted codes: a
+//   binary search per node, no pass over the primitives. Their boxes are the unions of their
+//   children's, filled in once phase 2 has built the children (bvh_fill_lbvh_boxes): the
+//   same bits as a min/max over the primitives, as vertices carry no -0 (TriangleArrays).
+// - Nodes the LBVH levels leave whole become splitting nodes for phase 2, which builds their
+//   subtrees on the backend. Only a node too large for one phase 2 batch (or more splitting
+//   nodes than the LBVH gives, when `splitting_nodes` asks for them) is split here, by the
+//   CPU backend's SAH level pass.
+//
+// The paper makes a few thousand splitting nodes, for the parallelism of its phase 2; ours
+// spreads a batch's large nodes over chunks, so the extra SAH levels over all primitives were
+// only cost (most of an out-of-core build whose phase 1 ran on the host). Each node's split is
+// still decided by the same rules from its own primitives, so the tree is the in-core tree.
+#include <algorithm>
+#include <vector>
+
+#include "bvh/bvh_budget.h"
+#include "bvh/bvh_levels.h"
+#include "bvh/bvh_out_of_core.h"
+#include "bvh/bvh_prepare.h"
+#include "core/triangle.h"
+#include "exec/exec.h"
+
+namespace boundtree {
+namespace BT_BACKEND {
+
+BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t splitting_nodes,
+                     uint64_t max_node_prims, Timings* timings) {
+  BvhPhase1 r;
+  std::vector<uint64_t> codes;
+  {
+    Context c;
+    c.pool = &pool;
+    c.timings = timings;
+    c.profile = timings != nullptr;
+    SceneArrays scene(c, mesh);
+    TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
+    r.scene_upload_bytes = double(scene.uploaded_bytes());
+    BvhSorted s;
+    bvh_prepare(c, tris, s);
+    r.n = s.n;
+    if (r.n == 0) return r;
+    r.aabb.resize(r.n);
+    r.ids.resize(r.n);
+    copy_to_host(c, r.aabb.data(), s.aabb.data(), r.n * sizeof(Aabb));
+    copy_to_host(c, r.ids.data(), s.ids.data(), r.n * 4);
+    r.bytes_to_host += double(r.n * (sizeof(Aabb) + 4));
+    if (p.morton_levels) {
+      codes.resize(r.n);
+      copy_to_host(c, codes.data(), s.morton.data(), r.n * 8);
+      r.bytes_to_host += double(r.n * 8);
+    }
+  }
+  cpu::bvh_phase1_top(r, codes.empty() ? nullptr : codes.data(), p, splitting_nodes, max_node_prims, timings);
+  return r;
+}
+
+#if !defined(BOUNDTREE_CUDA_BACKEND) && !defined(BOUNDTREE_WARP_EMULATION)
+
+namespace {
+
+struct BvhOpenNode {
+  uint32_t id, begin, count;
+};
+
+// One SAH level over `level` (in primitive order) with the CPU backend's pass, written into
+// r.nodes; returns the children that are not leaves, in primitive order.
+std::vector<BvhOpenNode> bvh_host_sah_level(Context& c, const BvhParams& p, BvhPhase1& r, const BvhPrims& P,
+                                            const std::vector<BvhOpenNode>& level) {
+  const uint64_t S = level.size();
+  BvhLevel lv;
+  lv.begin = Buffer<uint32_t>(c, S, "bvh phase 1: node begins");
+  lv.count = Buffer<uint32_t>(c, S, "bvh phase 1: node counts");
+  for (uint64_t s = 0; s < S; ++s) {
+    lv.begin.data()[s] = level[s].begin;
+    lv.count.data()[s] = level[s].count;
+  }
+  lv.size = S;
+  lv.depth = p.morton_levels;  // below the LBVH: the depth decides nothing else
+  lv.first_id = 0;
+  std::vector<BvhNode> out(S);
+  BvhLevel next;
+  bvh_process_level(c, p, P, lv, out.data(), next);
+  // Children come back with ids S + 2 * (rank among the split nodes); they are appended.
+  const uint64_t base = r.nodes.size();
+  r.nodes.resize(base + next.size);
+  for (uint64_t s = 0; s < S; ++s) {
+    BvhNode nd = out[s];
+    if (!nd.is_leaf()) nd.first = uint32_t(base + (nd.first - S));
+    r.nodes[level[s].id] = nd;
+  }
+  std::vector<BvhOpenNode> children(next.size);
+  for (uint64_t j = 0; j < next.size; ++j)
+    children[j] = {uint32_t(base + j), next.begin.data()[j], next.count.data()[j]};
+  return children;
+}
+
+}  // namespace
+
+void bvh_phase1_top(BvhPhase1& r, const uint64_t* codes, const BvhParams& p, uint64_t splitting_nodes,
+                    uint64_t max_node_prims, Timings* timings) {
+  const uint64_t n = r.n;
+  // LBVH levels, top down, from the codes alone. Children are allocated in pairs (a node's
+  // right child is first + 1); boxes come later.
+  struct Pending { BvhOpenNode node; uint32_t depth; };
+  std::vector<Pending> frontier{{{0u, 0u, uint32_t(n)}, 0u}};
+  std::vector<BvhOpenNode> open;
+  r.nodes.assign(1, BvhNode{Aabb::empty(), 0u, 0u});
+  while (!frontier.empty()) {
+    std::vector<Pending> deeper;
+    for (const Pending& f : frontier) {
+      const BvhOpenNode& o = f.node;
+      uint32_t m = codes && bvh_use_morton(p, f.depth, o.count) ? bvh_morton_split(codes, o.begin, o.begin + o.count)
+                                                               : 0u;
+      if (!m) { open.push_back(o); continue; }
+      const uint32_t child = uint32_t(r.nodes.size());
+      r.nodes.resize(child + 2, BvhNode{Aabb::empty(), 0u, 0u});
+      r.nodes[o.id] = BvhNode{Aabb::empty(), child, 0u};
+      r.lbvh_inner.push_back(o.id);
+      deeper.push_back({{child, o.begin, m - o.begin}, f.depth + 1});
+      deeper.push_back({{child + 1, m, o.begin + o.count - m}, f.depth + 1});
+    }
+    if (!deeper.empty()) ++r.levels;
+    frontier.swap(deeper);
+  }
+  std::sort(open.begin(), open.end(), [](const BvhOpenNode& a, const BvhOpenNode& b) { return a.begin < b.begin; });
+
+  // SAH levels where a node does not fit a batch, or where more splitting nodes were asked
+  // for than the LBVH gives (then every open node, as a BFS level; stopping once nodes
+  // average under two primitives).
+  auto too_big = [&](const BvhOpenNode& o) { return o.count > max_node_prims; };
+  std::vector<Aabb> tmp_aabb;
+  std::vector<uint32_t> tmp_ids;
+  MemoryPool pool(reserve_host_memory(unbounded_bytes()));
+  Context c;
+  c.pool = &pool;
+  c.timings = timings;
+  c.profile = timings != nullptr;
+  while (!open.empty()) {
+    const bool more = open.size() < splitting_nodes && open.size() * 2 <= n;
+    if (!more && std::none_of(open.begin(), open.end(), too_big)) break;
+    if (tmp_aabb.empty()) {
+      tmp_aabb.resize(n);
+      tmp_ids.resize(n);
+    }
+    BvhPrims P{r.aabb.data(), r.ids.data(), nullptr, tmp_aabb.data(), tmp_ids.data()};
+    std::vector<BvhOpenNode> level, rest;
+    for (const BvhOpenNode& o : open) (more || too_big(o) ? level : rest).push_back(o);
+    std::vector<BvhOpenNode> children = bvh_host_sah_level(c, p, r, P, level);
+    open.clear();
+    std::merge(rest.begin(), rest.end(), children.begin(), children.end(), std::back_inserter(open),
+               [](const BvhOpenNode& a, const BvhOpenNode& b) { return a.begin < b.begin; });
+    ++r.levels;
+  }
+  for (const BvhOpenNode& o : open) {
+    r.split_ids.push_back(o.id);
+    r.split_begin.push_back(o.begin);
+    r.split_count.push_back(o.count);
+  }
+}
+
+#endif
+
+}  // namespace BT_BACKEND
+}  // namespace boundtree
