@@ -30,6 +30,7 @@ struct BvhOptions {
   int workers = 1;                 // out-of-core phase 2 workers (GPUs or simulated)
   bool overlap_transfers = true;   // out-of-core phase 2: copies beside building (one worker)
   uint64_t phase2_max_prims = 0;   // testing: phase 2 batch size instead of the estimate's
+  uint64_t phase1_chunk_tris = 0;  // testing: first chunk of a chunked phase 1 instead of the estimate's
   int64_t fail_allocation = -1;
   bool profile = false;
   ProgressFn progress;

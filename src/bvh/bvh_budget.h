@@ -36,6 +36,8 @@ inline uint64_t bvh_incore_bytes(uint64_t nt, uint32_t bins) {
 // Pool bytes of phase 1 on the backend: the sorted primitives (the top of the tree is built
 // on the host).
 inline uint64_t bvh_phase1_bytes(uint64_t nt) { return bvh_prepare_bytes(nt) + kBvhSlack; }
+// Smallest chunk (triangles) worth a chunked phase 1; below it phase 1 runs on the host.
+constexpr uint64_t kBvhPhase1MinChunk = 4096;
 
 // Exact-size estimate of one phase 2 batch: R primitives (gaps included), k splitting nodes.
 inline uint64_t bvh_batch_bytes(uint64_t R, uint64_t k, uint32_t bins) {

@@ -401,13 +401,28 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   BvhTimelineRecorder tl(t0);
   BvhPhase1 ph;
   const uint64_t sn = o.splitting_nodes;
+  bool phase1_done = false;
   if (bvh_phase1_bytes(nt) <= bound) {
     ph = bvh_phase1(mesh, p, pool, sn, max_prims, timings);
+    phase1_done = true;
+  }
+  // A chunk that does not fit after all (library scratch beyond the estimate) is halved.
+  uint64_t first_chunk = o.phase1_chunk_tris ? o.phase1_chunk_tris : bvh_phase1_chunk_tris(bound);
+  for (uint64_t chunk = first_chunk; !phase1_done && chunk >= kBvhPhase1MinChunk; chunk /= 2) {
+    try {
+      ph = bvh_phase1_chunked(mesh, p, pool, chunk, sn, max_prims, timings);
+      phase1_done = true;
+    } catch (const PoolExhausted& e) {
+      if (e.injected) throw;
+      st.add("phase1_retries", 1);
+    }
+  }
+  if (phase1_done) {
     st.set("phase1_on_host", 0);
   } else {
-    // The primitives do not fit the bound: phase 1 runs on the host, in host memory outside
-    // the bound, with the CPU backend's passes (same code, same tree). A device mesh is
-    // copied to host memory for it.
+    // Not even a chunk fits the bound: phase 1 runs on the host, in host memory outside the
+    // bound, with the CPU backend's passes (same code, same tree). A device mesh is copied
+    // to host memory for it.
     Mesh host_copy;
     MeshView host_mesh = mesh;
     if (mesh.on_device) {
@@ -432,6 +447,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   st.set("scene_upload_bytes", ph.scene_upload_bytes);
   st.set("phase1_ms", bvh_ms_since(t0));
   st.set("splitting_nodes", double(ph.split_begin.size()));
+  st.set("phase1_chunks", double(ph.phase1_chunks));
   auto t1 = bvh_clock::now();
   const std::vector<BvhBatch> planned = bvh_plan_batches(ph, max_prims);
   std::vector<BvhBatch> batches;

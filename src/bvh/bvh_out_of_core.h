@@ -24,7 +24,8 @@ struct BvhPhase1 {
   uint64_t n = 0;
   std::vector<uint32_t> split_ids, split_begin, split_count;
   std::vector<uint32_t> lbvh_inner;
-  uint32_t levels = 0;  // LBVH and SAH levels of phase 1
+  uint32_t levels = 0;         // LBVH and SAH levels of phase 1
+  uint32_t phase1_chunks = 0;  // chunks of the chunked phase 1 (0: the primitives at once)
   double bytes_to_host = 0;
   double scene_upload_bytes = 0;  // what phase 1 copied of the mesh to its backend
 };
@@ -37,6 +38,13 @@ inline void bvh_fill_lbvh_boxes(const BvhPhase1& ph, std::vector<BvhNode>& nodes
   }
 }
 
+// Host halves of the chunked phase 1 (src/bvh/bvh_phase1_host.cpp), parallel over the host's
+// cores: merges runs [run_begin[k], run_begin[k+1]) each sorted by (code, id) into one sorted
+// array, in place; boxes[i] = tri_boxes[ids[i]].
+void bvh_merge_sorted_runs(std::vector<uint64_t>& codes, std::vector<uint32_t>& ids,
+                           const std::vector<uint64_t>& run_begin);
+void bvh_gather_boxes(const std::vector<Aabb>& tri_boxes, const std::vector<uint32_t>& ids, std::vector<Aabb>& boxes);
+
 // The whole out-of-core build (src/bvh/bvh_out_of_core.cpp) and its phase 1
 // (src/bvh/bvh_phase1.cpp) on this file's backend.
 namespace BT_BACKEND {
@@ -45,6 +53,12 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
                           Timings* timings, Stats& st);
 BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t splitting_nodes,
                      uint64_t max_node_prims, Timings* timings);
+// Phase 1 a chunk of `chunk` triangles at a time (src/bvh/bvh_phase1_chunked.cpp), for scenes
+// whose primitives do not fit the bound at once; bvh_phase1_chunk_tris(bound) is the largest
+// chunk a bound holds. Same result as bvh_phase1.
+uint64_t bvh_phase1_chunk_tris(uint64_t bound);
+BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t chunk,
+                             uint64_t splitting_nodes, uint64_t max_node_prims, Timings* timings);
 }
 
 namespace cpu {

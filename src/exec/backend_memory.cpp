@@ -78,8 +78,8 @@ SceneArrays::SceneArrays(Context& c, const MeshView& mesh) {
   bytes_ = vb + ib;
   if (bytes_ == 0) return;
   if (mesh.on_device) {
-    check_backend_pointer(mesh.vertices, "the mesh's vertices");
-    check_backend_pointer(mesh.indices, "the mesh's indices");
+    if (vb) check_backend_pointer(mesh.vertices, "the mesh's vertices");
+    if (ib) check_backend_pointer(mesh.indices, "the mesh's indices");
     v_ = mesh.vertices;
     i_ = mesh.indices;
     return;

@@ -97,6 +97,34 @@ def test_out_of_core_phase1_top_paths(soup20k, morton_levels, limit):
     check(b, soup20k)
 
 
+@pytest.mark.parametrize("limit,chunks", [("8MB", 2), ("6MB", 3), ("4MB", 7)])
+def test_out_of_core_chunked_phase1_same_tree(limit, chunks):
+    """Primitives that do not fit the bound at once: phase 1 computes AABBs and sorted Morton
+    runs a chunk at a time within the bound and merges the runs on the host (odd run counts
+    included); degenerate triangles fall in every chunk. Same tree as in-core."""
+    m = bt.scene("instances", 150_000, seed=5)
+    idx = m.indices.copy()
+    idx[::997, 2] = idx[::997, 1]  # degenerate: two equal corners
+    m = bt.Mesh(m.vertices, idx, name="instances-degenerate")
+    a = bt.build_bvh(m, device="cpu")
+    b = bt.build_bvh(m, device="cpu", memory_limit=limit, out_of_core=True)
+    assert b.stats.phase1_on_host == 0 and b.stats.phase1_chunks == chunks
+    assert b.stats.peak_bytes <= bt.parse_memory(limit)
+    assert a.digest() == b.digest()
+    assert b.stats.degenerate == a.stats.degenerate > 0
+
+
+def test_out_of_core_chunked_phase1_retry_halves_chunk():
+    """A first chunk planned past what the bound holds (testing knob phase1_chunk_tris) runs
+    out of pool memory and is retried at half the size until it fits; same tree, bound kept."""
+    m = bt.scene("soup", 300_000, seed=2)
+    a = bt.build_bvh(m, device="cpu")
+    b = bt.build_bvh(m, device="cpu", memory_limit="4MB", out_of_core=True, phase1_chunk_tris=1_200_000)
+    assert b.stats.phase1_retries >= 2 and b.stats.phase1_chunks >= 2
+    assert b.stats.peak_bytes <= 4 * 2**20
+    assert a.digest() == b.digest()
+
+
 def test_out_of_core_lbvh_boxes_with_signed_zeros():
     """LBVH boxes are united from their children's after phase 2; a scene whose coordinates hold
     both -0.0 and +0.0 on its box faces gives the same bits as the in-core build's min/max

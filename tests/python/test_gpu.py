@@ -130,6 +130,29 @@ def test_bvh_out_of_core_on_gpu_equals_in_core():
     assert cpu.digest() == inc.digest()
 
 
+def test_bvh_out_of_core_chunked_phase1_on_gpu():
+    """Primitives that do not fit the bound at once: phase 1 a chunk at a time on the GPU
+    (vertices uploaded once, indices per chunk); the CPU in-core tree, the bound by the pool and
+    by the device's own free-memory readings."""
+    m = bt.scene("terrain", 3_000_000, seed=4)
+    cpu = bt.build_bvh(m, device="cpu", out_of_core=False)
+    bound = 48 << 20
+    free0 = _device_free_bytes()
+    lows = []
+
+    def progress(phase, fraction):
+        f = _device_free_bytes()
+        if f is not None:
+            lows.append(f)
+
+    ooc = bt.build_bvh(m, device="cuda", memory_limit=bound, out_of_core=True, progress=progress)
+    assert ooc.stats.phase1_chunks >= 3 and ooc.stats.phase1_on_host == 0
+    assert ooc.stats.peak_bytes <= bound
+    assert ooc.digest() == cpu.digest()
+    if free0 is not None and lows:
+        assert free0 - min(lows) <= bound + m.vertices.nbytes + (64 << 20)
+
+
 def test_bvh_out_of_core_overlap_on_gpu():
     """Transfers beside builds: same tree as the serial schedule, copies hidden behind builds,
     and the device's own free-memory reading agrees with the bound."""

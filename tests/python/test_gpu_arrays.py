@@ -54,11 +54,14 @@ def test_gpu_mesh_under_a_bound_and_out_of_core():
     bound = int(kd.stats.peak_bytes * 0.95)
     assert bt.build_kdtree(g, memory_limit=bound, device="cuda").digest() == kd.digest()
     bvh = bt.build_bvh(m, device="cuda")
-    # 4 MB: phase 1 does not fit, so it runs on the host from a host copy of the GPU mesh.
-    for limit in (16 << 20, 4 << 20):
+    # 16 MB: phase 1 takes every primitive at once; 4 MB: a chunk at a time, reading the GPU
+    # mesh in place.
+    for limit, chunked in ((16 << 20, False), (4 << 20, True)):
         ooc = bt.build_bvh(g, memory_limit=limit, device="cuda", out_of_core=True)
         assert ooc.digest() == bvh.digest(), limit
         assert ooc.stats.peak_bytes <= limit
+        assert (ooc.stats.phase1_chunks > 0) == chunked and ooc.stats.phase1_on_host == 0
+        assert ooc.stats.scene_upload_bytes == 0
 
 
 @pytest.mark.parametrize("tree", ["kd", "bvh", "bruteforce"])

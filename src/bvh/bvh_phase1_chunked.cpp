@@ -1,0 +1,157 @@
+// Out-of-core BVH phase 1 for scenes whose primitives do not fit the bound at once: the work
+// of bvh_prepare, a chunk of triangles at a time on the backend, with sorted runs merged on
+// the host.
+//
+//   pass 1, per chunk: degenerate test and AABB of every triangle; the AABBs go to the host
+//           (in triangle order, empty for a degenerate one), the centroid bounds are reduced.
+//   pass 2, per chunk: ids of the kept triangles, their Morton codes in the frame of the whole
+//           scene's centroid bounds, a stable sort by code; the sorted run goes to the host.
+//   host:   the runs are merged by (code, id), the AABBs gathered in that order.
+//
+// Ids grow with the chunk, so the merged order is the in-core sort's (stable by code, ids
+// ascending on ties), and the phase 1 that follows (bvh_phase1_top) is the same. The scene's
+// vertices are read in place where the backend can, else copied once outside the pool, as a
+// mesh always is (SceneArrays); indices travel a chunk at a time through the pool.
+#include <algorithm>
+#include <vector>
+
+#include "bvh/bvh_budget.h"
+#include "bvh/bvh_out_of_core.h"
+#include "core/morton.h"
+#include "core/triangle.h"
+#include "exec/exec.h"
+
+namespace boundtree {
+namespace BT_BACKEND {
+
+namespace {
+
+constexpr uint64_t kBvhChunkedBytesPerTri = 48;  // the larger pass: ids, flags, codes, sort scratch, indices
+constexpr uint64_t kBvhChunkedSlack = 2ull << 20;
+
+// Whether this backend reads the host mesh's indices where they are.
+bool indices_in_place(const MeshView& mesh) {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  return mesh.on_device;
+#else
+  (void)mesh;
+  return true;
+#endif
+}
+
+// The indices of triangles [t0, t0 + m): in place, or copied into `staging`.
+const uint32_t* chunk_indices(Context& c, const MeshView& mesh, Buffer<uint32_t>& staging, uint64_t t0, uint64_t m,
+                              double& uploaded) {
+  if (indices_in_place(mesh)) return mesh.indices + 3 * t0;
+  copy_to_device(c, staging.data(), mesh.indices + 3 * t0, m * 12);
+  uploaded += double(m * 12);
+  return staging.data();
+}
+
+}  // namespace
+
+uint64_t bvh_phase1_chunk_tris(uint64_t bound) {
+  return bound > kBvhChunkedSlack + kBvhSlack ? (bound - kBvhChunkedSlack - kBvhSlack) / kBvhChunkedBytesPerTri : 0;
+}
+
+BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t chunk,
+                             uint64_t splitting_nodes, uint64_t max_node_prims, Timings* timings) {
+  Context c;
+  c.pool = &pool;
+  c.timings = timings;
+  c.profile = timings != nullptr;
+  BvhPhase1 r;
+  const uint64_t nt = mesh.num_triangles;
+  MeshView vertices_only = mesh;
+  vertices_only.indices = nullptr;
+  vertices_only.num_triangles = 0;
+  SceneArrays vertices(c, vertices_only);
+  r.scene_upload_bytes = double(vertices.uploaded_bytes());
+  const float* verts = vertices.vertices();
+  chunk = std::max<uint64_t>(1, std::min(chunk, nt));
+
+  // Pass 1: AABBs (empty: degenerate) and the centroid bounds.
+  std::vector<Aabb> tri_box(nt);
+  Aabb cbounds = Aabb::empty();
+  {
+    Buffer<uint32_t> staging(c, indices_in_place(mesh) ? 1 : 3 * chunk, "bvh phase 1: index chunk");
+    Buffer<Aabb> box(c, chunk, "bvh phase 1: chunk AABBs");
+    for (uint64_t t0 = 0; t0 < nt; t0 += chunk) {
+      const uint64_t m = std::min(chunk, nt - t0);
+      TriangleArrays tris{verts, chunk_indices(c, mesh, staging, t0, m, r.scene_upload_bytes), m};
+      Aabb* b = box.data();
+      parallel_for(c, "bvh/chunk_aabbs", m, [=] BT_HD(uint64_t i) {
+        Vec3 v0, v1, v2;
+        tris.get(i, v0, v1, v2);
+        b[i] = triangle_is_degenerate(v0, v1, v2) ? Aabb::empty() : tris.bounds(i);
+      });
+      Aabb cb = transform_reduce(
+          c, "bvh/chunk_centroid_bounds", m,
+          [=] BT_HD(uint64_t i) {
+            if (b[i].lo.x > b[i].hi.x) return Aabb::empty();
+            Vec3 q = bvh_centroid(b[i]);
+            return Aabb{q, q};
+          },
+          Aabb::empty(), AabbMerge());
+      cbounds.grow(cb);
+      copy_to_host(c, tri_box.data() + t0, b, m * sizeof(Aabb));
+      r.bytes_to_host += double(m * sizeof(Aabb));
+      ++r.phase1_chunks;
+    }
+  }
+  const MortonFrame frame = MortonFrame::make(cbounds);
+
+  // Pass 2: per chunk, the kept ids sorted by Morton code, appended as one run.
+  std::vector<uint64_t> codes(nt);
+  r.ids.resize(nt);
+  std::vector<uint64_t> run_begin;
+  uint64_t n = 0;
+  {
+    Buffer<uint32_t> staging(c, indices_in_place(mesh) ? 1 : 3 * chunk, "bvh phase 1: index chunk");
+    for (uint64_t t0 = 0; t0 < nt; t0 += chunk) {
+      const uint64_t m = std::min(chunk, nt - t0);
+      TriangleArrays tris{verts, chunk_indices(c, mesh, staging, t0, m, r.scene_upload_bytes), m};
+      Buffer<uint32_t> ids(c, m, "bvh phase 1: chunk ids");
+      Buffer<uint64_t> code(c, m, "bvh phase 1: chunk Morton codes");
+      uint64_t k = 0;
+      {
+        Buffer<uint32_t> all(c, m, "bvh phase 1: chunk triangle ids");
+        Buffer<uint8_t> keep(c, m, "bvh phase 1: chunk non-degenerate flags");
+        uint32_t* a = all.data();
+        uint8_t* kp = keep.data();
+        parallel_for(c, "bvh/chunk_degenerate", m, [=] BT_HD(uint64_t i) {
+          Vec3 v0, v1, v2;
+          tris.get(i, v0, v1, v2);
+          a[i] = uint32_t(t0 + i);
+          kp[i] = triangle_is_degenerate(v0, v1, v2) ? 0 : 1;
+        });
+        k = compact(c, "bvh/chunk_compact", a, kp, m, ids.data());
+      }
+      uint32_t* id = ids.data();
+      uint64_t* cd = code.data();
+      parallel_for(c, "bvh/chunk_morton", k, [=] BT_HD(uint64_t i) {
+        cd[i] = frame.code(bvh_centroid(tris.bounds(id[i] - t0)));
+      });
+      sort_pairs(c, "bvh/chunk_morton_sort", cd, id, k);
+      run_begin.push_back(n);
+      copy_to_host(c, codes.data() + n, cd, k * 8);
+      copy_to_host(c, r.ids.data() + n, id, k * 4);
+      r.bytes_to_host += double(k * 12);
+      n += k;
+    }
+  }
+  run_begin.push_back(n);
+  codes.resize(n);
+  r.ids.resize(n);
+  r.n = n;
+  if (n == 0) return r;
+  bvh_merge_sorted_runs(codes, r.ids, run_begin);
+  r.aabb.resize(n);
+  bvh_gather_boxes(tri_box, r.ids, r.aabb);
+  tri_box = std::vector<Aabb>();
+  cpu::bvh_phase1_top(r, p.morton_levels ? codes.data() : nullptr, p, splitting_nodes, max_node_prims, timings);
+  return r;
+}
+
+}  // namespace BT_BACKEND
+}  // namespace boundtree
