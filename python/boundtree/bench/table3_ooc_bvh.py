@@ -78,8 +78,9 @@ def run(cfg, device, budget, out_dir=None):
             row.update(build_ms=b["build_ms"], wall_ms=b["wall_ms"], peak_bytes=b["peak_bytes"],
                        mtri_per_s=mtri_per_s(mesh.num_triangles, b["build_ms"]), within_bound=b["peak_bytes"] <= limit)
             for k in ("out_of_core", "batches", "bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms",
-                      "transfer_ms", "sah_cost", "nodes", "host_peak_bytes", "splitting_nodes", "overlap_transfers",
-                      "transfer_hidden_ms", "phase2_build_ms", "pinned_staging", "rollbacks"):
+                      "transfer_ms", "sah_cost", "nodes", "host_peak_bytes", "splitting_nodes", "phase1_chunks",
+                      "phase1_on_host", "overlap_transfers", "transfer_hidden_ms", "phase2_build_ms", "pinned_staging",
+                      "rollbacks"):
                 row[k] = stat(tree, k)
             if out_dir:
                 png = f"table3-timeline-{gen}-{n // 1_000_000}M-{limit >> 20}MB.png"
