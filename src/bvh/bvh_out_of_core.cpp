@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cstring>
 #include <future>
+#include <memory>
 #include <mutex>
 #include <vector>
 #if defined(BOUNDTREE_CUDA_BACKEND)
@@ -37,7 +38,15 @@ struct BvhBatch {
 };
 
 struct BvhBatchResult {
-  std::vector<BvhNode> nodes;  // local ids: 0..k-1 = the batch's splitting nodes
+  // Local ids: 0..k-1 = the batch's splitting nodes. Left uninitialised (a download fills it):
+  // zeroing 64 bytes per primitive costs about as much as the copy.
+  std::unique_ptr<BvhNode[]> nodes;
+  uint64_t size = 0;
+  BvhNode* resize(uint64_t n) {
+    nodes.reset(new BvhNode[n]);
+    size = n;
+    return nodes.get();
+  }
 };
 
 // One phase 2 worker. All workers of one device share its pool and run one after another;
@@ -93,8 +102,7 @@ void bvh_run_batch(BvhWorker& w, const BvhParams& p, BvhPhase1& ph, const BvhBat
   uint64_t num = bvh_build_batch_levels(c, p, ph, bt, aabb.data(), ids.data(), tmp_aabb.data(), tmp_ids.data(),
                                         nodes.data());
   auto t1 = bvh_clock::now();
-  res.nodes.resize(num);
-  copy_to_host(c, res.nodes.data(), nodes.data(), num * sizeof(BvhNode));
+  copy_to_host(c, res.resize(num), nodes.data(), num * sizeof(BvhNode));
   copy_to_host(c, ph.ids.data() + bt.rb, ids.data(), R * 4);
   st.add("bytes_to_host", double(num * sizeof(BvhNode) + R * 4));
   st.add("transfer_ms", bvh_ms_since(t1));
@@ -240,8 +248,7 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     }
     tl.add("build", int64_t(i), t, 0);
     t = tl.now_ms();
-    res.nodes.resize(num);
-    near.to_host(res.nodes.data(), nodes.data(), num * sizeof(BvhNode));
+    near.to_host(res.resize(num), nodes.data(), num * sizeof(BvhNode));
     tl.add("download nodes", int64_t(i), t, double(num * sizeof(BvhNode)));
     return true;
   };
@@ -488,21 +495,10 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   // Assemble: phase 1 nodes keep their ids; each batch's new nodes are appended in batch order.
   Bvh t;
   t.nodes = std::move(ph.nodes);
-  uint64_t base = t.nodes.size();
-  for (size_t i = 0; i < batches.size(); ++i) {
-    const BvhBatch& b = batches[i];
-    const uint64_t k = b.j1 - b.j0;
-    std::vector<BvhNode>& L = results[i].nodes;
-    auto map = [&](uint64_t local) { return local < k ? uint64_t(ph.split_ids[b.j0 + local]) : base + local - k; };
-    t.nodes.resize(base + (L.size() - k));
-    for (uint64_t l = 0; l < L.size(); ++l) {
-      BvhNode nd = L[l];
-      if (nd.is_leaf()) nd.first += uint32_t(b.rb);
-      else nd.first = uint32_t(map(nd.first));
-      t.nodes[map(l)] = nd;
-    }
-    base += L.size() - k;
-  }
+  std::vector<BvhBatchNodes> parts(batches.size());
+  for (size_t i = 0; i < batches.size(); ++i)
+    parts[i] = {results[i].nodes.get(), results[i].size, batches[i].j0, batches[i].j1 - batches[i].j0, batches[i].rb};
+  bvh_assemble_batches(t.nodes, ph.split_ids, parts);
   bvh_fill_lbvh_boxes(ph, t.nodes);
   t.prim_indices = std::move(ph.ids);
   st.set("phase2_ms", bvh_ms_since(t1));

@@ -38,12 +38,23 @@ inline void bvh_fill_lbvh_boxes(const BvhPhase1& ph, std::vector<BvhNode>& nodes
   }
 }
 
-// Host halves of the chunked phase 1 (src/bvh/bvh_phase1_host.cpp), parallel over the host's
+// Host halves of the chunked phase 1 (src/bvh/bvh_out_of_core_host.cpp), parallel over the host's
 // cores: merges runs [run_begin[k], run_begin[k+1]) each sorted by (code, id) into one sorted
 // array, in place; boxes[i] = tri_boxes[ids[i]].
 void bvh_merge_sorted_runs(std::vector<uint64_t>& codes, std::vector<uint32_t>& ids,
                            const std::vector<uint64_t>& run_begin);
 void bvh_gather_boxes(const std::vector<Aabb>& tri_boxes, const std::vector<uint32_t>& ids, std::vector<Aabb>& boxes);
+
+// One finished phase 2 batch: `size` nodes with local ids (0..k-1: splitting nodes j0..j0+k-1
+// of the phase 1 list), leaves relative to primitive `rb`.
+struct BvhBatchNodes {
+  const BvhNode* nodes;
+  uint64_t size, j0, k, rb;
+};
+// Appends the batches' nodes to the phase 1 nodes in batch order (src/bvh/bvh_out_of_core_host.cpp),
+// renumbering their links, over the host's cores.
+void bvh_assemble_batches(std::vector<BvhNode>& tree, const std::vector<uint32_t>& split_ids,
+                          const std::vector<BvhBatchNodes>& parts);
 
 // The whole out-of-core build (src/bvh/bvh_out_of_core.cpp) and its phase 1
 // (src/bvh/bvh_phase1.cpp) on this file's backend.

@@ -1,5 +1,5 @@
-// Host halves of the chunked out-of-core phase 1: the run merge against a sort of the
-// whole array, and the box gather.
+// Host halves of the out-of-core BVH build: the run merge of the chunked phase 1 against a
+// sort of the whole array, and the box gather (assembly: every out-of-core digest test).
 #include <gtest/gtest.h>
 
 #include <algorithm>

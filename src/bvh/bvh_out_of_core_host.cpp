@@ -1,6 +1,7 @@
-// Host halves of the chunked out-of-core phase 1 (bvh_phase1_chunked.cpp): merging the sorted
-// runs of Morton codes, and gathering the AABBs in the merged order. Both run over the
-// host's cores (OpenMP); the result does not depend on the thread count.
+// Host halves of the out-of-core BVH build, over the host's cores (OpenMP; results do not
+// depend on the thread count): for the chunked phase 1 (bvh_phase1_chunked.cpp), merging
+// the sorted runs of Morton codes and gathering the AABBs in the merged order; after phase 2,
+// appending the batches' subtrees to the tree.
 #include <algorithm>
 #include <cstdint>
 #include <vector>
@@ -82,6 +83,27 @@ void bvh_gather_boxes(const std::vector<Aabb>& tri_boxes, const std::vector<uint
   boxes.resize(ids.size());
 #pragma omp parallel for schedule(static)
   for (int64_t i = 0; i < n; ++i) boxes[size_t(i)] = tri_boxes[ids[size_t(i)]];
+}
+
+void bvh_assemble_batches(std::vector<BvhNode>& tree, const std::vector<uint32_t>& split_ids,
+                          const std::vector<BvhBatchNodes>& parts) {
+  // Batch i's nodes k.. go to [base_i, base_i + size - k) after the phase 1 nodes.
+  std::vector<uint64_t> base(parts.size() + 1, tree.size());
+  for (size_t i = 0; i < parts.size(); ++i) base[i + 1] = base[i] + parts[i].size - parts[i].k;
+  tree.resize(base.back());
+  for (size_t i = 0; i < parts.size(); ++i) {
+    const BvhBatchNodes& b = parts[i];
+    const uint64_t bi = base[i];
+    auto map = [&](uint64_t local) { return local < b.k ? uint64_t(split_ids[b.j0 + local]) : bi + local - b.k; };
+    const int64_t size = int64_t(b.size);
+#pragma omp parallel for schedule(static)
+    for (int64_t l = 0; l < size; ++l) {
+      BvhNode nd = b.nodes[l];
+      if (nd.is_leaf()) nd.first += uint32_t(b.rb);
+      else nd.first = uint32_t(map(nd.first));
+      tree[map(uint64_t(l))] = nd;
+    }
+  }
 }
 
 }  // namespace boundtree
