@@ -47,12 +47,13 @@ inline uint64_t bvh_batch_bytes(uint64_t R, uint64_t k, uint32_t bins) {
 constexpr uint64_t kBvhPerPrimBatchBytes = 24 + 4 + 24 + 4 + 32 * 3 + 8 + 36;
 
 // The largest batch (in primitives) whose phase 2 memory fits `bound`; `pipelined` adds the
-// second input slot of the overlapped schedule.
+// second input slot and node buffer of the overlapped schedule.
 inline uint64_t bvh_max_batch_prims(uint64_t bound, uint32_t bins, bool pipelined) {
   auto bytes = [&](uint64_t R) {
-    return bvh_batch_bytes(R, R, bins) + (pipelined ? bvh_align256(24 * R) + bvh_align256(4 * R) : 0);
+    return bvh_batch_bytes(R, R, bins) +
+           (pipelined ? bvh_align256(24 * R) + bvh_align256(4 * R) + bvh_align256(32 * (3 * R)) : 0);
   };
-  const uint64_t per_prim = kBvhPerPrimBatchBytes + (pipelined ? 28 : 0);
+  const uint64_t per_prim = kBvhPerPrimBatchBytes + (pipelined ? 28 + 96 : 0);
   uint64_t max_prims = bound > kBvhSlack ? (bound - kBvhSlack) / per_prim : 0;
   while (max_prims > 0 && bytes(max_prims) > bound) max_prims -= max_prims / 64 + 1;
   return max_prims;

@@ -182,11 +182,12 @@ class BvhTimelineRecorder {
 };
 
 // Phase 2 on one device with transfers beside building: while batch i builds, a transfer
-// thread downloads batch i-1's ids and uploads batch i+1's primitives, through pinned chunks
-// on a stream of its own. Two input slots of the largest batch's size alternate; partition
-// scratch and the node buffer are shared (one batch builds at a time), so a batch's nodes are
-// downloaded before the next one builds. Same batches and per-batch work as the serial loop,
-// so the same tree. Pool allocations stay on this thread.
+// thread downloads batch i-1's nodes and ids and uploads batch i+1's primitives, through
+// pinned chunks on a stream of its own. Two input slots and two node buffers of the largest
+// batch's size alternate; partition scratch is shared (one batch builds at a time). The nodes
+// are the largest copy (64 bytes per primitive against 28 up), so they too leave beside the
+// next build. Same batches and per-batch work as the serial loop, so the same tree. Pool
+// allocations stay on this thread.
 void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, const BvhOptions& o,
                           const std::vector<BvhBatch>& planned, std::vector<BvhBatch>& batches,
                           std::vector<BvhBatchResult>& results, Stats& st, BvhTimelineRecorder& tl) {
@@ -202,14 +203,15 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   struct Slot {
     Buffer<Aabb> aabb;
     Buffer<uint32_t> ids;
+    Buffer<BvhNode> nodes;
   } slot[2];
   for (size_t s = 0; s < std::min<size_t>(nb, 2); ++s) {
     slot[s].aabb = Buffer<Aabb>(c, rmax, "bvh phase 2: slot AABBs");
     slot[s].ids = Buffer<uint32_t>(c, rmax, "bvh phase 2: slot ids");
+    slot[s].nodes = Buffer<BvhNode>(c, kmax + 2 * rmax, "bvh phase 2: slot nodes");
   }
   Buffer<Aabb> tmp_aabb(c, rmax, "bvh batch: partition scratch AABBs");
   Buffer<uint32_t> tmp_ids(c, rmax, "bvh batch: partition scratch ids");
-  Buffer<BvhNode> nodes(c, kmax + 2 * rmax, "bvh batch: nodes");
   StagedCopier near;  // this thread: nodes, and rollback halves
   StagedCopier far;   // the transfer thread
   st.set("pinned_staging", far.pinned() ? 1 : 0);
@@ -223,45 +225,50 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     copier.to_device(slot[i & 1].ids.data(), ph.ids.data() + b.rb, R * 4);
     tl.add("upload", int64_t(i), t, double(R * (sizeof(Aabb) + 4) + 8 * (b.j1 - b.j0)));
   };
-  auto copy_out_ids = [&](StagedCopier& copier, size_t i, const BvhBatch& b) {
+  // Batch b's nodes and ids (built from slot i & 1) back to the host.
+  auto copy_out = [&](StagedCopier& copier, size_t i, const BvhBatch& b, BvhNode* host_nodes, uint64_t num) {
     const uint64_t R = b.re - b.rb;
     double t = tl.now_ms();
+    copier.to_host(host_nodes, slot[i & 1].nodes.data(), num * sizeof(BvhNode));
+    tl.add("download nodes", int64_t(i), t, double(num * sizeof(BvhNode)));
+    t = tl.now_ms();
     copier.to_host(ph.ids.data() + b.rb, slot[i & 1].ids.data(), R * 4);
     tl.add("download ids", int64_t(i), t, double(R * 4));
   };
   auto upload = [&](size_t i) { return transfers.submit([&, i] { copy_in(far, i, planned[i]); }); };
-  auto download_ids = [&](size_t i) { return transfers.submit([&, i] { copy_out_ids(far, i, planned[i]); }); };
-  // Builds batch b from slot s and downloads its nodes; false when the pool ran out.
-  auto build = [&](size_t i, const BvhBatch& b, BvhBatchResult& res) {
+  auto download = [&](size_t i, BvhNode* host_nodes, uint64_t num) {
+    return transfers.submit([&, i, host_nodes, num] { copy_out(far, i, planned[i], host_nodes, num); });
+  };
+  // Builds batch b from slot i & 1 into that slot's nodes; 0 when the pool ran out.
+  auto build = [&](size_t i, const BvhBatch& b) -> uint64_t {
     double t = tl.now_ms();
     uint64_t num = 0;
     try {
       num = bvh_build_batch_levels(c, p, ph, b, slot[i & 1].aabb.data(), slot[i & 1].ids.data(), tmp_aabb.data(),
-                                   tmp_ids.data(), nodes.data());
+                                   tmp_ids.data(), slot[i & 1].nodes.data());
     } catch (const PoolExhausted& e) {
       // Kernels launched before the failed allocation may still write this slot: let them
       // finish before the slot is refilled from another stream.
       try { c.synchronize(); } catch (...) {}
       if (e.injected || b.j1 - b.j0 < 2) throw;
       tl.add("build (rolled back)", int64_t(i), t, 0);
-      return false;
+      return 0;
     }
     tl.add("build", int64_t(i), t, 0);
-    t = tl.now_ms();
-    near.to_host(res.resize(num), nodes.data(), num * sizeof(BvhNode));
-    tl.add("download nodes", int64_t(i), t, double(num * sizeof(BvhNode)));
-    return true;
+    return num;
   };
   std::vector<std::future<void>> uploaded(nb), downloaded(nb);
   for (size_t i = 0; i < std::min<size_t>(nb, 2); ++i) uploaded[i] = upload(i);
   uint64_t done = 0;
   for (size_t i = 0; i < nb; ++i) {
     uploaded[i].get();  // rethrows a failed copy
+    if (i >= 2 && downloaded[i - 2].valid()) downloaded[i - 2].get();  // slot i & 1's nodes have left
     BvhBatchResult res;
-    if (build(i, planned[i], res)) {
+    if (uint64_t num = build(i, planned[i])) {
+      BvhNode* host_nodes = res.resize(num);
       batches.push_back(planned[i]);
-      results.push_back(std::move(res));
-      downloaded[i] = download_ids(i);
+      results.push_back(std::move(res));  // the buffer stays where it is
+      downloaded[i] = download(i, host_nodes, num);
     } else {
       // Rollback (the estimate is exact up to library scratch): halves, one after another in
       // the same slot, copied on this thread. The host ids of this batch are still the inputs.
@@ -272,13 +279,14 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
         BvhBatch b = work.front();
         work.erase(work.begin());
         copy_in(near, i, b);
-        BvhBatchResult part;
-        if (!build(i, b, part)) {  // throws when b is one splitting node
+        const uint64_t num = build(i, b);
+        if (!num) {  // throws when b is one splitting node
           st.add("rollbacks", 1);
           bvh_push_halves(ph, b, work);
           continue;
         }
-        copy_out_ids(near, i, b);
+        BvhBatchResult part;
+        copy_out(near, i, b, part.resize(num), num);
         batches.push_back(b);
         results.push_back(std::move(part));
       }

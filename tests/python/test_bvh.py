@@ -165,27 +165,33 @@ def test_overlapped_transfers_same_tree_and_timeline(soup20k):
     for b in builds:
         up = next(e for e in uploads if e["batch"] == b["batch"])
         ids = next(e for e in ev if e["what"] == "download ids" and e["batch"] == b["batch"])
-        assert up["end_ms"] <= b["start_ms"] and ids["start_ms"] >= b["end_ms"]
+        nodes = next(e for e in ev if e["what"] == "download nodes" and e["batch"] == b["batch"])
+        assert up["end_ms"] <= b["start_ms"] and ids["start_ms"] >= b["end_ms"] and nodes["start_ms"] >= b["end_ms"]
+        # batch i + 2 builds into the node buffer of batch i only once those nodes have left
+        later = next((e for e in builds if e["batch"] == b["batch"] + 2), None)
+        assert later is None or later["start_ms"] >= nodes["end_ms"]
     n = soup20k.num_triangles
     assert sum(e["bytes"] for e in uploads) >= 28 * n
     assert ov.stats.bytes_to_device == pytest.approx(sum(e["bytes"] for e in uploads))
     assert serial.timeline() and bt.build_bvh(soup20k, device="cpu").timeline() == []
 
 
-@pytest.mark.parametrize("max_prims,overlapped", [(20_000, 1), (24_000, 0)])
-def test_phase2_rollback_same_tree(max_prims, overlapped):
-    """Batches planned past the estimate (testing knob phase2_max_prims): at 20K the two input
-    slots fit but a build's scratch does not (rollback inside the overlapped schedule); at 24K
-    the slots do not fit either (the in-line schedule takes over and rolls back). Same tree,
-    bound kept."""
+def test_phase2_rollback_same_tree():
+    """Batches planned past the estimate (testing knob phase2_max_prims), swept over sizes:
+    some leave the two input slots and node buffers room but not a build's scratch (rollback
+    inside the overlapped schedule), larger ones do not fit the slots either (the in-line
+    schedule takes over and rolls back). Same tree and bound kept every time."""
     m = bt.scene("soup", 60_000, seed=1)
     base = bt.build_bvh(m, device="cpu")
-    t = bt.build_bvh(m, device="cpu", memory_limit="3MB", out_of_core=True, splitting_nodes=128,
-                     phase2_max_prims=max_prims)
-    assert t.stats.rollbacks > 0
-    assert t.stats.overlap_transfers == overlapped
-    assert t.stats.peak_bytes <= 3 * 2**20
-    assert t.digest() == base.digest()
+    seen = set()
+    for max_prims in range(12_000, 26_001, 500):
+        t = bt.build_bvh(m, device="cpu", memory_limit="3MB", out_of_core=True, splitting_nodes=128,
+                         phase2_max_prims=max_prims)
+        assert t.stats.peak_bytes <= 3 * 2**20, max_prims
+        assert t.digest() == base.digest(), max_prims
+        if t.stats.rollbacks:
+            seen.add(t.stats.overlap_transfers)
+    assert seen == {0, 1}, "rollbacks were not exercised in both schedules"
 
 
 def test_auto_goes_out_of_core_under_small_bound(soup20k):
