@@ -26,7 +26,7 @@ struct BvhOptions {
   uint32_t bins = 32;
   uint32_t max_leaf_size = 8;
   uint32_t morton_levels = 0;     // LBVH bootstrap depth; 0 = automatic
-  uint32_t splitting_nodes = 0;    // out-of-core: at least this many phase 2 subtrees (0: as the LBVH levels give)
+  uint32_t splitting_nodes = 0;    // out of core: host SAH levels until about this many phase 2 subtrees (0: the LBVH's)
   int workers = 1;                 // out-of-core phase 2 workers (GPUs or simulated)
   bool overlap_transfers = true;   // out-of-core phase 2: copies beside building (one worker)
   uint64_t phase2_max_prims = 0;   // testing: phase 2 batch size instead of the estimate's

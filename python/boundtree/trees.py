@@ -276,11 +276,13 @@ def build_bvh(mesh: Mesh, memory_limit=None, device="auto", out_of_core="auto", 
     list of names); several devices set ``workers`` to their number (docs/multi-gpu.md).
 
     Options: method ('gpu' | 'reference'), bins, max_leaf_size, traversal_cost,
-    intersection_cost, morton_levels, splitting_nodes (out of core: at least this many phase 2
-    subtrees; default 0: the nodes the LBVH levels leave), workers (out-of-core phase 2 workers,
+    intersection_cost, morton_levels, splitting_nodes (out of core: phase 1 runs SAH levels on
+    the host's cores until about this many subtrees wait for phase 2, which builds them faster on
+    a GPU; default 0: the nodes the LBVH levels leave), workers (out-of-core phase 2 workers,
     default 1; the tree is the same for any number), overlap_transfers (default True: out-of-core
     phase 2 copies the next batch in and the last one out while a batch builds, in two input
-    slots, so batches are about 15% smaller; same tree), fail_allocation, profile, progress.
+    slots and two node buffers, so batches are about 40% smaller; same tree), fail_allocation,
+    profile, progress.
     """
     mesh.validate()
     kw = dict(options)

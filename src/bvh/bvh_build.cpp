@@ -125,7 +125,8 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   t.stats.set("memory_limit", double(o.memory_limit));
   t.stats.set("out_of_core", ooc ? 1 : 0);
   if (!ooc) t.stats.set("batches", 0);
-  for (const char* k : {"bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms", "transfer_ms", "rollbacks"})
+  for (const char* k : {"bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms", "transfer_ms", "rollbacks",
+                        "phase1_chunks", "phase1_retries"})
     if (!t.stats.has(k)) t.stats.set(k, 0);
   t.stats.set("morton_levels", p.morton_levels);
   t.stats.set("reserve_ms", reserve_ms);

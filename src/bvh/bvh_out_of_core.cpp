@@ -1,10 +1,9 @@
-// Out-of-core BVH construction (paper Sec. 4). Phase 1 runs the bootstrap and SAH levels until
-// a few thousand splitting nodes wait, then moves the sorted AABBs and the finished levels to
-// the host; phase 2 copies contiguous runs of splitting nodes (batches sized to the bound) to
-// the device, builds their subtrees with the in-core passes and copies them back. Batches are
-// built in order and numbered in order, so the tree is the in-core tree.
+// Out-of-core BVH construction (paper Sec. 4). Phase 1 (bvh_phase1.cpp, bvh_phase1_chunked.cpp)
+// sorts the primitives, builds the LBVH levels and leaves the splitting nodes, with the
+// sorted AABBs in host memory; phase 2 copies contiguous runs of splitting nodes (batches
+// sized to the bound) to the device, builds their subtrees with the in-core passes and copies
+// them back. Batches are built in order and numbered in order, so the tree is the in-core tree.
 #include <algorithm>
-#include <cstring>
 #include <future>
 #include <memory>
 #include <mutex>
@@ -12,7 +11,6 @@
 #if defined(BOUNDTREE_CUDA_BACKEND)
 #include <atomic>
 #include <exception>
-#include <memory>
 #include <thread>
 #endif
 
@@ -212,11 +210,9 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   }
   Buffer<Aabb> tmp_aabb(c, rmax, "bvh batch: partition scratch AABBs");
   Buffer<uint32_t> tmp_ids(c, rmax, "bvh batch: partition scratch ids");
-  StagedCopier near;  // this thread: nodes, and rollback halves
+  StagedCopier near;  // this thread: rollback halves
   StagedCopier far;   // the transfer thread
   st.set("pinned_staging", far.pinned() ? 1 : 0);
-  // Declared last: destroyed first, so tasks still queued finish before the buffers they use.
-  SerialWorker transfers;
   // Batch b's primitives into slot i & 1, and its ids back, through `copier`, as timeline spans.
   auto copy_in = [&](StagedCopier& copier, size_t i, const BvhBatch& b) {
     const uint64_t R = b.re - b.rb;
@@ -235,6 +231,9 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     copier.to_host(ph.ids.data() + b.rb, slot[i & 1].ids.data(), R * 4);
     tl.add("download ids", int64_t(i), t, double(R * 4));
   };
+  // Declared after the buffers and the copy lambdas its tasks call: destroyed first, so
+  // tasks still queued (when a build throws) finish before what they use.
+  SerialWorker transfers;
   auto upload = [&](size_t i) { return transfers.submit([&, i] { copy_in(far, i, planned[i]); }); };
   auto download = [&](size_t i, BvhNode* host_nodes, uint64_t num) {
     return transfers.submit([&, i, host_nodes, num] { copy_out(far, i, planned[i], host_nodes, num); });
@@ -262,7 +261,9 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   uint64_t done = 0;
   for (size_t i = 0; i < nb; ++i) {
     uploaded[i].get();  // rethrows a failed copy
-    if (i >= 2 && downloaded[i - 2].valid()) downloaded[i - 2].get();  // slot i & 1's nodes have left
+    // Slot i & 1's nodes (batch i - 2) have left: implied by the queue's order (they were
+    // queued before this upload), awaited so that a failed copy is rethrown here.
+    if (i >= 2 && downloaded[i - 2].valid()) downloaded[i - 2].get();
     BvhBatchResult res;
     if (uint64_t num = build(i, planned[i])) {
       BvhNode* host_nodes = res.resize(num);
@@ -402,7 +403,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   // Only where every worker has a device; otherwise the workers share this device below.
   multi_gpu = nw > 1 && bvh_visible_devices() >= nw;
 #endif
-  // Overlap needs a second input slot: smaller batches, so only where they stay useful.
+  // Overlap needs a second input slot and node buffer: smaller batches, so only where they stay useful.
   bool pipelined = o.overlap_transfers && nw == 1 && bvh_max_batch_prims(bound, p.bins, true) >= min_batch;
   uint64_t max_prims = bvh_max_batch_prims(bound, p.bins, pipelined);
   // Testing knob: batches planned larger than the estimate allows, to exercise the rollbacks.
@@ -416,16 +417,22 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   BvhTimelineRecorder tl(t0);
   BvhPhase1 ph;
   const uint64_t sn = o.splitting_nodes;
+  // All primitives at once where the estimate says they fit, else a chunk at a time; what
+  // does not fit after all (library scratch beyond the estimate) falls to half the chunk.
   bool phase1_done = false;
   if (bvh_phase1_bytes(nt) <= bound) {
-    ph = bvh_phase1(mesh, p, pool, sn, max_prims, timings);
-    phase1_done = true;
-  }
-  // A chunk that does not fit after all (library scratch beyond the estimate) is halved.
-  uint64_t first_chunk = o.phase1_chunk_tris ? o.phase1_chunk_tris : bvh_phase1_chunk_tris(bound);
-  for (uint64_t chunk = first_chunk; !phase1_done && chunk >= kBvhPhase1MinChunk; chunk /= 2) {
     try {
-      ph = bvh_phase1_chunked(mesh, p, pool, chunk, sn, max_prims, timings);
+      ph = bvh_phase1(mesh, p, pool, sn, max_prims, timings);
+      phase1_done = true;
+    } catch (const PoolExhausted& e) {
+      if (e.injected) throw;
+      st.add("phase1_retries", 1);
+    }
+  }
+  uint64_t chunk = o.phase1_chunk_tris ? o.phase1_chunk_tris : bvh_phase1_chunk_tris(bound);
+  for (chunk = std::min(chunk, nt); !phase1_done && chunk >= std::min(nt, kBvhPhase1MinChunk); chunk /= 2) {
+    try {
+      ph = bvh_phase1_chunked(mesh, p, pool, chunk, sn, max_prims, timings, o.progress);
       phase1_done = true;
     } catch (const PoolExhausted& e) {
       if (e.injected) throw;
@@ -455,7 +462,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
     MemoryPool host_pool(reserve_host_memory(cpu::unbounded_bytes()));
     ph = cpu::bvh_phase1(host_mesh, p, host_pool, sn, max_prims, timings);
     st.set("phase1_on_host", 1);
-    st.set("host_peak_bytes", double(host_pool.high_water()));
+    st.set("host_peak_bytes", double(std::max<uint64_t>(host_pool.high_water(), ph.host_scratch_bytes)));
   }
   tl.add("phase1", -1, 0.0, ph.bytes_to_host);
   st.add("bytes_to_host", ph.bytes_to_host);
@@ -463,6 +470,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   st.set("phase1_ms", bvh_ms_since(t0));
   st.set("splitting_nodes", double(ph.split_begin.size()));
   st.set("phase1_chunks", double(ph.phase1_chunks));
+  if (!st.has("host_peak_bytes")) st.set("host_peak_bytes", double(ph.host_scratch_bytes));
   auto t1 = bvh_clock::now();
   const std::vector<BvhBatch> planned = bvh_plan_batches(ph, max_prims);
   std::vector<BvhBatch> batches;
@@ -476,7 +484,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
     try {
       bvh_phase2_pipelined(p, ph, pool, o, planned, batches, results, st, tl);
     } catch (const PoolExhausted& e) {
-      // The two input slots did not fit (only with batches planned past the estimate): the
+      // The two input slots and node buffers did not fit (only with batches planned past the estimate): the
       // in-line schedule, whose per-batch rollback splits what does not fit. Nothing was
       // written back yet (no batch finished); its stats and spans are dropped.
       if (e.injected || !batches.empty()) throw;

@@ -24,8 +24,8 @@ struct BvhPhase1 {
   uint64_t n = 0;
   std::vector<uint32_t> split_ids, split_begin, split_count;
   std::vector<uint32_t> lbvh_inner;
-  uint32_t levels = 0;         // LBVH and SAH levels of phase 1
-  uint32_t phase1_chunks = 0;  // chunks of the chunked phase 1 (0: the primitives at once)
+  uint32_t phase1_chunks = 0;      // chunks of the chunked phase 1 (0: the primitives at once)
+  uint64_t host_scratch_bytes = 0;  // host memory of the SAH levels phase 1 ran on the host
   double bytes_to_host = 0;
   double scene_upload_bytes = 0;  // what phase 1 copied of the mesh to its backend
 };
@@ -69,13 +69,14 @@ BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
 // chunk a bound holds. Same result as bvh_phase1.
 uint64_t bvh_phase1_chunk_tris(uint64_t bound);
 BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t chunk,
-                             uint64_t splitting_nodes, uint64_t max_node_prims, Timings* timings);
+                             uint64_t splitting_nodes, uint64_t max_node_prims, Timings* timings,
+                             const ProgressFn& progress);
 }
 
 namespace cpu {
 uint64_t unbounded_bytes();  // src/exec/backend_memory.cpp
-// Phase 1 on the CPU backend; the CUDA backend calls it with a host pool when the scene's
-// primitives do not fit the device bound (same code, so the same tree).
+// Phase 1 on the CPU backend; the CUDA backend calls it with a host pool when not even a
+// chunk of kBvhPhase1MinChunk triangles fits the device bound (same code, so the same tree).
 BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t splitting_nodes,
                      uint64_t max_node_prims, Timings* timings);
 // The top of the tree from the sorted primitives (and their Morton codes, null without LBVH

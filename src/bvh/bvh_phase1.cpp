@@ -123,7 +123,6 @@ void bvh_phase1_top(BvhPhase1& r, const uint64_t* codes, const BvhParams& p, uin
       deeper.push_back({{child, o.begin, m - o.begin}, f.depth + 1});
       deeper.push_back({{child + 1, m, o.begin + o.count - m}, f.depth + 1});
     }
-    if (!deeper.empty()) ++r.levels;
     frontier.swap(deeper);
   }
   std::sort(open.begin(), open.end(), [](const BvhOpenNode& a, const BvhOpenNode& b) { return a.begin < b.begin; });
@@ -153,8 +152,8 @@ void bvh_phase1_top(BvhPhase1& r, const uint64_t* codes, const BvhParams& p, uin
     open.clear();
     std::merge(rest.begin(), rest.end(), children.begin(), children.end(), std::back_inserter(open),
                [](const BvhOpenNode& a, const BvhOpenNode& b) { return a.begin < b.begin; });
-    ++r.levels;
   }
+  r.host_scratch_bytes = pool.high_water() + (tmp_aabb.size() * sizeof(Aabb) + tmp_ids.size() * 4);
   for (const BvhOpenNode& o : open) {
     r.split_ids.push_back(o.id);
     r.split_begin.push_back(o.begin);

@@ -55,7 +55,8 @@ uint64_t bvh_phase1_chunk_tris(uint64_t bound) {
 }
 
 BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t chunk,
-                             uint64_t splitting_nodes, uint64_t max_node_prims, Timings* timings) {
+                             uint64_t splitting_nodes, uint64_t max_node_prims, Timings* timings,
+                             const ProgressFn& progress) {
   Context c;
   c.pool = &pool;
   c.timings = timings;
@@ -69,6 +70,10 @@ BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPoo
   r.scene_upload_bytes = double(vertices.uploaded_bytes());
   const float* verts = vertices.vertices();
   chunk = std::max<uint64_t>(1, std::min(chunk, nt));
+  // Progress over both passes' triangles (phase 2 reports its own, as "bvh").
+  auto tick = [&](uint64_t done) {
+    if (progress) progress("bvh phase 1", double(done) / double(2 * std::max<uint64_t>(nt, 1)));
+  };
 
   // Pass 1: AABBs (empty: degenerate) and the centroid bounds.
   std::vector<Aabb> tri_box(nt);
@@ -97,6 +102,7 @@ BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPoo
       copy_to_host(c, tri_box.data() + t0, b, m * sizeof(Aabb));
       r.bytes_to_host += double(m * sizeof(Aabb));
       ++r.phase1_chunks;
+      tick(t0 + m);
     }
   }
   const MortonFrame frame = MortonFrame::make(cbounds);
@@ -138,6 +144,7 @@ BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPoo
       copy_to_host(c, r.ids.data() + n, id, k * 4);
       r.bytes_to_host += double(k * 12);
       n += k;
+      tick(nt + t0 + m);
     }
   }
   run_begin.push_back(n);

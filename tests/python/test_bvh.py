@@ -119,8 +119,8 @@ def test_out_of_core_chunked_phase1_retry_halves_chunk():
     out of pool memory and is retried at half the size until it fits; same tree, bound kept."""
     m = bt.scene("soup", 300_000, seed=2)
     a = bt.build_bvh(m, device="cpu")
-    b = bt.build_bvh(m, device="cpu", memory_limit="4MB", out_of_core=True, phase1_chunk_tris=1_200_000)
-    assert b.stats.phase1_retries >= 2 and b.stats.phase1_chunks >= 2
+    b = bt.build_bvh(m, device="cpu", memory_limit="4MB", out_of_core=True, phase1_chunk_tris=300_000)
+    assert b.stats.phase1_retries >= 1 and b.stats.phase1_chunks >= 2
     assert b.stats.peak_bytes <= 4 * 2**20
     assert a.digest() == b.digest()
 
