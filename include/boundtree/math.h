@@ -22,8 +22,26 @@ BT_INLINE float dot(Vec3 a, Vec3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; 
 BT_INLINE Vec3 cross(Vec3 a, Vec3 b) {
   return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
 }
-BT_INLINE Vec3 vmin(Vec3 a, Vec3 b) { return {fminf(a.x, b.x), fminf(a.y, b.y), fminf(a.z, b.z)}; }
-BT_INLINE Vec3 vmax(Vec3 a, Vec3 b) { return {fmaxf(a.x, b.x), fmaxf(a.y, b.y), fmaxf(a.z, b.z)}; }
+// fminf/fmaxf, result for result: the host's libm answers (a < b ? a : b), or the operand that
+// is not NaN, which is written out here because under -fno-fast-math g++ turns every fminf
+// into a call into libm (boxes grow through six of them); this compiles to minss/maxss. The
+// GPU keeps its own instructions.
+BT_INLINE float bt_fminf(float a, float b) {
+#if defined(__CUDA_ARCH__)
+  return fminf(a, b);
+#else
+  return (a < b || b != b) ? a : b;
+#endif
+}
+BT_INLINE float bt_fmaxf(float a, float b) {
+#if defined(__CUDA_ARCH__)
+  return fmaxf(a, b);
+#else
+  return (a > b || b != b) ? a : b;
+#endif
+}
+BT_INLINE Vec3 vmin(Vec3 a, Vec3 b) { return {bt_fminf(a.x, b.x), bt_fminf(a.y, b.y), bt_fminf(a.z, b.z)}; }
+BT_INLINE Vec3 vmax(Vec3 a, Vec3 b) { return {bt_fmaxf(a.x, b.x), bt_fmaxf(a.y, b.y), bt_fmaxf(a.z, b.z)}; }
 BT_INLINE float length(Vec3 a) { return sqrtf(dot(a, a)); }
 BT_INLINE Vec3 normalize(Vec3 a) { float l = length(a); return l > 0.f ? a * (1.0f / l) : a; }
 

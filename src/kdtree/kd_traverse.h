@@ -65,11 +65,11 @@ BT_INLINE bool kd_clip_root(const Aabb& b, const Ray& r, const float inv[3], flo
     float ta = kd_plane_t(b.lo[a], o, inv[a]);
     float tb = kd_plane_t(b.hi[a], o, inv[a]);
     if (ta > tb) { float s = ta; ta = tb; tb = s; }
-    t0 = fmaxf(t0, ta);
-    t1 = fminf(t1, tb);
+    t0 = bt_fmaxf(t0, ta);
+    t1 = bt_fminf(t1, tb);
   }
   // Keep the interval even when rounding inverted it by less than the slack.
-  return !(t0 > t1 + (kKdRelEps * fmaxf(fabsf(t0), fabsf(t1)) + slack_abs));
+  return !(t0 > t1 + (kKdRelEps * bt_fmaxf(fabsf(t0), fabsf(t1)) + slack_abs));
 }
 
 // Closest hit (any_hit = false) or some hit (any_hit = true) of `ray` in the tree. On a miss
@@ -86,8 +86,8 @@ BT_INLINE bool kd_intersect(const KdTreeView& tree, const TriangleArrays& tris, 
   for (int a = 0; a < 3; ++a) {
     float d = ray.dir[a];
     inv[a] = 1.0f / d;  // +-inf for +-0: only used where d != 0
-    dmax = fmaxf(dmax, fabsf(d));
-    cmax = fmaxf(cmax, fmaxf(fabsf(ray.org[a]), fmaxf(fabsf(tree.bounds.lo[a]), fabsf(tree.bounds.hi[a]))));
+    dmax = bt_fmaxf(dmax, fabsf(d));
+    cmax = bt_fmaxf(cmax, bt_fmaxf(fabsf(ray.org[a]), bt_fmaxf(fabsf(tree.bounds.lo[a]), fabsf(tree.bounds.hi[a]))));
   }
   if (dmax == 0.f) return false;  // no direction: the watertight test can hit nothing either
   float slack_abs = kKdRelEps * cmax / dmax;
@@ -125,9 +125,9 @@ BT_INLINE bool kd_intersect(const KdTreeView& tree, const TriangleArrays& tris, 
       bool visit_near = t_split >= t_near - slack;
       bool visit_far = t_split <= t_far + slack;
       if (visit_near && visit_far) {
-        if (sp < kKdStackSize) stack[sp++] = {far_child, fmaxf(t_split, t_near), t_far};
+        if (sp < kKdStackSize) stack[sp++] = {far_child, bt_fmaxf(t_split, t_near), t_far};
         node_id = near_child;
-        t_far = fminf(t_split, t_far);
+        t_far = bt_fminf(t_split, t_far);
         continue;
       }
       if (visit_near) { node_id = near_child; continue; }
