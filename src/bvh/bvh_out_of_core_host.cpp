@@ -4,6 +4,7 @@
 // appending the batches' subtrees to the tree.
 #include <algorithm>
 #include <cstdint>
+#include <utility>
 #include <vector>
 
 #include "bvh/bvh_out_of_core.h"
@@ -20,33 +21,31 @@ struct KeyRef {
   }
 };
 
-// Merges A = [a0, a1) and B = [b0, b1) of (code, id) into out[o0...), split over threads by
-// merge path: the output's diagonal d is split where A's first d - j and B's first j meet.
-void merge_two(const uint64_t* code, const uint32_t* id, uint64_t a0, uint64_t a1, uint64_t b0, uint64_t b1,
-               uint64_t* out_code, uint32_t* out_id, uint64_t o0) {
-  const uint64_t na = a1 - a0, nb = b1 - b0, total = na + nb;
-  const KeyRef k{code, id};
-  // Number of A's elements among the first d outputs.
-  auto split = [&](uint64_t d) {
+// Two adjacent sorted runs A = [a, m) and B = [m, e) merged into out[a, e), in `parts` pieces
+// of the output split by merge path: piece t's diagonal d starts where A's first i and B's
+// first d - i outputs meet.
+struct RunPair {
+  uint64_t a, m, e, parts;
+};
+
+void merge_piece(const KeyRef& k, const RunPair& r, uint64_t t, uint64_t* out_code, uint32_t* out_id) {
+  const uint64_t na = r.m - r.a, nb = r.e - r.m, total = na + nb;
+  auto split = [&](uint64_t d) {  // number of A's elements among the first d outputs
     uint64_t lo = d > nb ? d - nb : 0, hi = std::min(d, na);
     while (lo < hi) {
-      uint64_t mid = lo + (hi - lo) / 2;  // take A[mid] before B[d - mid - 1]?
-      if (k.less(a0 + mid, k, b0 + d - mid - 1)) lo = mid + 1; else hi = mid;
+      uint64_t mid = lo + (hi - lo) / 2;  // does A[mid] come before B[d - mid - 1]?
+      if (k.less(r.a + mid, k, r.m + d - mid - 1)) lo = mid + 1; else hi = mid;
     }
     return lo;
   };
-  const int64_t parts = std::max<int64_t>(1, int64_t(total / (1u << 16)));
-#pragma omp parallel for schedule(static)
-  for (int64_t t = 0; t < parts; ++t) {
-    uint64_t d0 = total * uint64_t(t) / uint64_t(parts), d1 = total * uint64_t(t + 1) / uint64_t(parts);
-    uint64_t i = split(d0), i1 = split(d1);
-    uint64_t j = d0 - i, j1 = d1 - i1;
-    for (uint64_t o = d0; o < d1; ++o) {
-      bool take_a = j >= j1 || (i < i1 && k.less(a0 + i, k, b0 + j));
-      uint64_t src = take_a ? a0 + i++ : b0 + j++;
-      out_code[o0 + o] = code[src];
-      out_id[o0 + o] = id[src];
-    }
+  const uint64_t d0 = total * t / r.parts, d1 = total * (t + 1) / r.parts;
+  uint64_t i = split(d0), i1 = split(d1);
+  uint64_t j = d0 - i, j1 = d1 - i1;
+  for (uint64_t o = d0; o < d1; ++o) {
+    bool take_a = j >= j1 || (i < i1 && k.less(r.a + i, k, r.m + j));
+    uint64_t src = take_a ? r.a + i++ : r.m + j++;
+    out_code[r.a + o] = k.code[src];
+    out_id[r.a + o] = k.id[src];
   }
 }
 
@@ -59,19 +58,23 @@ void bvh_merge_sorted_runs(std::vector<uint64_t>& codes, std::vector<uint32_t>& 
   std::vector<uint64_t> tmp_code(codes.size());
   std::vector<uint32_t> tmp_id(ids.size());
   while (runs.size() > 2) {
+    // One round: runs 2p and 2p + 1 merge (an odd last run pairs with an empty one, a copy);
+    // every pair's pieces of about 64K outputs go to the threads together.
+    std::vector<RunPair> pairs;
     std::vector<uint64_t> merged{runs[0]};
+    std::vector<std::pair<uint32_t, uint64_t>> pieces;  // (pair, piece)
     for (size_t r = 0; r + 1 < runs.size(); r += 2) {
-      if (r + 2 < runs.size()) {
-        merge_two(codes.data(), ids.data(), runs[r], runs[r + 1], runs[r + 1], runs[r + 2], tmp_code.data(),
-                  tmp_id.data(), runs[r]);
-        merged.push_back(runs[r + 2]);
-      } else {  // an odd run out: copied over unchanged
-        std::copy(codes.begin() + int64_t(runs[r]), codes.begin() + int64_t(runs[r + 1]),
-                  tmp_code.begin() + int64_t(runs[r]));
-        std::copy(ids.begin() + int64_t(runs[r]), ids.begin() + int64_t(runs[r + 1]), tmp_id.begin() + int64_t(runs[r]));
-        merged.push_back(runs[r + 1]);
-      }
+      const uint64_t e = r + 2 < runs.size() ? runs[r + 2] : runs[r + 1];
+      RunPair pr{runs[r], runs[r + 1], e, std::max<uint64_t>(1, (e - runs[r]) >> 16)};
+      for (uint64_t t = 0; t < pr.parts; ++t) pieces.emplace_back(uint32_t(pairs.size()), t);
+      pairs.push_back(pr);
+      merged.push_back(e);
     }
+    const KeyRef k{codes.data(), ids.data()};
+    const int64_t np = int64_t(pieces.size());
+#pragma omp parallel for schedule(dynamic, 1)
+    for (int64_t q = 0; q < np; ++q)
+      merge_piece(k, pairs[pieces[size_t(q)].first], pieces[size_t(q)].second, tmp_code.data(), tmp_id.data());
     codes.swap(tmp_code);
     ids.swap(tmp_id);
     runs.swap(merged);

@@ -38,9 +38,10 @@ void make_runs(uint64_t n, const std::vector<uint64_t>& sizes, std::vector<uint6
 
 }  // namespace
 
-TEST(BvhPhase1Host, MergedRunsEqualOneStableSort) {
+TEST(BvhOutOfCoreHost, MergedRunsEqualOneStableSort) {
   for (const std::vector<uint64_t>& sizes : std::vector<std::vector<uint64_t>>{
-           {5}, {1, 1}, {0, 7, 0}, {300000, 1, 250000}, {70000, 90000, 65536, 100, 131072}, {3, 200000, 5, 7, 11, 13, 17}}) {
+           {5}, {1, 1}, {0, 7, 0}, {300000, 1, 250000}, {70000, 90000, 65536, 100, 131072}, {3, 200000, 5, 7, 11, 13, 17},
+           std::vector<uint64_t>(41, 1500)}) {
     const uint64_t n = std::accumulate(sizes.begin(), sizes.end(), uint64_t(0));
     std::vector<uint64_t> codes, run_begin;
     std::vector<uint32_t> ids;
@@ -57,7 +58,7 @@ TEST(BvhPhase1Host, MergedRunsEqualOneStableSort) {
   }
 }
 
-TEST(BvhPhase1Host, GatherBoxesFollowsIds) {
+TEST(BvhOutOfCoreHost, GatherBoxesFollowsIds) {
   std::vector<Aabb> tri(1000);
   for (uint32_t t = 0; t < tri.size(); ++t) tri[t] = Aabb{Vec3{float(t), 0.f, 0.f}, Vec3{float(t) + 1.f, 1.f, 1.f}};
   std::vector<uint32_t> ids(400);
