@@ -351,6 +351,7 @@ def test_two_million_out_of_core_under_tenth_of_aabbs():
     t = bt.build_bvh(m, device="cpu", memory_limit=limit)
     assert t.stats.out_of_core == 1
     assert t.stats.peak_bytes <= limit
+    assert t.stats.phase1_on_host == 0 and t.stats.phase1_chunks > 10  # phase 1 too, within the bound
     assert t.stats.nodes > n // 8
     o, d = random_rays(m, 50, seed=13)
     assert_hits_equal(t, m, o, d)
