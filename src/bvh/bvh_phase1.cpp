@@ -15,6 +15,7 @@
 // only cost (most of an out-of-core build whose phase 1 ran on the host). Each node's split is
 // still decided by the same rules from its own primitives, so the tree is the in-core tree.
 #include <algorithm>
+#include <iterator>
 #include <vector>
 
 #include "bvh/bvh_budget.h"
