@@ -419,29 +419,23 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   const uint64_t sn = o.splitting_nodes;
   // All primitives at once where the estimate says they fit, else a chunk at a time; what
   // does not fit after all (library scratch beyond the estimate) falls to half the chunk.
-  bool phase1_done = false;
-  if (bvh_phase1_bytes(nt) <= bound) {
+  auto attempt = [&](auto&& run) {
     try {
-      ph = bvh_phase1(mesh, p, pool, sn, max_prims, timings);
-      phase1_done = true;
+      ph = run();
+      return true;
     } catch (const PoolExhausted& e) {
       if (e.injected) throw;
       st.add("phase1_retries", 1);
+      return false;
     }
-  }
+  };
+  bool phase1_done =
+      bvh_phase1_bytes(nt) <= bound && attempt([&] { return bvh_phase1(mesh, p, pool, sn, max_prims, timings); });
   uint64_t chunk = o.phase1_chunk_tris ? o.phase1_chunk_tris : bvh_phase1_chunk_tris(bound);
-  for (chunk = std::min(chunk, nt); !phase1_done && chunk >= std::min(nt, kBvhPhase1MinChunk); chunk /= 2) {
-    try {
-      ph = bvh_phase1_chunked(mesh, p, pool, chunk, sn, max_prims, timings, o.progress);
-      phase1_done = true;
-    } catch (const PoolExhausted& e) {
-      if (e.injected) throw;
-      st.add("phase1_retries", 1);
-    }
-  }
-  if (phase1_done) {
-    st.set("phase1_on_host", 0);
-  } else {
+  for (chunk = std::min(chunk, nt); !phase1_done && chunk >= std::min(nt, kBvhPhase1MinChunk); chunk /= 2)
+    phase1_done = attempt([&] { return bvh_phase1_chunked(mesh, p, pool, chunk, sn, max_prims, timings, o.progress); });
+  uint64_t host_pool_peak = 0;
+  if (!phase1_done) {
     // Not even a chunk fits the bound: phase 1 runs on the host, in host memory outside the
     // bound, with the CPU backend's passes (same code, same tree). A device mesh is copied
     // to host memory for it.
@@ -461,16 +455,16 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
     }
     MemoryPool host_pool(reserve_host_memory(cpu::unbounded_bytes()));
     ph = cpu::bvh_phase1(host_mesh, p, host_pool, sn, max_prims, timings);
-    st.set("phase1_on_host", 1);
-    st.set("host_peak_bytes", double(std::max<uint64_t>(host_pool.high_water(), ph.host_scratch_bytes)));
+    host_pool_peak = host_pool.high_water();
   }
+  st.set("phase1_on_host", phase1_done ? 0 : 1);
+  st.set("host_peak_bytes", double(std::max<uint64_t>(host_pool_peak, ph.host_scratch_bytes)));
   tl.add("phase1", -1, 0.0, ph.bytes_to_host);
   st.add("bytes_to_host", ph.bytes_to_host);
   st.set("scene_upload_bytes", ph.scene_upload_bytes);
   st.set("phase1_ms", bvh_ms_since(t0));
   st.set("splitting_nodes", double(ph.split_begin.size()));
   st.set("phase1_chunks", double(ph.phase1_chunks));
-  if (!st.has("host_peak_bytes")) st.set("host_peak_bytes", double(ph.host_scratch_bytes));
   auto t1 = bvh_clock::now();
   const std::vector<BvhBatch> planned = bvh_plan_batches(ph, max_prims);
   std::vector<BvhBatch> batches;

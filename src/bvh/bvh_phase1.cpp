@@ -66,6 +66,7 @@ namespace {
 struct BvhOpenNode {
   uint32_t id, begin, count;
 };
+bool bvh_before(const BvhOpenNode& a, const BvhOpenNode& b) { return a.begin < b.begin; }  // primitive order
 
 // One SAH level over `level` (in primitive order) with the CPU backend's pass, written into
 // r.nodes; returns the children that are not leaves, in primitive order.
@@ -126,7 +127,7 @@ void bvh_phase1_top(BvhPhase1& r, const uint64_t* codes, const BvhParams& p, uin
     }
     frontier.swap(deeper);
   }
-  std::sort(open.begin(), open.end(), [](const BvhOpenNode& a, const BvhOpenNode& b) { return a.begin < b.begin; });
+  std::sort(open.begin(), open.end(), bvh_before);
 
   // SAH levels where a node does not fit a batch, or where more splitting nodes were asked
   // for than the LBVH gives (then every open node, as a BFS level; stopping once nodes
@@ -151,8 +152,7 @@ void bvh_phase1_top(BvhPhase1& r, const uint64_t* codes, const BvhParams& p, uin
     for (const BvhOpenNode& o : open) (more || too_big(o) ? level : rest).push_back(o);
     std::vector<BvhOpenNode> children = bvh_host_sah_level(c, p, r, P, level);
     open.clear();
-    std::merge(rest.begin(), rest.end(), children.begin(), children.end(), std::back_inserter(open),
-               [](const BvhOpenNode& a, const BvhOpenNode& b) { return a.begin < b.begin; });
+    std::merge(rest.begin(), rest.end(), children.begin(), children.end(), std::back_inserter(open), bvh_before);
   }
   r.host_scratch_bytes = pool.high_water() + (tmp_aabb.size() * sizeof(Aabb) + tmp_ids.size() * 4);
   for (const BvhOpenNode& o : open) {

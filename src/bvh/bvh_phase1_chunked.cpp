@@ -17,6 +17,7 @@
 
 #include "bvh/bvh_budget.h"
 #include "bvh/bvh_out_of_core.h"
+#include "bvh/bvh_prepare.h"
 #include "core/morton.h"
 #include "core/triangle.h"
 #include "exec/exec.h"
@@ -29,20 +30,10 @@ namespace {
 constexpr uint64_t kBvhChunkedBytesPerTri = 48;  // the larger pass: ids, flags, codes, sort scratch, indices
 constexpr uint64_t kBvhChunkedSlack = 2ull << 20;
 
-// Whether this backend reads the host mesh's indices where they are.
-bool indices_in_place(const MeshView& mesh) {
-#if defined(BOUNDTREE_CUDA_BACKEND)
-  return mesh.on_device;
-#else
-  (void)mesh;
-  return true;
-#endif
-}
-
 // The indices of triangles [t0, t0 + m): in place, or copied into `staging`.
 const uint32_t* chunk_indices(Context& c, const MeshView& mesh, Buffer<uint32_t>& staging, uint64_t t0, uint64_t m,
                               double& uploaded) {
-  if (indices_in_place(mesh)) return mesh.indices + 3 * t0;
+  if (scene_read_in_place(mesh)) return mesh.indices + 3 * t0;
   copy_to_device(c, staging.data(), mesh.indices + 3 * t0, m * 12);
   uploaded += double(m * 12);
   return staging.data();
@@ -79,7 +70,7 @@ BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPoo
   std::vector<Aabb> tri_box(nt);
   Aabb cbounds = Aabb::empty();
   {
-    Buffer<uint32_t> staging(c, indices_in_place(mesh) ? 1 : 3 * chunk, "bvh phase 1: index chunk");
+    Buffer<uint32_t> staging(c, scene_read_in_place(mesh) ? 1 : 3 * chunk, "bvh phase 1: index chunk");
     Buffer<Aabb> box(c, chunk, "bvh phase 1: chunk AABBs");
     for (uint64_t t0 = 0; t0 < nt; t0 += chunk) {
       const uint64_t m = std::min(chunk, nt - t0);
@@ -113,26 +104,13 @@ BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPoo
   std::vector<uint64_t> run_begin;
   uint64_t n = 0;
   {
-    Buffer<uint32_t> staging(c, indices_in_place(mesh) ? 1 : 3 * chunk, "bvh phase 1: index chunk");
+    Buffer<uint32_t> staging(c, scene_read_in_place(mesh) ? 1 : 3 * chunk, "bvh phase 1: index chunk");
     for (uint64_t t0 = 0; t0 < nt; t0 += chunk) {
       const uint64_t m = std::min(chunk, nt - t0);
       TriangleArrays tris{verts, chunk_indices(c, mesh, staging, t0, m, r.scene_upload_bytes), m};
       Buffer<uint32_t> ids(c, m, "bvh phase 1: chunk ids");
       Buffer<uint64_t> code(c, m, "bvh phase 1: chunk Morton codes");
-      uint64_t k = 0;
-      {
-        Buffer<uint32_t> all(c, m, "bvh phase 1: chunk triangle ids");
-        Buffer<uint8_t> keep(c, m, "bvh phase 1: chunk non-degenerate flags");
-        uint32_t* a = all.data();
-        uint8_t* kp = keep.data();
-        parallel_for(c, "bvh/chunk_degenerate", m, [=] BT_HD(uint64_t i) {
-          Vec3 v0, v1, v2;
-          tris.get(i, v0, v1, v2);
-          a[i] = uint32_t(t0 + i);
-          kp[i] = triangle_is_degenerate(v0, v1, v2) ? 0 : 1;
-        });
-        k = compact(c, "bvh/chunk_compact", a, kp, m, ids.data());
-      }
+      const uint64_t k = bvh_kept_ids(c, tris, t0, ids.data());
       uint32_t* id = ids.data();
       uint64_t* cd = code.data();
       parallel_for(c, "bvh/chunk_morton", k, [=] BT_HD(uint64_t i) {

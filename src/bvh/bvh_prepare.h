@@ -16,22 +16,27 @@ struct BvhSorted {
   uint64_t n = 0;
 };
 
+// Ids first_id + i of the non-degenerate triangles i of `tris`, in order, into `out` (room
+// for tris.count); returns how many.
+inline uint64_t bvh_kept_ids(Context& c, const TriangleArrays& tris, uint64_t first_id, uint32_t* out) {
+  const uint64_t nt = tris.count;
+  Buffer<uint32_t> all(c, nt ? nt : 1, "bvh: triangle ids");
+  Buffer<uint8_t> keep(c, nt ? nt : 1, "bvh: non-degenerate flags");
+  uint32_t* a = all.data();
+  uint8_t* k = keep.data();
+  parallel_for(c, "bvh/degenerate", nt, [=] BT_HD(uint64_t i) {
+    Vec3 v0, v1, v2;
+    tris.get(i, v0, v1, v2);
+    a[i] = uint32_t(first_id + i);
+    k[i] = triangle_is_degenerate(v0, v1, v2) ? 0 : 1;
+  });
+  return compact(c, "bvh/compact", a, k, nt, out);
+}
+
 inline void bvh_prepare(Context& c, const TriangleArrays& tris, BvhSorted& out) {
   const uint64_t nt = tris.count;
   out.ids = Buffer<uint32_t>(c, nt ? nt : 1, "bvh: primitive ids");
-  {
-    Buffer<uint32_t> all(c, nt ? nt : 1, "bvh: triangle ids");
-    Buffer<uint8_t> keep(c, nt ? nt : 1, "bvh: non-degenerate flags");
-    uint32_t* a = all.data();
-    uint8_t* k = keep.data();
-    parallel_for(c, "bvh/degenerate", nt, [=] BT_HD(uint64_t i) {
-      Vec3 v0, v1, v2;
-      tris.get(i, v0, v1, v2);
-      a[i] = uint32_t(i);
-      k[i] = triangle_is_degenerate(v0, v1, v2) ? 0 : 1;
-    });
-    out.n = compact(c, "bvh/compact", a, k, nt, out.ids.data());
-  }
+  out.n = bvh_kept_ids(c, tris, 0, out.ids.data());
   const uint64_t n = out.n;
   if (n == 0) return;
   out.aabb = Buffer<Aabb>(c, n, "bvh: primitive AABBs");

@@ -77,7 +77,7 @@ SceneArrays::SceneArrays(Context& c, const MeshView& mesh) {
   uint64_t vb = mesh.num_vertices * 3 * sizeof(float), ib = mesh.num_triangles * 3 * sizeof(uint32_t);
   bytes_ = vb + ib;
   if (bytes_ == 0) return;
-  if (mesh.on_device) {
+  if (scene_read_in_place(mesh)) {
     if (vb) check_backend_pointer(mesh.vertices, "the mesh's vertices");
     if (ib) check_backend_pointer(mesh.indices, "the mesh's indices");
     v_ = mesh.vertices;

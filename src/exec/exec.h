@@ -418,6 +418,16 @@ Reservation reserve_backend_memory(uint64_t bytes);
 // What "unbounded" means on this backend right now.
 uint64_t unbounded_bytes();
 
+// Whether this backend's kernels read the mesh's arrays where they are (SceneArrays copies
+// the others): a device mesh on CUDA, a host mesh on the CPU.
+inline bool scene_read_in_place(const MeshView& mesh) {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  return mesh.on_device;
+#else
+  return !mesh.on_device;
+#endif
+}
+
 // Scene data live outside the pool (the paper's Mpeak counts the tree, not the scene): on
 // CUDA a host mesh is uploaded once per build and a device mesh (MeshView::on_device) is read
 // in place; on the CPU a host mesh is used in place and a device mesh is refused.
