@@ -431,7 +431,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   };
   bool phase1_done =
       bvh_phase1_bytes(nt) <= bound && attempt([&] { return bvh_phase1(mesh, p, pool, sn, max_prims, timings); });
-  uint64_t chunk = o.phase1_chunk_tris ? o.phase1_chunk_tris : bvh_phase1_chunk_tris(bound);
+  uint64_t chunk = o.phase1_chunk_tris ? o.phase1_chunk_tris : bvh_phase1_chunk_tris(bound, mesh);
   for (chunk = std::min(chunk, nt); !phase1_done && chunk >= std::min(nt, kBvhPhase1MinChunk); chunk /= 2)
     phase1_done = attempt([&] { return bvh_phase1_chunked(mesh, p, pool, chunk, sn, max_prims, timings, o.progress); });
   uint64_t host_pool_peak = 0;

@@ -65,9 +65,9 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
 BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t splitting_nodes,
                      uint64_t max_node_prims, Timings* timings);
 // Phase 1 a chunk of `chunk` triangles at a time (src/bvh/bvh_phase1_chunked.cpp), for scenes
-// whose primitives do not fit the bound at once; bvh_phase1_chunk_tris(bound) is the largest
-// chunk a bound holds. Same result as bvh_phase1.
-uint64_t bvh_phase1_chunk_tris(uint64_t bound);
+// whose primitives do not fit the bound at once; bvh_phase1_chunk_tris(bound, mesh) is the
+// largest chunk a bound holds. Same result as bvh_phase1.
+uint64_t bvh_phase1_chunk_tris(uint64_t bound, const MeshView& mesh);
 BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t chunk,
                              uint64_t splitting_nodes, uint64_t max_node_prims, Timings* timings,
                              const ProgressFn& progress);

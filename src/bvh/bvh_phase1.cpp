@@ -136,9 +136,10 @@ void bvh_phase1_top(BvhPhase1& r, const uint64_t* codes, const BvhParams& p, uin
   std::vector<Aabb> tmp_aabb;
   std::vector<uint32_t> tmp_ids;
   MemoryPool pool(reserve_host_memory(unbounded_bytes()));
+  Timings host_timings;  // kept apart: phase 2 on the CUDA backend uses the same labels
   Context c;
   c.pool = &pool;
-  c.timings = timings;
+  c.timings = timings ? &host_timings : nullptr;
   c.profile = timings != nullptr;
   while (!open.empty()) {
     const bool more = open.size() < splitting_nodes && open.size() * 2 <= n;
@@ -153,6 +154,10 @@ void bvh_phase1_top(BvhPhase1& r, const uint64_t* codes, const BvhParams& p, uin
     std::vector<BvhOpenNode> children = bvh_host_sah_level(c, p, r, P, level);
     open.clear();
     std::merge(rest.begin(), rest.end(), children.begin(), children.end(), std::back_inserter(open), bvh_before);
+  }
+  if (timings) {
+    for (const auto& [label, ms] : host_timings.ms) timings->ms["phase1_host/" + label] += ms;
+    for (const auto& [label, calls] : host_timings.calls) timings->calls["phase1_host/" + label] += calls;
   }
   r.host_scratch_bytes = pool.high_water() + (tmp_aabb.size() * sizeof(Aabb) + tmp_ids.size() * 4);
   for (const BvhOpenNode& o : open) {

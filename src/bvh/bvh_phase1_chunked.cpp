@@ -27,8 +27,23 @@ namespace BT_BACKEND {
 
 namespace {
 
-constexpr uint64_t kBvhChunkedBytesPerTri = 48;  // the larger pass: ids, flags, codes, sort scratch, indices
 constexpr uint64_t kBvhChunkedSlack = 2ull << 20;
+
+// Pool bytes per triangle of a chunk, the larger of the two passes: pass 1 holds AABBs, pass 2
+// ids, codes and the larger of the degenerate flags and the sort's scratch; both hold the
+// chunk's indices unless they are read in place. The CUDA sort's scratch is planned at twice
+// its double buffers, as bvh_prepare_bytes does; the CPU merge sort needs one copy.
+uint64_t bvh_chunk_bytes_per_tri(bool indices_in_place) {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  const uint64_t sort_scratch = 24;
+#else
+  const uint64_t sort_scratch = 12;
+#endif
+  const uint64_t staging = indices_in_place ? 0 : 12;
+  const uint64_t pass1 = staging + sizeof(Aabb);
+  const uint64_t pass2 = staging + 4 + 8 + std::max<uint64_t>(4 + 1, sort_scratch);
+  return std::max(pass1, pass2);
+}
 
 // The indices of triangles [t0, t0 + m): in place, or copied into `staging`.
 const uint32_t* chunk_indices(Context& c, const MeshView& mesh, Buffer<uint32_t>& staging, uint64_t t0, uint64_t m,
@@ -41,8 +56,10 @@ const uint32_t* chunk_indices(Context& c, const MeshView& mesh, Buffer<uint32_t>
 
 }  // namespace
 
-uint64_t bvh_phase1_chunk_tris(uint64_t bound) {
-  return bound > kBvhChunkedSlack + kBvhSlack ? (bound - kBvhChunkedSlack - kBvhSlack) / kBvhChunkedBytesPerTri : 0;
+uint64_t bvh_phase1_chunk_tris(uint64_t bound, const MeshView& mesh) {
+  return bound > kBvhChunkedSlack + kBvhSlack
+             ? (bound - kBvhChunkedSlack - kBvhSlack) / bvh_chunk_bytes_per_tri(scene_read_in_place(mesh))
+             : 0;
 }
 
 BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t chunk,

@@ -82,6 +82,16 @@ def test_out_of_core_equals_in_core_and_oracle(soup20k, any_hit):
     assert_hits_equal(b, soup20k, o, d, any_hit=any_hit)
 
 
+def test_out_of_core_host_levels_profiled_apart(soup20k):
+    """Phase 1's SAH levels on the host are profiled under their own labels, not summed into
+    the backend's labels of the same pass (on the CUDA backend those are phase 2's kernels)."""
+    b = bt.build_bvh(soup20k, device="cpu", morton_levels=3, memory_limit="3MB", out_of_core=True,
+                     splitting_nodes=64, profile=True)
+    host = [k for k in b._native.stats if k.startswith("ms.phase1_host/bvh/")]
+    assert "ms.phase1_host/bvh/split_flags" in host
+    assert all(b._native.stats["calls." + k[3:]] >= 1 for k in host)
+
+
 @pytest.mark.parametrize("morton_levels,limit", [(3, "3MB"), (1, "2MB"), (0, "2MB")])
 def test_out_of_core_phase1_top_paths(soup20k, morton_levels, limit):
     """Phase 1 builds the LBVH levels from the codes alone and leaves the rest to phase 2; a
@@ -97,7 +107,7 @@ def test_out_of_core_phase1_top_paths(soup20k, morton_levels, limit):
     check(b, soup20k)
 
 
-@pytest.mark.parametrize("limit,chunks", [("8MB", 2), ("6MB", 3), ("4MB", 7)])
+@pytest.mark.parametrize("limit,chunks", [("6MB", 2), ("4.5MB", 3), ("3.5MB", 7)])
 def test_out_of_core_chunked_phase1_same_tree(limit, chunks):
     """Primitives that do not fit the bound at once: phase 1 computes AABBs and sorted Morton
     runs a chunk at a time within the bound and merges the runs on the host (odd run counts
