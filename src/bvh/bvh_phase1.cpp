@@ -69,15 +69,25 @@ struct BvhOpenNode {
 bool bvh_before(const BvhOpenNode& a, const BvhOpenNode& b) { return a.begin < b.begin; }  // primitive order
 
 // One SAH level over `level` (in primitive order) with the CPU backend's pass, written into
-// r.nodes; returns the children that are not leaves, in primitive order.
-std::vector<BvhOpenNode> bvh_host_sah_level(Context& c, const BvhParams& p, BvhPhase1& r, const BvhPrims& P,
+// r.nodes; returns the children that are not leaves, in primitive order. The pass sees only
+// the primitives the level spans, so its scratch (grown as needed) holds just those: one
+// oversized node costs scratch for its own primitives, not for the scene's.
+std::vector<BvhOpenNode> bvh_host_sah_level(Context& c, const BvhParams& p, BvhPhase1& r,
+                                            std::vector<Aabb>& tmp_aabb, std::vector<uint32_t>& tmp_ids,
                                             const std::vector<BvhOpenNode>& level) {
   const uint64_t S = level.size();
+  const uint32_t lo = level.front().begin;
+  const uint64_t span = uint64_t(level.back().begin) + level.back().count - lo;
+  if (tmp_aabb.size() < span) {
+    tmp_aabb.resize(span);
+    tmp_ids.resize(span);
+  }
+  BvhPrims P{r.aabb.data() + lo, r.ids.data() + lo, nullptr, tmp_aabb.data(), tmp_ids.data()};
   BvhLevel lv;
   lv.begin = Buffer<uint32_t>(c, S, "bvh phase 1: node begins");
   lv.count = Buffer<uint32_t>(c, S, "bvh phase 1: node counts");
   for (uint64_t s = 0; s < S; ++s) {
-    lv.begin.data()[s] = level[s].begin;
+    lv.begin.data()[s] = level[s].begin - lo;
     lv.count.data()[s] = level[s].count;
   }
   lv.size = S;
@@ -91,12 +101,12 @@ std::vector<BvhOpenNode> bvh_host_sah_level(Context& c, const BvhParams& p, BvhP
   r.nodes.resize(base + next.size);
   for (uint64_t s = 0; s < S; ++s) {
     BvhNode nd = out[s];
-    if (!nd.is_leaf()) nd.first = uint32_t(base + (nd.first - S));
+    nd.first = nd.is_leaf() ? nd.first + lo : uint32_t(base + (nd.first - S));
     r.nodes[level[s].id] = nd;
   }
   std::vector<BvhOpenNode> children(next.size);
   for (uint64_t j = 0; j < next.size; ++j)
-    children[j] = {uint32_t(base + j), next.begin.data()[j], next.count.data()[j]};
+    children[j] = {uint32_t(base + j), next.begin.data()[j] + lo, next.count.data()[j]};
   return children;
 }
 
@@ -144,14 +154,9 @@ void bvh_phase1_top(BvhPhase1& r, const uint64_t* codes, const BvhParams& p, uin
   while (!open.empty()) {
     const bool more = open.size() < splitting_nodes && open.size() * 2 <= n;
     if (!more && std::none_of(open.begin(), open.end(), too_big)) break;
-    if (tmp_aabb.empty()) {
-      tmp_aabb.resize(n);
-      tmp_ids.resize(n);
-    }
-    BvhPrims P{r.aabb.data(), r.ids.data(), nullptr, tmp_aabb.data(), tmp_ids.data()};
     std::vector<BvhOpenNode> level, rest;
     for (const BvhOpenNode& o : open) (more || too_big(o) ? level : rest).push_back(o);
-    std::vector<BvhOpenNode> children = bvh_host_sah_level(c, p, r, P, level);
+    std::vector<BvhOpenNode> children = bvh_host_sah_level(c, p, r, tmp_aabb, tmp_ids, level);
     open.clear();
     std::merge(rest.begin(), rest.end(), children.begin(), children.end(), std::back_inserter(open), bvh_before);
   }

@@ -82,6 +82,26 @@ def test_out_of_core_equals_in_core_and_oracle(soup20k, any_hit):
     assert_hits_equal(b, soup20k, o, d, any_hit=any_hit)
 
 
+@pytest.mark.parametrize("limit", ["6MB", "4MB"])
+def test_out_of_core_oversized_node_split_on_host(limit):
+    """A dense cluster in the last Morton cell leaves one LBVH node too large for a batch: phase
+    1 splits it on the host by SAH levels that see only its primitives (rebased, so the scratch
+    holds that node, not the scene). Same tree as in-core."""
+    rng = np.random.default_rng(3)
+
+    def soup(n, lo, hi):
+        c = rng.uniform(lo, hi, (n, 1, 3))
+        return (c + rng.normal(0, 0.002 * (hi - lo), (n, 3, 3))).reshape(-1, 3).astype(np.float32)
+
+    v = np.concatenate([soup(60000, 0.9, 1.0), soup(20000, 0.0, 1.0)])
+    m = bt.Mesh(v, np.arange(len(v), dtype=np.uint32).reshape(-1, 3), name="cluster")
+    a = bt.build_bvh(m, device="cpu", morton_levels=3)
+    b = bt.build_bvh(m, device="cpu", morton_levels=3, memory_limit=limit, out_of_core=True)
+    assert b.stats.phase1_on_host == 0 and b.stats.splitting_nodes > 8  # SAH levels below the LBVH's 8
+    assert b.stats.peak_bytes <= bt.parse_memory(limit)
+    assert a.digest() == b.digest()
+
+
 def test_out_of_core_host_levels_profiled_apart(soup20k):
     """Phase 1's SAH levels on the host are profiled under their own labels, not summed into
     the backend's labels of the same pass (on the CUDA backend those are phase 2's kernels)."""
