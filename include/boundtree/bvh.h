@@ -51,9 +51,10 @@ struct BvhView {
   uint32_t num_nodes;
 };
 
-// One span of an out-of-core build, in ms since the build started: "phase1", and per phase 2
-// batch "upload", "build", "download nodes", "download ids". Transfers that ran beside a
-// build are the overlap.
+// One span of an out-of-core build, in ms since the build started: "phase1"; per batch of the
+// overlapped phase 2 "upload", "build", "download nodes", "download ids" (the transfers run
+// beside builds: the overlap) or "build (rolled back)"; per batch of the serial phase 2 one
+// "upload, build, download".
 struct BvhTimelineEvent {
   std::string what;
   int64_t batch = -1;  // -1 for phase 1

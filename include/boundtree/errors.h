@@ -18,8 +18,10 @@ class InvalidMeshError : public Error {
   explicit InvalidMeshError(const std::string& what) : Error(what) {}
 };
 
-// The user's bound is too small for the scene; required_bytes is the smallest bound that works
-// (or a lower bound for it when the message says so).
+// The user's bound is too small for the scene, or the device cannot give it. required_bytes is
+// what the failing step needs: for a bound too small, a bound expected to work (the message says
+// how it was found, e.g. measured and verified for the kd-tree, planned for the in-core BVH);
+// for a reservation the device refused, the size asked; 0 if unknown.
 class MemoryLimitError : public Error {
  public:
   MemoryLimitError(const std::string& what, uint64_t required_bytes)

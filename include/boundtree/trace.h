@@ -32,7 +32,7 @@ struct RayBatch {
 struct Hits {
   std::vector<float> t;      // empty when the rays were on the device (see RayBatch)
   std::vector<int32_t> prim;
-  Stats stats;  // backend, rays, ms
+  Stats stats;  // backend, rays, ms (tree traces add trace_ms, mrays_per_s and the bytes moved: src/trace/ray_arrays.h)
 };
 
 Hits trace_bruteforce(const MeshView& mesh, const RayBatch& rays, Device device);

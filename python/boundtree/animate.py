@@ -16,20 +16,13 @@ import time
 from ._native import load as _load_core
 
 _core = _load_core()
+from .demo import resolve_device
 from .errors import Error
 from .mesh import Mesh
 from .png import check_writable, write_png
 from .trees import build_kdtree, parse_memory
 
 COLUMNS = ("frame", "triangles", "build_ms", "peak_bytes", "trace_ms")
-
-
-def _resolve(device: str) -> str:
-    from . import backends
-
-    if device in ("auto", "", None):
-        return "cuda" if "cuda" in backends() else "cpu"
-    return "cuda" if device in ("cuda", "gpu", "cuda:0") else device
 
 
 def animate(frames: int = 30, memory_limit="512MB", out_dir="boundtree-animation", max_triangles=None, size=None,
@@ -52,8 +45,8 @@ def animate(frames: int = 30, memory_limit="512MB", out_dir="boundtree-animation
     frames = int(frames)
     if frames < 1:
         raise Error(f"frames must be at least 1, got {frames}")
-    dev = _resolve(device)
-    on_gpu = dev == "cuda"
+    dev, render_dev = resolve_device(device)
+    on_gpu = render_dev == "cuda"
     if max_triangles is None:
         max_triangles = 7_000_000 if on_gpu else 300_000
     max_triangles = int(max_triangles)
@@ -81,7 +74,7 @@ def animate(frames: int = 30, memory_limit="512MB", out_dir="boundtree-animation
         tree = build_kdtree(mesh, memory_limit=bound or None, device=dev)
         wall_ms = (time.perf_counter() - t0) * 1e3
         st = tree._native.stats
-        img, rs = render(tree, width=width, height=height, lights=lights, device=dev, up="z", return_stats=True)
+        img, rs = render(tree, width=width, height=height, lights=lights, device=render_dev, up="z", return_stats=True)
         png = None
         if write_frames:
             png = write_png(os.path.join(out_dir, f"frame_{f:03d}.png"), img)

@@ -309,7 +309,16 @@ def main(argv=None):
             pass
         return 0
     except MemoryLimitError as e:
-        hint = f" (required_bytes={e.required_bytes}: rerun with --memory {e.required_bytes})" if e.required_bytes else ""
+        # A larger bound helps only where the error asks for more than was given (a pool the
+        # device could not reserve asks for the bound itself).
+        from .trees import parse_memory
+
+        try:
+            given = parse_memory(getattr(args, "memory", None))
+        except (ValueError, TypeError):
+            given = 0
+        hint = (f" (required_bytes={e.required_bytes}: rerun with --memory {e.required_bytes})"
+                if e.required_bytes > given else "")
         return _fail(f"{e}{hint}")
     except (Error, OSError, ValueError) as e:
         return _fail(str(e))

@@ -42,12 +42,17 @@ def demo_scene(triangles: int = 200_000, seed: int = 0) -> Mesh:
     return Mesh(v, i, name=f"demo:{triangles}")
 
 
-def _resolve(device):
+def resolve_device(device):
+    """(build device, render device) for a `device` argument of demo and animate: 'auto' is a
+    GPU if there is one; 'gpu', 'cuda:N' and GPU lists build on those GPUs and render on the
+    first (rendering uses one device)."""
     from . import backends
 
     if device in ("auto", "", None):
-        return "cuda" if "cuda" in backends() else "cpu"
-    return "cuda" if device in ("cuda", "gpu", "cuda:0") else device
+        device = "cuda" if "cuda" in backends() else "cpu"
+    if device in ("gpu", "cuda:0"):
+        device = "cuda"
+    return device, ("cuda" if str(device).startswith("cuda") else device)
 
 
 def demo(out="boundtree-demo.png", device="auto", triangles=None, memory_limit="default", size=None, lights=1,
@@ -67,8 +72,8 @@ def demo(out="boundtree-demo.png", device="auto", triangles=None, memory_limit="
     t_start = time.perf_counter()
     if out is not None:
         out = check_writable(out)
-    dev = _resolve(device)
-    on_gpu = dev == "cuda"
+    dev, render_dev = resolve_device(device)
+    on_gpu = render_dev == "cuda"
     triangles = int(triangles or (2_000_000 if on_gpu else 200_000))
     side = int(size or (1024 if on_gpu else 512))
     if memory_limit == "default":
@@ -83,7 +88,7 @@ def demo(out="boundtree-demo.png", device="auto", triangles=None, memory_limit="
             tree = builder(mesh, memory_limit=bound or None, device=dev)
             wall = (time.perf_counter() - t0) * 1e3
             st = tree._native.stats
-            img, rs = render(tree, width=side, height=side, lights=lights, device=dev, up="z", return_stats=True)
+            img, rs = render(tree, width=side, height=side, lights=lights, device=render_dev, up="z", return_stats=True)
             images[name] = img
             row.update(build_ms=float(st.get("build_ms", wall)), peak_bytes=int(st.get("peak_bytes", 0)),
                        sah_cost=float(tree.sah_cost()), mrays_per_s=float(rs["primary_mrays_per_s"]),

@@ -14,7 +14,9 @@ class BackendError(Error):
 
 
 class MemoryLimitError(Error):
-    """The memory bound is too small; ``required_bytes`` is the smallest bound that works."""
+    """The memory bound is too small, or the device cannot give it. ``required_bytes`` is what
+    the failing step needs: for a bound too small, a bound expected to work (the message says
+    how it was found); for a pool the device could not reserve, the size asked; 0 if unknown."""
 
     def __init__(self, message, required_bytes=0):
         super().__init__(message)

@@ -229,9 +229,9 @@ def line_plot(path, series, xlabel="", ylabel="", title="", series2=None, ylabel
 
 def timeline_png(path, events, title="", width=1000):
     """Draws an out-of-core build's timeline (Bvh.timeline(): dicts with what, start_ms,
-    end_ms) as lanes of bars against milliseconds: phase 1, builds (with their node
-    downloads) on the build thread, uploads and id downloads on the transfer thread. Bars of
-    the last two lanes that sit over the same milliseconds are the overlap. Returns the path."""
+    end_ms) as five lanes of bars against milliseconds: PHASE 1, BUILD (the build thread;
+    serial batches draw there whole), and NODES OUT, UPLOAD, IDS OUT (the transfer thread).
+    Transfer bars over the same milliseconds as a build bar are the overlap. Returns the path."""
     path = check_writable(path)
     lanes = [("PHASE 1", ("phase1",)), ("BUILD", ("build", "build (rolled back)", "upload, build, download")),
              ("NODES OUT", ("download nodes",)), ("UPLOAD", ("upload",)), ("IDS OUT", ("download ids",))]

@@ -137,8 +137,10 @@ class _Tree:
     def stats(self):
         """Build statistics, read as attributes or like a mapping. Both trees have backend,
         triangles, nodes, leaves, depth, sah_cost, build_ms (milliseconds), peak_bytes (the
-        build's pool high-water mark) and memory_limit (bytes; 0 = unbounded, and 0 for both
-        in method='reference' builds, which use plain host memory)."""
+        build's pool high-water mark) and memory_limit (bytes, as asked; 0 = unbounded, and 0
+        for both in method='reference' builds, which use plain host memory). The kd-tree adds
+        reserved_bytes: what its pool reserved (the bound, or for an unbounded build the sized
+        first try, or all the backend can give when that did not suffice)."""
         if self._stats is None:
             self._stats = stats_object(type(self).__name__ + "Stats", self._native.stats)
         return self._stats
@@ -214,10 +216,12 @@ class Bvh(_Tree):
 
     def timeline(self):
         """Spans of an out-of-core build (empty for in-core and loaded trees), as dicts with
-        what ('phase1', 'upload', 'build', 'download nodes', 'download ids'), batch (-1 for
-        phase 1), start_ms and end_ms (since the build started) and bytes. With
-        overlap_transfers (the default) uploads and id downloads run beside builds:
-        stats.transfer_hidden_ms sums that overlap. plot.timeline_png draws it."""
+        what, batch (-1 for phase 1), start_ms and end_ms (since the build started) and bytes.
+        what is 'phase1'; per batch of the overlapped schedule 'upload', 'build', 'download
+        nodes', 'download ids' (uploads and both downloads run on the transfer thread beside
+        builds; stats.transfer_hidden_ms sums that overlap), or 'build (rolled back)'; per
+        batch of the serial schedule (overlap_transfers=False, workers > 1, or a fallback from
+        the overlapped one) one 'upload, build, download'. plot.timeline_png draws it."""
         return list(self._native.timeline())
 
 
@@ -281,8 +285,9 @@ def build_bvh(mesh: Mesh, memory_limit=None, device="auto", out_of_core="auto", 
     a GPU; default 0: the nodes the LBVH levels leave), workers (out-of-core phase 2 workers,
     default 1; the tree is the same for any number), overlap_transfers (default True: out-of-core
     phase 2 copies the next batch in and the last one out while a batch builds, in two input
-    slots and two node buffers, so batches are about 40% smaller; same tree), fail_allocation,
-    profile, progress.
+    slots and two node buffers, so batches are about 40% smaller; same tree; with one worker
+    and where such a batch still holds 4096 primitives, stats.overlap_transfers says whether it
+    ran), profile, progress. For tests: fail_allocation, phase2_max_prims, phase1_chunk_tris.
     """
     mesh.validate()
     kw = dict(options)

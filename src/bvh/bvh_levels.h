@@ -48,8 +48,7 @@ inline BvhLevel bvh_root_level(Context& c, uint64_t n) {
   return lv;
 }
 
-// Bytes per node of one level's scratch, and per chunk of large nodes (for memory estimates).
-constexpr uint64_t kBvhLevelBytesPerNode = 6 * 4 + 2 * 2 * 4;
+// Bytes per chunk of large nodes (for memory estimates).
 inline uint64_t bvh_chunk_bytes(uint32_t bins) { return 2 * sizeof(Aabb) + 3 * 4 + 3ull * bins * sizeof(BvhBin); }
 
 // Whole small node in one thread. Writes the node's box and its split position

@@ -31,8 +31,9 @@ constexpr uint64_t kBvhChunkedSlack = 2ull << 20;
 
 // Pool bytes per triangle of a chunk, the larger of the two passes: pass 1 holds AABBs, pass 2
 // ids, codes and the larger of the degenerate flags and the sort's scratch; both hold the
-// chunk's indices unless they are read in place. The CUDA sort's scratch is planned at twice
-// its double buffers, as bvh_prepare_bytes does; the CPU merge sort needs one copy.
+// chunk's indices unless they are read in place. The CUDA radix sort's scratch (its second
+// keys and values, 12 B, and its temporary storage) is planned at 24 B; the CPU merge sort
+// needs one copy of keys and values.
 uint64_t bvh_chunk_bytes_per_tri(bool indices_in_place) {
 #if defined(BOUNDTREE_CUDA_BACKEND)
   const uint64_t sort_scratch = 24;

@@ -16,6 +16,7 @@
 
 #include "api/backend_api.h"
 #include "kdtree/kd_build_state.h"
+#include "kdtree/kd_depth_limit.h"
 
 namespace boundtree {
 namespace BT_BACKEND {
@@ -268,11 +269,6 @@ void kd_schedule(KdBuild& b, KdWorkers& w, uint64_t total_refs) {
   }
 }
 
-uint32_t kd_default_max_depth(uint64_t n) {
-  double d = 8.0 + 1.3 * std::log2(double(std::max<uint64_t>(n, 1)));
-  return uint32_t(std::min(60.0, std::floor(d + 0.5)));
-}
-
 // Block size: 4 MB as in the paper, smaller for small scenes so that one block is not most
 // of the footprint (at least 64 KB, about 4 bytes per triangle).
 uint64_t kd_block_bytes(uint64_t n) {
@@ -353,7 +349,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
     });
     exclusive_scan(ctx, "kd init: scan", fl, fl, n + 1, 0u);
     nv = read_value(ctx, fl + n);
-    b.max_depth = opt.max_depth ? std::min<uint32_t>(opt.max_depth, 60) : kd_default_max_depth(nv);
+    b.max_depth = kd_depth_limit(opt.max_depth, nv);
 
     // Static buffers at the low end: slots, free stack, block tables.
     double f = std::max(1.0, opt.clipped_slot_factor);
@@ -489,7 +485,8 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
   st.set("scene_upload_bytes", double(scene.uploaded_bytes()));
   st.set("copy_out_ms", copy_out_ms);
   st.set("peak_bytes", double(peak));
-  st.set("memory_limit", double(pool.capacity()));
+  st.set("memory_limit", double(opt.memory_limit));  // as asked; 0 = unbounded
+  st.set("reserved_bytes", double(pool.capacity()));  // the pool actually reserved (the bound, or the unbounded try)
   st.set("small_node_stages", double(b.small_stages));
   st.set("rollbacks", double(b.rollbacks));
   st.set("workers", double(workers.count));

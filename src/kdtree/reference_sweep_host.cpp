@@ -23,6 +23,7 @@
 #include "api/backend_api.h"
 #include "boundtree/errors.h"
 #include "core/triangle.h"
+#include "kdtree/kd_depth_limit.h"
 
 namespace boundtree {
 namespace {
@@ -162,12 +163,7 @@ KdTree build_kdtree_reference(const MeshView& mesh, const KdTreeOptions& options
   boxes.shrink_to_fit();
   tree.bounds = root.cell;
 
-  uint32_t max_depth = options.max_depth;
-  if (max_depth == 0) {
-    double n = double(std::max<size_t>(kept.size(), 1));
-    max_depth = uint32_t(8.0 + 1.3 * std::log2(n));
-  }
-  max_depth = std::min<uint32_t>(max_depth, 60);
+  const uint32_t max_depth = kd_depth_limit(options.max_depth, kept.size());
 
   tree.nodes.push_back(KdNode::leaf(0, 0));
   std::vector<uint8_t> side(mesh.num_triangles, 0);  // 0 both, 1 left only, 2 right only

@@ -127,7 +127,8 @@ TEST(KdBuild, StructureAndInvariants) {
   EXPECT_EQ(stat(two_stage, "small_node_stages"), 1);  // plain two-stage BFS
   EXPECT_EQ(two_stage.digest(), t.digest());
   EXPECT_EQ(stat(t, "rollbacks"), 0);
-  EXPECT_LE(stat(t, "peak_bytes"), stat(t, "memory_limit"));
+  EXPECT_EQ(stat(t, "memory_limit"), 0);  // unbounded, as asked
+  EXPECT_LE(stat(t, "peak_bytes"), stat(t, "reserved_bytes"));
   // Children adjacent, root at 0, leaf ranges inside leaf_indices.
   for (const KdNode& n : t.nodes) {
     if (n.is_leaf()) EXPECT_LE(uint64_t(n.first()) + n.count(), t.leaf_indices.size());

@@ -147,7 +147,10 @@ TEST(KdReference, DepthLimit) {
   EXPECT_TRUE(check_kdtree(t, m.view()).ok());
   o.max_depth = 0;
   KdTree u = ref_build(m, o);
-  EXPECT_EQ(u.stats.get("max_depth"), double(uint32_t(8 + 1.3 * std::log2(2000.0))));
+  EXPECT_EQ(u.stats.get("max_depth"), 22.0);  // round(8 + 1.3 log2 2000) = round(22.26)
+  // The GPU builders' rule: 8 + 1.3 log2 2500 = 22.67 rounds to 23 (truncation would give 22).
+  Mesh m2 = ref_random_mesh(2500, 6);
+  EXPECT_EQ(ref_build(m2, o).stats.get("max_depth"), 23.0);
 }
 
 TEST(KdReference, CostsChangeTheTree) {

@@ -12,7 +12,8 @@ from scenes_util import full, mesh, soup  # noqa: F401 (fixtures)
 def test_deterministic(mesh, full):
     assert build(mesh).digest() == full.digest()
     assert full.stats.backend == "cpu"
-    assert full.stats.peak_bytes <= full.stats.memory_limit
+    assert full.stats.memory_limit == 0  # unbounded, as asked
+    assert full.stats.peak_bytes <= full.stats.reserved_bytes
     assert abs(full.sah_cost() - full.stats.sah_cost) <= 1e-9 * full.sah_cost()
 
 

@@ -109,8 +109,9 @@ def run(cfg, device, budget, out_dir=None):
             row.update(q)
         except Exception as e:  # noqa: BLE001
             record_error(row, e, "reference comparison")
-    sec.notes.append("xfer ms: host<->device copy time of phase 2 (plus phase 1's); with overlap_transfers the "
-                     "uploads and id downloads run beside builds (transfer_hidden_ms), timeline PNGs per row; "
+    sec.notes.append("xfer ms: host<->device copy time of phase 2, the part hidden beside builds included "
+                     "(transfer_hidden_ms); phase 1's copies are in its own time; with overlap_transfers the "
+                     "uploads and node/id downloads run beside builds, timeline PNGs per row; "
                      "serial_build_ms / overlap_speedup: the same build with copies in line")
     sec.notes.append(f"Ttrace vs ref: primary-ray Mrays/s of the out-of-core tree / of the reference (full-sweep SAH) "
                      f"tree, both on the same generator at {cfg['quality_triangles']:,} triangles, same rays")
