@@ -15,10 +15,13 @@ from conftest import SCENES_DIR, devices, random_rays, shared_scenes
 pytestmark = pytest.mark.skipif("cuda" not in devices(), reason="no CUDA device")
 
 SCENES = shared_scenes()
+# The shared meshes and three procedural scenes (NAME:TRIANGLES:SEED), as the issues ask.
+PROCEDURAL = ["terrain:300000:1", "soup:200000:2", "slivers:200000:3"]
 
 
 def _mesh(name):
-    return bt.load_mesh(os.path.join(SCENES_DIR, name))
+    path = os.path.join(SCENES_DIR, name)
+    return bt.load_mesh(path) if os.path.exists(path) else bt.resolve_scene(name)
 
 
 def _device_free_bytes():
@@ -36,7 +39,7 @@ def _hits_match(t, p, tb, pb):
     return int(np.count_nonzero(~(same | tie)))
 
 
-@pytest.mark.parametrize("scene", SCENES)
+@pytest.mark.parametrize("scene", SCENES + PROCEDURAL)
 def test_kdtree_cuda_equals_cpu_and_bruteforce(scene):
     m = _mesh(scene)
     g = bt.build_kdtree(m, device="cuda")
@@ -54,7 +57,7 @@ def test_kdtree_cuda_equals_cpu_and_bruteforce(scene):
             assert _hits_match(t, p, tb, pb) == 0, f"{scene}: kd-tree hits differ from brute force"
 
 
-@pytest.mark.parametrize("scene", SCENES)
+@pytest.mark.parametrize("scene", SCENES + PROCEDURAL)
 def test_bvh_cuda_equals_cpu_and_bruteforce(scene):
     m = _mesh(scene)
     g = bt.build_bvh(m, device="cuda")
@@ -100,6 +103,36 @@ def test_pbfs_sweep_on_gpu_same_tree_and_bound_holds(name, tris):
             assert used <= limit + scene_bytes + (64 << 20), (used, limit)
 
 
+@pytest.mark.parametrize("scene", SCENES)
+def test_pbfs_bounds_on_gpu_shared_scenes(scene):
+    """Every shared scene under bounds below its unbounded peak (down to the smallest one
+    the error names): the unbounded tree, the bound by the pool and by the device's own
+    free-memory readings."""
+    m = _mesh(scene)
+    unb = bt.build_kdtree(m, device="cuda")
+    scene_bytes = m.vertices.nbytes + m.indices.nbytes
+    free0 = _device_free_bytes()
+    for frac in (0.9, 0.5):
+        limit = int(unb.stats.peak_bytes * frac)
+        lows = []
+
+        def progress(phase, fraction, lows=lows):
+            f = _device_free_bytes()
+            if f is not None:
+                lows.append(f)
+
+        try:
+            t = bt.build_kdtree(m, memory_limit=limit, device="cuda", progress=progress)
+        except bt.MemoryLimitError as e:
+            assert e.required_bytes > limit
+            limit = e.required_bytes
+            t = bt.build_kdtree(m, memory_limit=limit, device="cuda", progress=progress)
+        assert t.digest() == unb.digest(), f"{scene}: tree under {limit} B differs from the unbounded tree"
+        assert t.stats.peak_bytes <= limit
+        if free0 is not None and lows:
+            assert free0 - min(lows) <= limit + scene_bytes + (64 << 20)
+
+
 @pytest.mark.parametrize("tris", [20_000, 200_000])
 def test_pbfs_rollback_on_gpu(tris):
     m = bt.scene("soup", tris, seed=1)
@@ -128,6 +161,13 @@ def test_bvh_out_of_core_on_gpu_equals_in_core():
     assert ooc.digest() == inc.digest()
     cpu = bt.build_bvh(m, device="cpu", out_of_core=False)
     assert cpu.digest() == inc.digest()
+    # The out-of-core tree (in host memory, uploaded for the trace) against brute force.
+    org, d = random_rays(m, 20_000, seed=9)
+    tb, pb = bt.trace_bruteforce(m, org, d, device="cuda")
+    t, p = ooc.trace(org, d, device="cuda")
+    assert _hits_match(t, p, tb, pb) == 0
+    ta, pa = ooc.trace(org, d, device="cuda", any_hit=True)
+    assert np.array_equal(pa >= 0, pb >= 0)
 
 
 def test_bvh_out_of_core_chunked_phase1_on_gpu():
