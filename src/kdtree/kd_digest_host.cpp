@@ -61,12 +61,6 @@ void walk_preorder(const KdTree& t, F f) {
   }
 }
 
-double half_area_double(const Aabb& b) {
-  double ex = double(b.hi.x) - double(b.lo.x), ey = double(b.hi.y) - double(b.lo.y), ez = double(b.hi.z) - double(b.lo.z);
-  if (ex < 0 || ey < 0 || ez < 0) return 0.0;
-  return ex * ey + ey * ez + ez * ex;
-}
-
 }  // namespace
 
 std::string KdTree::digest() const {

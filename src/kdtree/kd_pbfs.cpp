@@ -277,12 +277,6 @@ uint64_t kd_block_bytes(uint64_t n) {
   return b;
 }
 
-double kd_half_area_d(const Aabb& b) {
-  double ex = double(b.hi.x) - double(b.lo.x), ey = double(b.hi.y) - double(b.lo.y), ez = double(b.hi.z) - double(b.lo.z);
-  if (ex < 0 || ey < 0 || ez < 0) return 0.0;
-  return ex * ey + ey * ez + ez * ex;
-}
-
 // SAH cost and depth of the finished tree: pre-order walk with cells, areas in double, the
 // same formula and summation order as KdTree::sah_cost().
 void kd_tree_measures(const KdTree& t, double& sah, uint32_t& depth, uint64_t& leaves, uint64_t& empty) {
@@ -296,7 +290,7 @@ void kd_tree_measures(const KdTree& t, double& sah, uint32_t& depth, uint64_t& l
     stack.pop_back();
     const KdNode& n = t.nodes[it.node];
     depth = std::max(depth, it.depth);
-    double a = kd_half_area_d(it.cell);
+    double a = half_area_double(it.cell);
     if (n.is_leaf()) {
       ++leaves;
       if (n.count() == 0) ++empty;
@@ -310,7 +304,7 @@ void kd_tree_measures(const KdTree& t, double& sah, uint32_t& depth, uint64_t& l
     stack.push_back({n.left() + 1, it.depth + 1, r});
     stack.push_back({n.left(), it.depth + 1, l});
   }
-  double root = kd_half_area_d(t.bounds);
+  double root = half_area_double(t.bounds);
   double cost = double(t.options.traversal_cost) * inner_area + double(t.options.intersection_cost) * leaf_area;
   sah = root > 0 ? cost / root : 0.0;
 }

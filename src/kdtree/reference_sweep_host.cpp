@@ -112,11 +112,6 @@ struct Work {
   EventList ev[3];
 };
 
-double half_area_d(const Aabb& b) {
-  double ex = double(b.hi.x) - double(b.lo.x), ey = double(b.hi.y) - double(b.lo.y), ez = double(b.hi.z) - double(b.lo.z);
-  return ex * ey + ey * ez + ez * ex;
-}
-
 }  // namespace
 
 KdTree build_kdtree_reference(const MeshView& mesh, const KdTreeOptions& options) {
@@ -186,7 +181,7 @@ KdTree build_kdtree_reference(const MeshView& mesh, const KdTreeOptions& options
     float best_pos = 0.f;
     bool best_planar_left = true;
     if (w.count > 0 && w.depth < max_depth) {
-      double area = half_area_d(cell);
+      double area = half_area_double(cell);
       for (int k = 0; k < 3; ++k) {
         float lo = cell.lo[k], hi = cell.hi[k];
         if (!(lo < hi)) continue;
