@@ -71,48 +71,15 @@ def test_bvh_cuda_equals_cpu_and_bruteforce(scene):
     assert np.array_equal(pa >= 0, pb >= 0)
 
 
-@pytest.mark.parametrize("name,tris", [("terrain", 400_000), ("instances", 300_000)])
-def test_pbfs_sweep_on_gpu_same_tree_and_bound_holds(name, tris):
-    m = bt.scene(name, tris, seed=3)
+def _sweep_bounds_on_gpu(m, fracs, label):
+    """Builds `m` under each fraction of its unbounded peak (or, below the minimum, under the
+    bound the error names): the unbounded tree, peak_bytes <= bound, and the device's own
+    free-memory readings during the build within the bound plus the scene and the CUDA
+    runtime's own small allocations."""
     free0 = _device_free_bytes()
     unb = bt.build_kdtree(m, device="cuda")
-    peak = unb.stats.peak_bytes
-    ref = unb.digest()
     scene_bytes = m.vertices.nbytes + m.indices.nbytes
-    for frac in (0.75, 0.5, 1 / 3):
-        limit = int(peak * frac)
-        lows = []
-
-        def progress(phase, fraction, lows=lows):
-            f = _device_free_bytes()
-            if f is not None:
-                lows.append(f)
-
-        try:
-            t = bt.build_kdtree(m, memory_limit=limit, device="cuda", progress=progress)
-        except bt.MemoryLimitError as e:
-            assert e.required_bytes > limit
-            t = bt.build_kdtree(m, memory_limit=e.required_bytes, device="cuda")
-            limit = e.required_bytes
-        assert t.digest() == ref, f"tree under {limit} B differs from the unbounded tree"
-        assert t.stats.peak_bytes <= limit
-        if free0 is not None and lows:
-            used = free0 - min(lows)
-            # The device's own view: the pool (= the bound), the scene arrays, and slack for
-            # the CUDA runtime's own small allocations.
-            assert used <= limit + scene_bytes + (64 << 20), (used, limit)
-
-
-@pytest.mark.parametrize("scene", SCENES)
-def test_pbfs_bounds_on_gpu_shared_scenes(scene):
-    """Every shared scene under bounds below its unbounded peak (down to the smallest one
-    the error names): the unbounded tree, the bound by the pool and by the device's own
-    free-memory readings."""
-    m = _mesh(scene)
-    unb = bt.build_kdtree(m, device="cuda")
-    scene_bytes = m.vertices.nbytes + m.indices.nbytes
-    free0 = _device_free_bytes()
-    for frac in (0.9, 0.5):
+    for frac in fracs:
         limit = int(unb.stats.peak_bytes * frac)
         lows = []
 
@@ -127,10 +94,22 @@ def test_pbfs_bounds_on_gpu_shared_scenes(scene):
             assert e.required_bytes > limit
             limit = e.required_bytes
             t = bt.build_kdtree(m, memory_limit=limit, device="cuda", progress=progress)
-        assert t.digest() == unb.digest(), f"{scene}: tree under {limit} B differs from the unbounded tree"
+        assert t.digest() == unb.digest(), f"{label}: tree under {limit} B differs from the unbounded tree"
         assert t.stats.peak_bytes <= limit
         if free0 is not None and lows:
-            assert free0 - min(lows) <= limit + scene_bytes + (64 << 20)
+            used = free0 - min(lows)
+            assert used <= limit + scene_bytes + (64 << 20), (label, used, limit)
+
+
+@pytest.mark.parametrize("name,tris", [("terrain", 400_000), ("instances", 300_000)])
+def test_pbfs_sweep_on_gpu_same_tree_and_bound_holds(name, tris):
+    _sweep_bounds_on_gpu(bt.scene(name, tris, seed=3), (0.75, 0.5, 1 / 3), name)
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_pbfs_bounds_on_gpu_shared_scenes(scene):
+    """Every shared scene under bounds below its unbounded peak, down to the smallest."""
+    _sweep_bounds_on_gpu(_mesh(scene), (0.9, 0.5), scene)
 
 
 @pytest.mark.parametrize("tris", [20_000, 200_000])
