@@ -33,10 +33,33 @@ def _device_free_bytes():
         return None
 
 
+def _free_memory_lows():
+    """(readings, progress callback): the device's free memory, read at every progress report."""
+    lows = []
+
+    def progress(phase, fraction):
+        f = _device_free_bytes()
+        if f is not None:
+            lows.append(f)
+
+    return lows, progress
+
+
 def _hits_match(t, p, tb, pb):
     same = p == pb
     tie = (~same) & np.isclose(t, tb, rtol=1e-5, atol=0) & (p >= 0) & (pb >= 0)
     return int(np.count_nonzero(~(same | tie)))
+
+
+def _assert_traces_match_bruteforce(tree, m, rays, seed, label):
+    """Closest hits equal brute force's (same triangle or same t at ties); any-hit finds a
+    hit exactly where brute force does."""
+    org, d = random_rays(m, rays, seed=seed)
+    tb, pb = bt.trace_bruteforce(m, org, d, device="cuda")
+    t, p = tree.trace(org, d, device="cuda")
+    assert _hits_match(t, p, tb, pb) == 0, f"{label}: hits differ from brute force"
+    ta, pa = tree.trace(org, d, device="cuda", any_hit=True)
+    assert np.array_equal(pa >= 0, pb >= 0), f"{label}: any-hit disagreement"
 
 
 @pytest.mark.parametrize("scene", SCENES + PROCEDURAL)
@@ -47,14 +70,7 @@ def test_kdtree_cuda_equals_cpu_and_bruteforce(scene):
     assert g.digest() == c.digest(), f"{scene}: CUDA kd-tree differs from CPU kd-tree"
     assert g.stats.backend == "cuda"
     assert g.stats.sah_cost == pytest.approx(c.stats.sah_cost, rel=1e-12)
-    org, d = random_rays(m, 100_000, seed=7)
-    tb, pb = bt.trace_bruteforce(m, org, d, device="cuda")
-    for any_hit in (False, True):
-        t, p = g.trace(org, d, device="cuda", any_hit=any_hit)
-        if any_hit:
-            assert np.array_equal(p >= 0, pb >= 0), f"{scene}: any-hit disagreement"
-        else:
-            assert _hits_match(t, p, tb, pb) == 0, f"{scene}: kd-tree hits differ from brute force"
+    _assert_traces_match_bruteforce(g, m, 100_000, 7, f"{scene} kd-tree")
 
 
 @pytest.mark.parametrize("scene", SCENES + PROCEDURAL)
@@ -63,12 +79,7 @@ def test_bvh_cuda_equals_cpu_and_bruteforce(scene):
     g = bt.build_bvh(m, device="cuda")
     c = bt.build_bvh(m, device="cpu")
     assert g.digest() == c.digest(), f"{scene}: CUDA BVH differs from CPU BVH"
-    org, d = random_rays(m, 100_000, seed=8)
-    tb, pb = bt.trace_bruteforce(m, org, d, device="cuda")
-    t, p = g.trace(org, d, device="cuda")
-    assert _hits_match(t, p, tb, pb) == 0
-    ta, pa = g.trace(org, d, device="cuda", any_hit=True)
-    assert np.array_equal(pa >= 0, pb >= 0)
+    _assert_traces_match_bruteforce(g, m, 100_000, 8, f"{scene} BVH")
 
 
 def _sweep_bounds_on_gpu(m, fracs, label):
@@ -81,13 +92,7 @@ def _sweep_bounds_on_gpu(m, fracs, label):
     scene_bytes = m.vertices.nbytes + m.indices.nbytes
     for frac in fracs:
         limit = int(unb.stats.peak_bytes * frac)
-        lows = []
-
-        def progress(phase, fraction, lows=lows):
-            f = _device_free_bytes()
-            if f is not None:
-                lows.append(f)
-
+        lows, progress = _free_memory_lows()
         try:
             t = bt.build_kdtree(m, memory_limit=limit, device="cuda", progress=progress)
         except bt.MemoryLimitError as e:
@@ -141,12 +146,7 @@ def test_bvh_out_of_core_on_gpu_equals_in_core():
     cpu = bt.build_bvh(m, device="cpu", out_of_core=False)
     assert cpu.digest() == inc.digest()
     # The out-of-core tree (in host memory, uploaded for the trace) against brute force.
-    org, d = random_rays(m, 20_000, seed=9)
-    tb, pb = bt.trace_bruteforce(m, org, d, device="cuda")
-    t, p = ooc.trace(org, d, device="cuda")
-    assert _hits_match(t, p, tb, pb) == 0
-    ta, pa = ooc.trace(org, d, device="cuda", any_hit=True)
-    assert np.array_equal(pa >= 0, pb >= 0)
+    _assert_traces_match_bruteforce(ooc, m, 20_000, 9, "out-of-core BVH")
 
 
 def test_bvh_out_of_core_chunked_phase1_on_gpu():
@@ -157,13 +157,7 @@ def test_bvh_out_of_core_chunked_phase1_on_gpu():
     cpu = bt.build_bvh(m, device="cpu", out_of_core=False)
     bound = 48 << 20
     free0 = _device_free_bytes()
-    lows = []
-
-    def progress(phase, fraction):
-        f = _device_free_bytes()
-        if f is not None:
-            lows.append(f)
-
+    lows, progress = _free_memory_lows()
     ooc = bt.build_bvh(m, device="cuda", memory_limit=bound, out_of_core=True, progress=progress)
     assert ooc.stats.phase1_chunks >= 3 and ooc.stats.phase1_on_host == 0
     assert ooc.stats.peak_bytes <= bound
