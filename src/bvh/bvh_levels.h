@@ -51,6 +51,28 @@ inline BvhLevel bvh_root_level(Context& c, uint64_t n) {
 // Bytes per chunk of large nodes (for memory estimates).
 inline uint64_t bvh_chunk_bytes(uint32_t bins) { return 2 * sizeof(Aabb) + 3 * 4 + 3ull * bins * sizeof(BvhBin); }
 
+// The primitives [begin, end) of chunk k of a large node whose first chunk is first_chunk.
+struct BvhChunkRange {
+  uint32_t begin, end;
+};
+BT_INLINE BvhChunkRange bvh_chunk_range(uint32_t node_begin, uint32_t node_count, uint32_t first_chunk, uint64_t k) {
+  uint32_t cs = node_begin + uint32_t(k - first_chunk) * kBvhChunk, e = node_begin + node_count;
+  return {cs, cs + kBvhChunk < e ? cs + kBvhChunk : e};
+}
+
+// A large node's chosen partition (axis << 16 | bin, as the sweep stores it) with the binning
+// of its centroid box, so that counting and scattering classify primitives alike.
+struct BvhPartitionPlane {
+  int axis;
+  uint32_t bin, bins;
+  float lo, scale;
+  BT_INLINE bool left(const Aabb& a) const { return bvh_bin_of(bvh_centroid(a)[axis], lo, scale, bins) <= bin; }
+};
+BT_INLINE BvhPartitionPlane bvh_partition_plane(uint32_t code, const Aabb& cbox, uint32_t bins) {
+  int axis = int(code >> 16);
+  return {axis, code & 0xffffu, bins, cbox.lo[axis], bvh_axis_scale(cbox, axis, bins)};
+}
+
 // Whole small node in one thread. Writes the node's box and its split position
 // (kBvhLeafMarker for a leaf); partitions [b, b+c) stably through the tmp arrays.
 BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, uint32_t depth,
@@ -279,11 +301,9 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       Aabb* cb = chbox.data();
       parallel_for(c, "bvh/chunk_bounds", K, [=] BT_HD(uint64_t k) {
         uint32_t s = own[k];
-        uint32_t b = nb[s], e = nb[s] + nc[s];
-        uint32_t cs = b + uint32_t(k - off[s]) * kBvhChunk;
-        uint32_t ce = cs + kBvhChunk < e ? cs + kBvhChunk : e;
+        const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
         Aabb box = Aabb::empty(), cbox = Aabb::empty();
-        for (uint32_t i = cs; i < ce; ++i) {
+        for (uint32_t i = r.begin; i < r.end; ++i) {
           box.grow(PP.aabb[i]);
           cbox.grow(bvh_centroid(PP.aabb[i]));
         }
@@ -312,9 +332,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       parallel_for(c, "bvh/chunk_bins", K, [=] BT_HD(uint64_t k) {
         uint32_t s = own[k];
         if (sp[s] != kBvhPending) return;
-        uint32_t b = nb[s], e = nb[s] + nc[s];
-        uint32_t cs = b + uint32_t(k - off[s]) * kBvhChunk;
-        uint32_t ce = cs + kBvhChunk < e ? cs + kBvhChunk : e;
+        const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
         Aabb cbox = cb[2 * off[s] + 1];
         BvhBin local[kBvhMaxBins];
         for (int axis = 0; axis < 3; ++axis) {
@@ -322,7 +340,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
           float scale = bvh_axis_scale(cbox, axis, NB);
           if (scale != 0.f) {
             float lo = cbox.lo[axis];
-            for (uint32_t i = cs; i < ce; ++i) {
+            for (uint32_t i = r.begin; i < r.end; ++i) {
               uint32_t j = bvh_bin_of(bvh_centroid(PP.aabb[i])[axis], lo, scale, NB);
               local[j].box.grow(PP.aabb[i]);
               local[j].count++;
@@ -371,33 +389,23 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
         uint32_t s = own[k];
         cl[k] = 0;
         if (sab[s] == kBvhNoPartition) return;
-        int axis = int(sab[s] >> 16);
-        uint32_t bin = sab[s] & 0xffffu;
-        Aabb cbox = cb[2 * off[s] + 1];
-        float lo = cbox.lo[axis], scale = bvh_axis_scale(cbox, axis, NB);
-        uint32_t b = nb[s], e = nb[s] + nc[s];
-        uint32_t cs = b + uint32_t(k - off[s]) * kBvhChunk;
-        uint32_t ce = cs + kBvhChunk < e ? cs + kBvhChunk : e;
+        const BvhPartitionPlane plane = bvh_partition_plane(sab[s], cb[2 * off[s] + 1], NB);
+        const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
         uint32_t n = 0;
-        for (uint32_t i = cs; i < ce; ++i) n += bvh_bin_of(bvh_centroid(PP.aabb[i])[axis], lo, scale, NB) <= bin;
+        for (uint32_t i = r.begin; i < r.end; ++i) n += plane.left(PP.aabb[i]);
         cl[k] = n;
       });
       exclusive_scan(c, "bvh/left_scan", cl, clo, K, uint32_t(0));
       parallel_for(c, "bvh/chunk_scatter", K, [=] BT_HD(uint64_t k) {
         uint32_t s = own[k];
         if (sab[s] == kBvhNoPartition) return;
-        int axis = int(sab[s] >> 16);
-        uint32_t bin = sab[s] & 0xffffu;
-        Aabb cbox = cb[2 * off[s] + 1];
-        float lo = cbox.lo[axis], scale = bvh_axis_scale(cbox, axis, NB);
-        uint32_t b = nb[s], e = nb[s] + nc[s];
-        uint32_t cs = b + uint32_t(k - off[s]) * kBvhChunk;
-        uint32_t ce = cs + kBvhChunk < e ? cs + kBvhChunk : e;
+        const BvhPartitionPlane plane = bvh_partition_plane(sab[s], cb[2 * off[s] + 1], NB);
+        const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
         uint32_t left_before = clo[k] - clo[off[s]];
-        uint32_t nl = sp[s] - b;
-        uint32_t li = b + left_before, ri = b + nl + (cs - b - left_before);
-        for (uint32_t i = cs; i < ce; ++i) {
-          bool left = bvh_bin_of(bvh_centroid(PP.aabb[i])[axis], lo, scale, NB) <= bin;
+        uint32_t b = nb[s], nl = sp[s] - b;  // the left child's size: [b, b+nl) | [b+nl, end)
+        uint32_t li = b + left_before, ri = b + nl + (r.begin - b - left_before);
+        for (uint32_t i = r.begin; i < r.end; ++i) {
+          bool left = plane.left(PP.aabb[i]);
           uint32_t d = left ? li++ : ri++;
           PP.tmp_aabb[d] = PP.aabb[i];
           PP.tmp_ids[d] = PP.ids[i];
@@ -406,10 +414,8 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       parallel_for(c, "bvh/chunk_copy_back", K, [=] BT_HD(uint64_t k) {
         uint32_t s = own[k];
         if (sab[s] == kBvhNoPartition) return;
-        uint32_t b = nb[s], e = nb[s] + nc[s];
-        uint32_t cs = b + uint32_t(k - off[s]) * kBvhChunk;
-        uint32_t ce = cs + kBvhChunk < e ? cs + kBvhChunk : e;
-        for (uint32_t i = cs; i < ce; ++i) { PP.aabb[i] = PP.tmp_aabb[i]; PP.ids[i] = PP.tmp_ids[i]; }
+        const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
+        for (uint32_t i = r.begin; i < r.end; ++i) { PP.aabb[i] = PP.tmp_aabb[i]; PP.ids[i] = PP.tmp_ids[i]; }
       });
     }
   }
