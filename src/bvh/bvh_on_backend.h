@@ -8,6 +8,10 @@
 namespace boundtree {
 namespace BT_BACKEND {
 
+// The tree's depth. Throws Error where a node is out of range or the tree is deeper than the
+// traversal stack, which kernels (trace and render alike) would otherwise overrun.
+uint32_t bvh_require_traceable_depth(const Bvh& tree);
+
 class BvhOnBackend {
  public:
   BvhOnBackend(Context& c, const Bvh& tree) {

@@ -192,6 +192,9 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   Context c;
   c.pool = &pool;
   c.profile = o.profile;
+  // The transfer thread's stream does not wait for the default one: work of a phase 1 attempt
+  // given up on pool exhaustion may still write to memory that the slots below reuse.
+  c.synchronize();
   const size_t nb = planned.size();
   uint64_t rmax = 0, kmax = 0;
   for (const BvhBatch& b : planned) {

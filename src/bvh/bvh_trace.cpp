@@ -12,8 +12,7 @@
 namespace boundtree {
 namespace BT_BACKEND {
 
-namespace {
-uint32_t bvh_trace_depth(const Bvh& t) {
+uint32_t bvh_require_traceable_depth(const Bvh& t) {
   if (t.nodes.empty()) return 0;
   uint32_t depth = 0;
   std::vector<std::pair<uint32_t, uint32_t>> st{{0u, 1u}};
@@ -24,9 +23,11 @@ uint32_t bvh_trace_depth(const Bvh& t) {
     depth = d > depth ? d : depth;
     if (!t.nodes[id].is_leaf()) { st.push_back({t.nodes[id].first, d + 1}); st.push_back({t.nodes[id].first + 1, d + 1}); }
   }
+  if (depth > uint32_t(kBvhStackSize))
+    throw Error("BVH of depth " + std::to_string(depth) + " is deeper than the traversal stack (" +
+                std::to_string(kBvhStackSize) + ")");
   return depth;
 }
-}  // namespace
 
 // Named (not in an anonymous namespace): it is a template argument of a kernel launch.
 struct BvhTraceIsect {
@@ -38,10 +39,7 @@ struct BvhTraceIsect {
 
 Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays) {
   auto t0 = std::chrono::steady_clock::now();
-  uint32_t depth = bvh_trace_depth(tree);
-  if (depth > uint32_t(kBvhStackSize))
-    throw Error("BVH of depth " + std::to_string(depth) + " is deeper than the traversal stack (" +
-                std::to_string(kBvhStackSize) + ")");
+  uint32_t depth = bvh_require_traceable_depth(tree);
   Context c;
   Hits h;
   uint64_t tree_bytes = tree.nodes.size() * sizeof(BvhNode) + tree.prim_indices.size() * 4;

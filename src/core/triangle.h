@@ -16,7 +16,8 @@ struct TriangleArrays {
   // "+ 0.0f" turns -0 into +0: fminf/fmaxf may return either zero when both are present,
   // and they choose differently on the CPU and the GPU, which would change box bits.
   BT_INLINE Vec3 vertex(uint32_t v) const {
-    return {vertices[3 * v] + 0.0f, vertices[3 * v + 1] + 0.0f, vertices[3 * v + 2] + 0.0f};
+    const uint64_t i = 3 * uint64_t(v);  // soups above 477M triangles have vertex ids past 2^32 / 3
+    return {vertices[i] + 0.0f, vertices[i + 1] + 0.0f, vertices[i + 2] + 0.0f};
   }
   BT_INLINE void get(uint64_t t, Vec3& a, Vec3& b, Vec3& c) const {
     a = vertex(indices[3 * t]);

@@ -309,6 +309,21 @@ void kd_tree_measures(const KdTree& t, double& sah, uint32_t& depth, uint64_t& l
   sah = root > 0 ? cost / root : 0.0;
 }
 
+// "Unbounded" means all the backend can give, but reserving all of a GPU's memory costs more
+// than a small build itself (cudaMalloc of tens of GB). An unbounded build therefore first
+// reserves a generous size (1 KiB per triangle + 256 MiB, about twice the peaks measured) and
+// only on exhaustion retries with everything; the tree is the same either way.
+uint64_t kd_unbounded_first_try(uint64_t n) {
+  uint64_t all = unbounded_bytes();  // after the scene's upload
+  uint64_t sized = n * 1024 + (256ull << 20);
+  return sized < all ? sized : all;
+}
+
+// kd_build_once's limit for an unbounded build's first try, sized once the scene is uploaded.
+constexpr uint64_t kKdSizedFirstTry = ~uint64_t(0);
+
+// One build under `limit` bytes (0: all the backend can give; kKdSizedFirstTry: see
+// kd_unbounded_first_try); frugal: one small root per stage, peak_out: the pool's high-water.
 KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t limit, bool frugal, uint64_t* peak_out) {
   auto t_start = kd_clock::now();
   Context ctx;
@@ -316,11 +331,15 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
   ctx.timings = &timings;
   ctx.profile = opt.profile;
   const uint64_t n = mesh.num_triangles;
+  // The scene is uploaded before the pool is reserved: an unbounded pool takes what the device
+  // has free, which must not include the room the upload needs.
+  SceneArrays scene(ctx, mesh);
+  const auto t_reserve = kd_clock::now();
+  if (limit == kKdSizedFirstTry) limit = kd_unbounded_first_try(n);
   MemoryPool pool(reserve_backend_memory(limit), kd_block_bytes(n));
-  const double reserve_ms = kd_ms_since(t_start);
+  const double reserve_ms = kd_ms_since(t_reserve);
   ctx.pool = &pool;
   if (opt.fail_allocation >= 0) pool.fail_allocation(opt.fail_allocation);
-  SceneArrays scene(ctx, mesh);
   KdBuild b(ctx, pool, opt);
   b.tris = TriangleArrays{scene.vertices(), scene.indices(), n};
   b.threshold = opt.large_node_threshold;
@@ -507,22 +526,11 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
 
 }  // namespace
 
-// "Unbounded" means all the backend can give, but reserving all of a GPU's memory costs more
-// than a small build itself (cudaMalloc of tens of GB). An unbounded build therefore first
-// reserves a generous size (1 KiB per triangle + 256 MiB, about twice the peaks measured) and
-// only on exhaustion retries with everything; the tree is the same either way.
-uint64_t kd_unbounded_first_try(uint64_t n) {
-  uint64_t all = unbounded_bytes();
-  uint64_t sized = n * 1024 + (256ull << 20);
-  return sized < all ? sized : all;
-}
-
 KdTree build_kdtree(const MeshView& mesh, const KdTreeOptions& options) {
   try {
     if (options.memory_limit == 0) {
-      uint64_t first = kd_unbounded_first_try(mesh.num_triangles);
       try {
-        return kd_build_once(mesh, options, first, false, nullptr);
+        return kd_build_once(mesh, options, kKdSizedFirstTry, false, nullptr);
       } catch (const PoolExhausted& e) {
         if (e.injected) throw;
       }

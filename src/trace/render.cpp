@@ -258,6 +258,7 @@ Image render_kdtree_job(const KdTree& tree, const MeshView& mesh, const RenderJo
 
 Image render_bvh_job(const Bvh& tree, const MeshView& mesh, const RenderJob& job) {
   auto t0 = std::chrono::steady_clock::now();
+  bvh_require_traceable_depth(tree);
   RenderScene rs(mesh);
   uint64_t uploaded = 0;
   auto on = resident_on_backend<BvhOnBackend>(

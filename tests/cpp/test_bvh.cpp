@@ -7,6 +7,7 @@
 
 #include "boundtree/bvh.h"
 #include "boundtree/errors.h"
+#include "boundtree/render.h"
 #include "boundtree/trace.h"
 #include "bvh/bvh_host.h"
 
@@ -87,6 +88,46 @@ TEST(Bvh, OutOfCoreEqualsInCore) {
   EXPECT_TRUE(check_bvh(b, m.view()).ok);
   o.workers = 3;
   EXPECT_EQ(build_bvh(m.view(), o).digest(), a.digest());
+}
+
+// A tree deeper than the traversal stack (as a corrupt or foreign saved tree could be) is
+// refused by trace and render alike, before any kernel could overrun the stack.
+TEST(Bvh, TreeDeeperThanTraversalStackIsRefused) {
+  const uint32_t depth = 200;
+  Mesh m = bvh_test_soup(depth + 1, 3);
+  Bvh t;
+  t.num_triangles = depth + 1;
+  for (uint32_t j = 0; j < depth; ++j) {  // inner 2j: children 2j+1 (a leaf) and 2j+2
+    BvhNode inner{}, leaf{};
+    inner.box = leaf.box = Aabb{{-5.f, -5.f, -5.f}, {15.f, 15.f, 15.f}};
+    inner.first = 2 * j + 1;
+    leaf.first = j;
+    leaf.count = 1;
+    t.nodes.push_back(inner);
+    t.nodes.push_back(leaf);
+  }
+  BvhNode last{};
+  last.box = t.nodes[0].box;
+  last.first = depth;
+  last.count = 1;
+  t.nodes.push_back(last);
+  for (uint32_t i = 0; i <= depth; ++i) t.prim_indices.push_back(i);
+  std::vector<float> o, d;
+  bvh_test_rays(4, 1, o, d);
+  RayBatch rb{o.data(), d.data(), 4, 0.f, INFINITY, false};
+  auto refused = [](auto&& call) {
+    try {
+      call();
+    } catch (const Error& e) {
+      return std::string(e.what()).find("deeper than the traversal stack") != std::string::npos;
+    }
+    return false;
+  };
+  EXPECT_TRUE(refused([&] { trace_bvh(t, m.view(), rb, Device::CPU); }));
+  RenderOptions ro;
+  ro.width = ro.height = 8;
+  ro.device = Device::CPU;
+  EXPECT_TRUE(refused([&] { render_bvh(t, m.view(), ro); }));
 }
 
 TEST(Bvh, EmptyAndSingle) {
