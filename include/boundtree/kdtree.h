@@ -28,6 +28,9 @@ struct KdTreeOptions {
   float intersection_cost = 1.5f;
   uint32_t large_node_threshold = 64;  // at most 64: small nodes keep their sets as 64-bit masks
   float empty_space_ratio = 0.25f;     // Zhou et al.: cut off empty space beyond 25% of the extent
+  // Large nodes that keep no empty space: 0 = the spatial median (Zhou et al.); B in 2..64 =
+  // the best of B - 1 equally spaced planes per axis by SAH (binned counts of ref box ends).
+  uint32_t large_node_sah_bins = 0;
   uint32_t max_depth = 0;              // 0 = round(8 + 1.3 log2(n)), n non-degenerate; at most 60
   double clipped_slot_factor = 1.5;    // static clipped-triangle buffer = factor * n slots
   // Estimator: bytes per small root beyond its exact precomputed data. 0 = default start.

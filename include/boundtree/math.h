@@ -67,7 +67,7 @@ struct Aabb {
 };
 
 // Half the surface area in double, from the float corners (tree-wide SAH sums; 0 if empty).
-inline double half_area_double(const Aabb& b) {
+BT_INLINE double half_area_double(const Aabb& b) {
   double ex = double(b.hi.x) - double(b.lo.x), ey = double(b.hi.y) - double(b.lo.y), ez = double(b.hi.z) - double(b.lo.z);
   if (ex < 0 || ey < 0 || ez < 0) return 0.0;
   return ex * ey + ey * ez + ez * ex;

@@ -146,6 +146,9 @@ KdTree build_kdtree(const MeshView& mesh, const KdTreeOptions& options) {
   if (options.large_node_threshold < 1 || options.large_node_threshold > 64)
     throw Error("large_node_threshold must be in 1..64 (small nodes keep 64-bit masks), got " +
                 std::to_string(options.large_node_threshold));
+  if (options.large_node_sah_bins == 1 || options.large_node_sah_bins > 64)
+    throw Error("large_node_sah_bins must be 0 (spatial median) or in 2..64, got " +
+                std::to_string(options.large_node_sah_bins));
   if (!(options.traversal_cost >= 0) || !(options.intersection_cost > 0))
     throw Error("traversal_cost must be >= 0 and intersection_cost > 0");
   Device dev = resolve_device(options.device);

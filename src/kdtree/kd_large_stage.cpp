@@ -2,7 +2,9 @@
 //
 // Per node: tight box of its refs (segmented min/max over the flat ref array, exact), then
 // "empty space maximizing" (cut off an empty side wider than empty_space_ratio of the cell)
-// or the spatial median of the cell's longest axis. Straddling refs are clipped (their left
+// or the spatial median of the cell's longest axis; with large_node_sah_bins = B > 0, the
+// best of the B-1 equally spaced planes per axis by SAH instead of the median (counts of ref
+// box ends per bin, summed exactly over pieces of refs). Straddling refs are clipped (their left
 // half stays in the slot, the right half takes a free slot). Child ref lists keep parent
 // order (scans), so every decision depends on the node's own refs and cell only.
 //
@@ -21,6 +23,65 @@ struct KdLargeSplit {
   uint32_t axis;
   uint32_t kind;
 };
+
+// Bins of a piece of refs [first, end) of a node with cell `cell`: per axis, how many ref
+// boxes have their low end and their high end in each of `bins` equal slices of the cell.
+BT_INLINE void kd_large_bin_piece(const KdSlotView& slots, const uint32_t* S, uint64_t first, uint64_t end,
+                                  const Aabb& cell, uint32_t bins, uint32_t* hist) {
+  for (uint32_t q = 0; q < 6 * bins; ++q) hist[q] = 0;
+  float inv[3];
+  for (int a = 0; a < 3; ++a) {
+    float ext = cell.hi[a] - cell.lo[a];
+    inv[a] = ext > 0.f ? float(bins) / ext : 0.f;
+  }
+  for (uint64_t i = first; i < end; ++i) {
+    const Aabb& box = slots[S[i]].box;
+    for (int a = 0; a < 3; ++a) {
+      for (int end_hi = 0; end_hi < 2; ++end_hi) {
+        float x = ((end_hi ? box.hi[a] : box.lo[a]) - cell.lo[a]) * inv[a];
+        uint32_t bin = x > 0.f ? (x < float(bins) ? uint32_t(x) : bins - 1) : 0u;
+        if (bin >= bins) bin = bins - 1;
+        hist[(2 * a + end_hi) * bins + bin]++;
+      }
+    }
+  }
+}
+
+// The cheapest of the bins - 1 inner slice planes of the cell by SAH, from the node's bin
+// counts: left of plane i are the refs whose low end lies in a slice below it, right those
+// whose high end lies in a slice at or above it (a ref in both straddles and is clipped).
+// The constant terms (C_ts, 1 / A) do not change the order; ties keep the first plane in axis,
+// then position, order. False when no plane lies strictly inside the cell.
+BT_INLINE bool kd_large_sah_plane(const Aabb& cell, const uint32_t* hist, uint32_t bins, uint32_t n,
+                                  KdLargeSplit& d) {
+  double best = 0.0;
+  bool found = false;
+  for (int a = 0; a < 3; ++a) {
+    const float lo = cell.lo[a], hi = cell.hi[a], ext = hi - lo;
+    if (!(ext > 0.f)) continue;
+    const uint32_t* lo_ends = hist + 2 * a * bins;
+    const uint32_t* hi_ends = lo_ends + bins;
+    uint32_t nl = 0, nr = n;
+    for (uint32_t i = 1; i < bins; ++i) {
+      nl += lo_ends[i - 1];
+      nr -= hi_ends[i - 1];
+      const float s = canon0(lo + ext * (float(i) / float(bins)));
+      if (!(lo < s && s < hi)) continue;
+      Aabb l = cell, r = cell;
+      l.hi[a] = s;
+      r.lo[a] = s;
+      const double cost = double(nl) * half_area_double(l) + double(nr) * half_area_double(r);
+      if (!found || cost < best) {
+        best = cost;
+        found = true;
+        d.axis = uint32_t(a);
+        d.kind = 0;
+        d.s = s;
+      }
+    }
+  }
+  return found;
+}
 
 // Exclusive prefix of the right flags at i from the left, straddle and leaf prefixes.
 BT_INLINE uint32_t kd_large_right_prefix(const uint32_t* fl, const uint32_t* fs, const uint32_t* fo, uint64_t i) {
@@ -63,6 +124,8 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
   const KdTask* T = b.large_tasks.data();
   const uint32_t maxd = b.max_depth, thr = b.threshold;
   const float ratio = b.opt.empty_space_ratio;
+  const uint32_t nbins = b.opt.large_node_sah_bins;  // 0: spatial median
+  const uint32_t hist_len = 6 * nbins;                // per node or piece: axis-major, ref lo ends then hi ends
 
   // ---- phase A ---------------------------------------------------------------------------
   // Tight box of each node's refs (contiguous in the active ref array), read from the slots:
@@ -84,12 +147,18 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
   exclusive_scan(c, "kd large: scan", pc, pc, k + 1, 0u);
   const uint64_t npieces = read_value(c, pc + k);
   Buffer<Aabb> tight(c, k, "kd large: tight boxes");
+  Buffer<uint32_t> node_hist_b;  // only with the option: the default build allocates as before
+  if (nbins) node_hist_b = Buffer<uint32_t>(c, k * hist_len, "kd large: SAH bin counts");
+  uint32_t* NH = node_hist_b.data();
   {
     Buffer<Aabb> partial_b(c, npieces, "kd large: partial boxes");
     Buffer<uint32_t> owner_b(c, npieces, "kd large: partial box owners");
     Buffer<uint32_t> keys_out(c, k, "kd large: tight box keys");
+    Buffer<uint32_t> piece_hist_b;
+    if (nbins) piece_hist_b = Buffer<uint32_t>(c, npieces * hist_len, "kd large: SAH bin counts per piece");
     Aabb* part = partial_b.data();
     uint32_t* pown = owner_b.data();
+    uint32_t* PH = piece_hist_b.data();
     parallel_for(c, "kd large: partial boxes", npieces, [=] BT_HD(uint64_t p) {
       uint64_t lo = 0, hi = k;  // the node of piece p: the last j with pc[j] <= p (every node has one)
       while (hi - lo > 1) {
@@ -104,8 +173,18 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
       for (uint64_t i = first; i < end; ++i) a = merge(a, slots[S[i]].box);
       part[p] = a;
       pown[p] = uint32_t(lo);
+      if (nbins) kd_large_bin_piece(slots, S, first, end, t.cell, nbins, PH + p * hist_len);
     });
     reduce_by_key(c, "kd large: tight boxes", pown, part, npieces, keys_out.data(), tight.data(), AabbMerge());
+    if (nbins) {
+      // Exact sums over each node's pieces (contiguous, pc[j] .. pc[j+1]).
+      parallel_for(c, "kd large: SAH bin sums", k * hist_len, [=] BT_HD(uint64_t q) {
+        const uint64_t j = q / hist_len, r = q - j * hist_len;
+        uint32_t sum = 0;
+        for (uint64_t p = pc[j]; p < pc[j + 1]; ++p) sum += PH[p * hist_len + r];
+        NH[q] = sum;
+      });
+    }
   }
   pieces_b.reset();
 
@@ -135,7 +214,7 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
         d.axis = uint32_t(a);
         d.kind = (bf & 1) ? 2u : 1u;
         d.s = (bf & 1) ? tb.hi[a] : tb.lo[a];
-      } else {
+      } else if (!(nbins && kd_large_sah_plane(cell, NH + j * hist_len, nbins, t.ref_count, d))) {
         int a = cell.longest_axis();
         float lo = cell.lo[a], hi = cell.hi[a];
         float s = canon0(lo + (hi - lo) * 0.5f);
@@ -148,6 +227,7 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
     }
     D[j] = d;
   });
+  node_hist_b.reset();
 
   c.synchronize();
   tight.reset();  // its room goes to the buffers below

@@ -507,6 +507,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
   st.set("max_share_roots", double(workers.max_share_roots));
   st.set("small_roots", double(b.small_roots));
   st.set("large_iterations", double(b.large_iterations));
+  st.set("large_node_sah_bins", double(opt.large_node_sah_bins));  // 0: spatial median splits
   st.set("forced_leaves", double(b.forced_leaves));
   st.set("clipped_slots", double(b.clipped));
   st.set("clipped_slots_used", double(nv + b.clipped));

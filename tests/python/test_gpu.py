@@ -73,6 +73,23 @@ def test_kdtree_cuda_equals_cpu_and_bruteforce(scene):
     _assert_traces_match_bruteforce(g, m, 100_000, 7, f"{scene} kd-tree")
 
 
+@pytest.mark.parametrize("scene", ["of_bullet.stl", "of_windAroundBuildings.ply", "terrain:300000:1"])
+def test_kdtree_large_node_sah_bins_cuda_equals_cpu(scene):
+    """The binned-SAH large-node split (option) gives the CPU tree on the GPU, under a bound too."""
+    m = _mesh(scene)
+    g = bt.build_kdtree(m, device="cuda", large_node_sah_bins=16)
+    c = bt.build_kdtree(m, device="cpu", large_node_sah_bins=16)
+    assert g.digest() == c.digest(), f"{scene}: CUDA kd-tree (binned SAH) differs from CPU kd-tree"
+    bound = int(g.stats.peak_bytes * 0.6)
+    try:
+        h = bt.build_kdtree(m, device="cuda", large_node_sah_bins=16, memory_limit=bound)
+    except bt.MemoryLimitError as e:
+        bound = e.required_bytes
+        h = bt.build_kdtree(m, device="cuda", large_node_sah_bins=16, memory_limit=bound)
+    assert h.digest() == g.digest() and h.stats.peak_bytes <= bound
+    _assert_traces_match_bruteforce(g, m, 100_000, 8, f"{scene} kd-tree (binned SAH)")
+
+
 @pytest.mark.parametrize("scene", SCENES + PROCEDURAL)
 def test_bvh_cuda_equals_cpu_and_bruteforce(scene):
     m = _mesh(scene)

@@ -154,6 +154,19 @@ def test_scene_traced_hits_match_bruteforce(scene, method):
     assert kd.stats["sah_cost"] == pytest.approx(kd.sah_cost(), rel=1e-9)
 
 
+@pytest.mark.parametrize("bins", [8, 32])
+def test_large_node_sah_bins_traces_and_invariants(bins):
+    """Binned-SAH large-node splits: hits == brute force, invariants, SAH recomputed."""
+    mesh = load_scene(SMALL_SCENES[-1]) if SMALL_SCENES else random_mesh(4000, seed=5)
+    kd = bt.build_kdtree(mesh, device="cpu", large_node_sah_bins=bins)
+    assert kd.stats["large_node_sah_bins"] == bins
+    assert_invariants(kd, mesh, allow_box_only=True)
+    assert kd.stats["sah_cost"] == pytest.approx(kd.sah_cost(), rel=1e-9)
+    for device in devices():
+        o, d = random_rays(mesh, 100_000 if device == "cuda" else 3000, seed=12)
+        assert_hits_match(kd, mesh, o, d, device)
+
+
 @pytest.mark.parametrize("scene", SMALL_SCENES + BIG_SCENES[:1])
 def test_scene_invariants_and_sah_quality(scene):
     mesh = load_scene(scene)

@@ -90,3 +90,29 @@ def test_progress_reported(mesh):
     build(mesh, progress=lambda phase, f: seen.append((phase, f)))
     assert seen and seen[-1] == ("kd-tree", 1.0)
     assert all(0.0 <= f <= 1.0 for _, f in seen)
+
+
+def test_large_node_sah_bins_same_tree_under_bounds(mesh):
+    """The binned-SAH large-node split (an option beyond the paper's spatial median) keeps the
+    PBFS property: any admissible bound gives the unbounded tree, within the bound."""
+    full = build(mesh, large_node_sah_bins=16)
+    assert full.stats.large_node_sah_bins == 16
+    assert full.digest() != build(mesh).digest()  # the option changes the splits
+    assert abs(full.sah_cost() - full.stats.sah_cost) <= 1e-9 * full.sah_cost()
+    for frac in (0.75, 0.5):
+        bound = int(full.stats.peak_bytes * frac)
+        try:
+            t = build(mesh, bound, large_node_sah_bins=16)
+        except bt.MemoryLimitError as e:
+            bound = e.required_bytes
+            t = build(mesh, bound, large_node_sah_bins=16)
+        assert t.digest() == full.digest(), frac
+        assert t.stats.peak_bytes <= bound
+    t = build(mesh, full.stats.peak_bytes * 2 // 3, large_node_sah_bins=16, freeze_estimator=True,
+              small_root_overhead_bytes=1)
+    assert t.stats.rollbacks > 0 and t.digest() == full.digest()
+
+
+def test_large_node_sah_bins_rejects_one_bin(mesh):
+    with pytest.raises(bt.Error, match="large_node_sah_bins"):
+        build(mesh, large_node_sah_bins=1)
