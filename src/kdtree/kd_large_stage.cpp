@@ -39,8 +39,7 @@ BT_INLINE void kd_large_bin_piece(const KdSlotView& slots, const uint32_t* S, ui
     for (int a = 0; a < 3; ++a) {
       for (int end_hi = 0; end_hi < 2; ++end_hi) {
         float x = ((end_hi ? box.hi[a] : box.lo[a]) - cell.lo[a]) * inv[a];
-        uint32_t bin = x > 0.f ? (x < float(bins) ? uint32_t(x) : bins - 1) : 0u;
-        if (bin >= bins) bin = bins - 1;
+        const uint32_t bin = x > 0.f ? (x < float(bins) ? uint32_t(x) : bins - 1) : 0u;
         hist[(2 * a + end_hi) * bins + bin]++;
       }
     }
