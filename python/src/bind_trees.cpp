@@ -71,6 +71,7 @@ KdTreeOptions kd_options(const nb::dict& kw) {
     else if (key == "large_node_threshold") o.large_node_threshold = nb::cast<uint32_t>(v);
     else if (key == "empty_space_ratio") o.empty_space_ratio = nb::cast<float>(v);
     else if (key == "large_node_sah_bins") o.large_node_sah_bins = nb::cast<uint32_t>(v);
+    else if (key == "exact_leaf_references") o.exact_leaf_references = nb::cast<bool>(v);
     else if (key == "max_depth") o.max_depth = nb::cast<uint32_t>(v);
     else if (key == "clipped_slot_factor") o.clipped_slot_factor = nb::cast<double>(v);
     else if (key == "small_root_overhead_bytes") o.small_root_overhead_bytes = nb::cast<double>(v);

@@ -1,5 +1,6 @@
 // Kd-tree invariant checker: structure, references vs cells (exact triangle-box overlap by
-// the separating axis theorem, in double), completeness of every leaf, reachability, SAH.
+// the separating axis theorem, in double: core/tri_box_overlap.h), completeness of every
+// leaf, reachability, SAH.
 //
 // Tolerances: eps = 1e-5 * scale, scale = the largest |coordinate| or extent of the root box.
 // (a) a reference must touch its cell grown by eps; (b) a triangle touching the cell shrunk
@@ -11,50 +12,11 @@
 
 #include "boundtree/errors.h"
 #include "boundtree/kd_checks.h"
+#include "core/tri_box_overlap.h"
 #include "core/triangle.h"
 
 namespace boundtree {
 namespace {
-
-struct DVec { double v[3]; };
-
-DVec dsub(Vec3 a, const double c[3]) { return {{double(a.x) - c[0], double(a.y) - c[1], double(a.z) - c[2]}}; }
-
-// Triangle vs box given as center c and half-extents h (>= 0); touching counts as overlap.
-bool tri_box_overlap(Vec3 a, Vec3 b, Vec3 cc, const double c[3], const double h[3]) {
-  DVec v[3] = {dsub(a, c), dsub(b, c), dsub(cc, c)};
-  for (int k = 0; k < 3; ++k) {
-    double mn = std::min({v[0].v[k], v[1].v[k], v[2].v[k]}), mx = std::max({v[0].v[k], v[1].v[k], v[2].v[k]});
-    if (mn > h[k] || mx < -h[k]) return false;
-  }
-  DVec f[3];
-  for (int k = 0; k < 3; ++k) {
-    f[0].v[k] = v[1].v[k] - v[0].v[k];
-    f[1].v[k] = v[2].v[k] - v[1].v[k];
-    f[2].v[k] = v[0].v[k] - v[2].v[k];
-  }
-  auto test_axis = [&](double ax, double ay, double az) {
-    double p0 = ax * v[0].v[0] + ay * v[0].v[1] + az * v[0].v[2];
-    double p1 = ax * v[1].v[0] + ay * v[1].v[1] + az * v[1].v[2];
-    double p2 = ax * v[2].v[0] + ay * v[2].v[1] + az * v[2].v[2];
-    double r = h[0] * std::fabs(ax) + h[1] * std::fabs(ay) + h[2] * std::fabs(az);
-    double mn = std::min({p0, p1, p2}), mx = std::max({p0, p1, p2});
-    return !(mn > r || mx < -r);
-  };
-  // Triangle normal.
-  double nx = f[0].v[1] * f[1].v[2] - f[0].v[2] * f[1].v[1];
-  double ny = f[0].v[2] * f[1].v[0] - f[0].v[0] * f[1].v[2];
-  double nz = f[0].v[0] * f[1].v[1] - f[0].v[1] * f[1].v[0];
-  if (!test_axis(nx, ny, nz)) return false;
-  // Box axis x edge axes.
-  for (int j = 0; j < 3; ++j) {
-    const double* e = f[j].v;
-    if (!test_axis(0, -e[2], e[1])) return false;
-    if (!test_axis(e[2], 0, -e[0])) return false;
-    if (!test_axis(-e[1], e[0], 0)) return false;
-  }
-  return true;
-}
 
 struct LeafInfo {
   uint32_t node;

@@ -508,6 +508,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
   st.set("small_roots", double(b.small_roots));
   st.set("large_iterations", double(b.large_iterations));
   st.set("large_node_sah_bins", double(opt.large_node_sah_bins));  // 0: spatial median splits
+  st.set("exact_leaf_references", opt.exact_leaf_references ? 1.0 : 0.0);
   st.set("forced_leaves", double(b.forced_leaves));
   st.set("clipped_slots", double(b.clipped));
   st.set("clipped_slots_used", double(nv + b.clipped));

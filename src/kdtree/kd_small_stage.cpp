@@ -11,10 +11,14 @@
 // kKdSmallBytesPerCand). Ref boxes are gathered per group of roots, triangles read from the
 // slots. The stage runs group by group (see kd_small_stage). Then BFS over small nodes, one
 // thread per node: SAH = C_t + C_i (|L| A_L + |R| A_R) / A, lowest sorted candidate index on ties, leaf
-// when no candidate beats C_i |node|. No clipping here.
+// when no candidate beats C_i |node|. No clipping here: refs are split by their boxes, so a
+// leaf can hold a triangle whose box touches its cell while the triangle misses it. With
+// exact_leaf_references (default) each leaf keeps only the refs whose triangle touches its
+// cell (core/tri_box_overlap.h), decided per leaf, so the tree is the same in any schedule.
 #include <algorithm>
 #include <vector>
 
+#include "core/tri_box_overlap.h"
 #include "kdtree/kd_build_state.h"
 #include "kdtree/kd_small_sah.h"
 
@@ -64,6 +68,8 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
   const KdSlotView slots = b.slots;
   const uint32_t maxd = b.max_depth;
   const float ct = b.opt.traversal_cost, ci = b.opt.intersection_cost;
+  const bool exact = b.opt.exact_leaf_references;
+  const TriangleArrays tris = b.tris;
   Buffer<KdSmallNode> level;
   bool at_first = true;
   uint64_t N = R;
@@ -93,6 +99,27 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
       choice[j] = best;
       pre[j] = best >= 0 ? (1ull << 32) : uint64_t(kd_popc(cur[j].mask));
     });
+    // Leaves: the refs whose triangle touches the cell (their count replaces the mask's).
+    Buffer<uint64_t> keep_b;
+    if (exact) keep_b = Buffer<uint64_t>(c, N, "kd small: leaf refs kept");
+    uint64_t* keep = keep_b.data();
+    if (exact) {
+      parallel_for(c, "kd small: exact leaf refs", N, [=] BT_HD(uint64_t j) {
+        if (choice[j] >= 0) return;
+        const KdSmallNode nd = cur[j];
+        const uint32_t base = roots[nd.root].ref_off - rbase;
+        uint64_t mk = nd.mask, kept = 0;
+        while (mk) {
+          const int i = kd_ctz(mk);
+          Vec3 v0, v1, v2;
+          tris.get(slots[refs[base + i]].tri, v0, v1, v2);
+          if (tri_touches_cell(v0, v1, v2, nd.cell)) kept |= 1ull << i;
+          mk &= mk - 1;
+        }
+        keep[j] = kept;
+        pre[j] = uint64_t(kd_popc(kept));
+      });
+    }
     exclusive_scan(c, "kd small: scan", pre, pre, N + 1, uint64_t(0));
     const uint64_t total = read_value(c, pre + N);
     const uint64_t nsplit = total >> 32, nleaf = total & 0xFFFFFFFFull;
@@ -110,7 +137,7 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
       const uint64_t split_rank = pre[j] >> 32;
       if (q < 0) {
         uint64_t first = leaf_base + (pre[j] & 0xFFFFFFFFull);
-        uint64_t mk = nd.mask, k = 0;
+        uint64_t mk = exact ? keep[j] : nd.mask, k = 0;
         while (mk) {
           int i = kd_ctz(mk);
           out.leaf(first + k++) = slots[refs[base + i]].tri;

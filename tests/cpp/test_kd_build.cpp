@@ -52,10 +52,15 @@ double stat(const KdTree& t, const char* k) { return t.stats.get(k, -1); }
 
 void expect_valid(const KdTree& t, const Mesh& m) {
   KdCheckReport r = check_kdtree(t, m.view());
-  // The small node stage classifies by clipped boxes without clipping (Zhou et al.): a leaf
-  // may hold a triangle whose box, not the triangle, touches its cell. Nothing else may fail.
-  EXPECT_EQ(r.bad_references, r.box_only_references);
-  r.bad_references -= r.box_only_references;
+  // The small node stage classifies by clipped boxes without clipping (Zhou et al.). With
+  // exact leaf references (the default) every leaf ref's triangle touches its cell; without,
+  // a leaf may hold a triangle whose box, not the triangle, touches it. Nothing else may fail.
+  if (t.options.exact_leaf_references) {
+    EXPECT_EQ(r.bad_references, 0u);
+  } else {
+    EXPECT_EQ(r.bad_references, r.box_only_references);
+    r.bad_references -= r.box_only_references;
+  }
   EXPECT_TRUE(r.ok()) << "structure " << r.structure_errors << " bad " << r.bad_references << " missing "
                       << r.missing_references << " unreachable " << r.unreachable_triangles << " "
                       << (r.examples.empty() ? "" : r.examples[0]);

@@ -160,7 +160,7 @@ def test_large_node_sah_bins_traces_and_invariants(bins):
     mesh = load_scene(SMALL_SCENES[-1]) if SMALL_SCENES else random_mesh(4000, seed=5)
     kd = bt.build_kdtree(mesh, device="cpu", large_node_sah_bins=bins)
     assert kd.stats["large_node_sah_bins"] == bins
-    assert_invariants(kd, mesh, allow_box_only=True)
+    assert_invariants(kd, mesh)
     assert kd.stats["sah_cost"] == pytest.approx(kd.sah_cost(), rel=1e-9)
     for device in devices():
         o, d = random_rays(mesh, 100_000 if device == "cuda" else 3000, seed=12)
@@ -173,7 +173,11 @@ def test_scene_invariants_and_sah_quality(scene):
     ref = bt.build_kdtree(mesh, method="reference")
     assert_invariants(ref, mesh)
     gpu = bt.build_kdtree(mesh, device="cpu")
-    assert_invariants(gpu, mesh, allow_box_only=True)  # small node stage classifies by boxes
+    assert_invariants(gpu, mesh)  # exact leaf references: every leaf ref touches its cell
+    boxes = bt.build_kdtree(mesh, device="cpu", exact_leaf_references=False)
+    assert_invariants(boxes, mesh, allow_box_only=True)  # Zhou et al.: leaves keep refs by box
+    assert gpu.stats["references"] <= boxes.stats["references"]
+    assert gpu.sah_cost() <= boxes.sah_cost()
     assert gpu.stats["sah_cost"] == pytest.approx(gpu.sah_cost(), rel=1e-9)
     ratio = gpu.sah_cost() / ref.sah_cost()
     print(f"{scene}: SAH gpu/reference = {ratio:.3f}")
