@@ -55,6 +55,10 @@ KdTree load_kdtree(const std::string& path) {
   };
   tree_file::load_tree(path, tree_file::kKdTreeName, names, t.num_triangles, t.stats, t.nodes, t.leaf_indices,
                        fields);
+  // Options added after version 1 of the body are recorded in the stats; files written before
+  // them hold trees built without them (box leaf references, median large splits).
+  t.options.large_node_sah_bins = uint32_t(t.stats.get("large_node_sah_bins", 0.0));
+  t.options.exact_leaf_references = t.stats.get("exact_leaf_references", 0.0) != 0.0;
   const uint64_t nn = t.nodes.size(), ni = t.leaf_indices.size();
   for (uint64_t i = 0; i < nn; ++i) {
     const KdNode& n = t.nodes[i];

@@ -15,17 +15,18 @@ namespace BT_BACKEND {
 uint32_t bvh_require_traceable_depth(const Bvh& t) {
   if (t.nodes.empty()) return 0;
   uint32_t depth = 0;
+  uint64_t visits = 0;  // a tree visits each node once; more means shared children (a damaged file)
   std::vector<std::pair<uint32_t, uint32_t>> st{{0u, 1u}};
   while (!st.empty()) {
     auto [id, d] = st.back();
     st.pop_back();
     if (id >= t.nodes.size()) throw Error("BVH node " + std::to_string(id) + " out of range");
+    if (++visits > t.nodes.size()) throw Error("BVH nodes are shared between parents: not a tree");
+    if (d > uint32_t(kBvhStackSize))
+      throw Error("BVH deeper than the traversal stack (" + std::to_string(kBvhStackSize) + " levels)");
     depth = d > depth ? d : depth;
     if (!t.nodes[id].is_leaf()) { st.push_back({t.nodes[id].first, d + 1}); st.push_back({t.nodes[id].first + 1, d + 1}); }
   }
-  if (depth > uint32_t(kBvhStackSize))
-    throw Error("BVH of depth " + std::to_string(depth) + " is deeper than the traversal stack (" +
-                std::to_string(kBvhStackSize) + ")");
   return depth;
 }
 

@@ -51,8 +51,11 @@ BT_INLINE bool tri_box_overlap(Vec3 a, Vec3 b, Vec3 cc, const double c[3], const
   return true;
 }
 
-// Triangle vs a kd-tree cell, kept when in doubt: the box is grown by 1e-9 of its magnitude
-// per axis, far below the checker's tolerance, so rounding never drops a touching triangle.
+// Triangle vs a kd-tree cell, touching included. The center and operations are those of the
+// invariant checker, whose completeness test uses the cell shrunk by its tolerance: a larger
+// box can only pass more triangles, so every triangle it requires is kept. The growth by 1e-9
+// of the cell's magnitude (far below that tolerance) keeps some triangles that touch the
+// exact cell when rounding would lose them.
 BT_INLINE bool tri_touches_cell(Vec3 a, Vec3 b, Vec3 cc, const Aabb& cell) {
   double c[3], h[3];
   for (int k = 0; k < 3; ++k) {

@@ -34,14 +34,18 @@ BT_INLINE void kd_large_bin_piece(const KdSlotView& slots, const uint32_t* S, ui
     float ext = cell.hi[a] - cell.lo[a];
     inv[a] = ext > 0.f ? float(bins) / ext : 0.f;
   }
+  // Slice of a low end: floor(x), so a low end on plane i counts right of it only; of a high
+  // end: ceil(x) - 1, so a high end on plane i counts left of it only (as refs are classified).
+  const float top = float(bins);
   for (uint64_t i = first; i < end; ++i) {
     const Aabb& box = slots[S[i]].box;
     for (int a = 0; a < 3; ++a) {
-      for (int end_hi = 0; end_hi < 2; ++end_hi) {
-        float x = ((end_hi ? box.hi[a] : box.lo[a]) - cell.lo[a]) * inv[a];
-        const uint32_t bin = x > 0.f ? (x < float(bins) ? uint32_t(x) : bins - 1) : 0u;
-        hist[(2 * a + end_hi) * bins + bin]++;
-      }
+      const float xl = (box.lo[a] - cell.lo[a]) * inv[a], xh = (box.hi[a] - cell.lo[a]) * inv[a];
+      const uint32_t bl = xl > 0.f ? (xl < top ? uint32_t(xl) : bins - 1) : 0u;
+      const uint32_t fh = xh > 0.f ? (xh < top ? uint32_t(xh) : bins) : 0u;  // floor, clamped to bins
+      const uint32_t bh = fh == 0 ? 0u : (float(fh) == xh || fh == bins ? fh - 1 : fh);
+      hist[2 * a * bins + bl]++;
+      hist[(2 * a + 1) * bins + bh]++;
     }
   }
 }

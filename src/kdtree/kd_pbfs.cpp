@@ -319,12 +319,16 @@ uint64_t kd_unbounded_first_try(uint64_t n) {
   return sized < all ? sized : all;
 }
 
-// kd_build_once's limit for an unbounded build's first try, sized once the scene is uploaded.
-constexpr uint64_t kKdSizedFirstTry = ~uint64_t(0);
+// The pool of one build: `limit` bytes (0: all the backend can give), or an unbounded build's
+// first try (kd_unbounded_first_try, sized once the scene is uploaded).
+struct KdPoolSize {
+  uint64_t limit = 0;
+  bool sized_first_try = false;
+};
 
-// One build under `limit` bytes (0: all the backend can give; kKdSizedFirstTry: see
-// kd_unbounded_first_try); frugal: one small root per stage, peak_out: the pool's high-water.
-KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t limit, bool frugal, uint64_t* peak_out) {
+// One build in a pool of that size; frugal: one small root per stage, peak_out: the pool's
+// high-water.
+KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize size, bool frugal, uint64_t* peak_out) {
   auto t_start = kd_clock::now();
   Context ctx;
   Timings timings;
@@ -335,7 +339,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, uint64_t li
   // has free, which must not include the room the upload needs.
   SceneArrays scene(ctx, mesh);
   const auto t_reserve = kd_clock::now();
-  if (limit == kKdSizedFirstTry) limit = kd_unbounded_first_try(n);
+  const uint64_t limit = size.sized_first_try ? kd_unbounded_first_try(n) : size.limit;
   MemoryPool pool(reserve_backend_memory(limit), kd_block_bytes(n));
   const double reserve_ms = kd_ms_since(t_reserve);
   ctx.pool = &pool;
@@ -532,12 +536,12 @@ KdTree build_kdtree(const MeshView& mesh, const KdTreeOptions& options) {
   try {
     if (options.memory_limit == 0) {
       try {
-        return kd_build_once(mesh, options, kKdSizedFirstTry, false, nullptr);
+        return kd_build_once(mesh, options, {0, true}, false, nullptr);
       } catch (const PoolExhausted& e) {
         if (e.injected) throw;
       }
     }
-    return kd_build_once(mesh, options, options.memory_limit, false, nullptr);
+    return kd_build_once(mesh, options, {options.memory_limit, false}, false, nullptr);
   } catch (const PoolExhausted& e) {
     if (e.injected) throw;
     // Not recoverable by rollback: find the smallest bound this schedule can justify by
@@ -548,13 +552,13 @@ KdTree build_kdtree(const MeshView& mesh, const KdTreeOptions& options) {
       KdTreeOptions o = options;
       o.fail_allocation = -1;
       o.progress = nullptr;
-      kd_build_once(mesh, o, 0, true, &need);
+      kd_build_once(mesh, o, {0, false}, true, &need);
       // The unlimited pool of that rerun never fragments; verify the figure the way the
       // caller will use it (a normal build under that bound) and grow it until it builds.
       bool verified = false;
       for (int attempt = 0; attempt < 8 && !verified; ++attempt) {
         try {
-          kd_build_once(mesh, o, need, false, nullptr);
+          kd_build_once(mesh, o, {need, false}, false, nullptr);
           verified = true;
         } catch (const PoolExhausted&) {
           need = (need + need / 16 + MemoryPool::kAlignment - 1) / MemoryPool::kAlignment * MemoryPool::kAlignment;

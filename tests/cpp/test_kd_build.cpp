@@ -4,12 +4,14 @@
 #include <omp.h>
 
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <random>
 
 #include "api/backend_api.h"
 #include "boundtree/errors.h"
 #include "boundtree/kd_checks.h"
+#include "boundtree/tree_io.h"
 #include "kdtree/kd_build_state.h"
 
 using namespace boundtree;
@@ -139,6 +141,30 @@ TEST(KdBuild, StructureAndInvariants) {
     if (n.is_leaf()) EXPECT_LE(uint64_t(n.first()) + n.count(), t.leaf_indices.size());
     else EXPECT_LT(n.left() + 1, t.nodes.size());
   }
+}
+
+// The options that came after the file's version 1 (exact leaf references, binned large
+// SAH) come back from a saved tree, so checks on a loaded tree know which tree it is.
+TEST(KdBuild, SavedTreeKeepsLeafAndLargeSplitOptions) {
+  Mesh m = soup(3000, 4, 0.03f, 50);
+  KdTreeOptions o;
+  o.exact_leaf_references = false;
+  o.large_node_sah_bins = 8;
+  KdTree t = build(m, 0, o);
+  const std::string p = testing::TempDir() + "kd_options.bt";
+  save_kdtree(t, p);
+  KdTree u = load_kdtree(p);
+  std::remove(p.c_str());
+  EXPECT_EQ(u.digest(), t.digest());
+  EXPECT_FALSE(u.options.exact_leaf_references);
+  EXPECT_EQ(u.options.large_node_sah_bins, 8u);
+  expect_valid(u, m);
+  KdTree d = build(m);
+  save_kdtree(d, p);
+  u = load_kdtree(p);
+  std::remove(p.c_str());
+  EXPECT_TRUE(u.options.exact_leaf_references);
+  EXPECT_EQ(u.options.large_node_sah_bins, 0u);
 }
 
 TEST(KdBuild, DeterministicAcrossRunsAndThreads) {
