@@ -134,9 +134,12 @@ def test_pbfs_bounds_on_gpu_shared_scenes(scene):
     _sweep_bounds_on_gpu(_mesh(scene), (0.9, 0.5), scene)
 
 
-@pytest.mark.parametrize("tris", [20_000, 200_000])
-def test_pbfs_rollback_on_gpu(tris):
-    m = bt.scene("soup", tris, seed=1)
+# A 200k soup gave no rollback on the H100 (2026-12-17): on the CPU backend its smallest bound is
+# 0.89 of its unbounded peak (terrain's 0.94), too little room for a frozen estimate to overrun a
+# stage; the instanced scene does overrun on the CPU backend at 0.9.
+@pytest.mark.parametrize("name,tris", [("soup", 20_000), ("instances", 200_000)])
+def test_pbfs_rollback_on_gpu(name, tris):
+    m = bt.scene(name, tris, seed=1)
     unb = bt.build_kdtree(m, device="cuda")
     rollbacks = 0
     for frac in (0.9, 2 / 3, 0.5, 0.4):
@@ -144,8 +147,12 @@ def test_pbfs_rollback_on_gpu(tris):
         try:
             t = bt.build_kdtree(m, memory_limit=bound, device="cuda", small_root_overhead_bytes=1,
                                 freeze_estimator=True)
-        except bt.MemoryLimitError:
-            continue
+        except bt.MemoryLimitError as e:
+            if e.required_bytes <= bound:
+                continue
+            bound = e.required_bytes  # the smallest bound that works: the tightest stages
+            t = bt.build_kdtree(m, memory_limit=bound, device="cuda", small_root_overhead_bytes=1,
+                                freeze_estimator=True)
         assert t.digest() == unb.digest()
         assert t.stats.peak_bytes <= bound
         rollbacks += t.stats.rollbacks

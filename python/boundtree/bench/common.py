@@ -388,9 +388,11 @@ def environment(device):
     except Exception as e:  # noqa: BLE001
         env["backends_error"] = error_string(e)
     root = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", ".."))
-    # The GPU machine's copy of the tree has no .git: scripts/gpu-check passes the commit on.
-    env["commit"] = _run(["git", "-C", root, "rev-parse", "HEAD"]) or os.environ.get("BOUNDTREE_COMMIT") or None
-    if env["commit"]:
+    # The GPU machine's copy of the tree may hold a stale .git (the session's first commit), so
+    # the commit scripts/gpu-check passes on (from .commit, written here) comes first.
+    passed = os.environ.get("BOUNDTREE_COMMIT")
+    env["commit"] = passed or _run(["git", "-C", root, "rev-parse", "HEAD"]) or None
+    if env["commit"] and not passed:
         env["commit_dirty"] = bool(_run(["git", "-C", root, "status", "--porcelain", "--untracked-files=no"]))
     cpu = None
     try:
