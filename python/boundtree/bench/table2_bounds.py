@@ -24,8 +24,9 @@ COLUMNS = [
 
 
 def find_min_bound(build, start_hi, max_builds=10, tol=0.02):
-    """Smallest bound (bytes) that builds: asks the builder (MemoryLimitError.required_bytes)
-    and bisects between the largest failing and the smallest working bound."""
+    """Smallest bound (bytes) that builds: the builder's figure (MemoryLimitError.required_bytes,
+    verified by the builder) where it gives one, else bisection between the largest failing and
+    the smallest working bound."""
     from boundtree import MemoryLimitError
 
     lo, hi = 0, int(start_hi)  # lo fails (or untested), hi works
@@ -37,6 +38,11 @@ def find_min_bound(build, start_hi, max_builds=10, tol=0.02):
             build(probe)
             tries.append((probe, "ok"))
             hi = min(hi, probe)
+            if from_hint:
+                # The builder's figure is verified and at most a little above the true minimum;
+                # confirming that just below fails would cost another failing build (each one
+                # reruns frugally to find its figure), which took a GPU call's whole section.
+                break
         except MemoryLimitError as e:
             tries.append((probe, f"MemoryLimitError required={e.required_bytes}"))
             lo = max(lo, probe)
@@ -46,8 +52,7 @@ def find_min_bound(build, start_hi, max_builds=10, tol=0.02):
                 continue
         if hi - lo <= max(tol * hi, 1 << 16):
             break
-        # a hint that worked: confirm that just below it fails; else bisect
-        probe = max(lo + 1, int(hi * (1 - tol))) if from_hint and hi == probe else (lo + hi) // 2
+        probe = (lo + hi) // 2
         from_hint = False
     return hi, tries
 
@@ -100,6 +105,11 @@ def run(cfg, device, budget, out_dir):
                 r["bisection"] = tries
             if budget.expired():
                 r["error"] = "skipped: suite time budget spent"
+                continue
+            if min_bound and lim < min_bound:
+                # Under the smallest bound found: the build would only fail (slowly, see above).
+                r["expected_failure"] = True
+                r["error"] = f"below the smallest bound that builds ({min_bound / MB:.1f} MB): not built"
                 continue
             try:
                 tree, b = timed_build(lambda: build(lim), cfg["repeats"])
