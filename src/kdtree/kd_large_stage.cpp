@@ -42,8 +42,7 @@ BT_INLINE void kd_large_bin_piece(const KdSlotView& slots, const uint32_t* S, ui
     for (int a = 0; a < 3; ++a) {
       const float xl = (box.lo[a] - cell.lo[a]) * inv[a], xh = (box.hi[a] - cell.lo[a]) * inv[a];
       const uint32_t bl = xl > 0.f ? (xl < top ? uint32_t(xl) : bins - 1) : 0u;
-      const uint32_t fh = xh > 0.f ? (xh < top ? uint32_t(xh) : bins) : 0u;  // floor, clamped to bins
-      const uint32_t bh = fh == 0 ? 0u : (float(fh) == xh || fh == bins ? fh - 1 : fh);
+      const uint32_t bh = xh > 0.f ? (xh < top ? uint32_t(ceilf(xh)) - 1 : bins - 1) : 0u;
       hist[2 * a * bins + bl]++;
       hist[(2 * a + 1) * bins + bh]++;
     }

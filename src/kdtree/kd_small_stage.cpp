@@ -101,9 +101,10 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
     });
     // Leaves: the refs whose triangle touches the cell (their count replaces the mask's).
     Buffer<uint64_t> keep_b;
-    if (exact) keep_b = Buffer<uint64_t>(c, N, "kd small: leaf refs kept");
-    uint64_t* keep = keep_b.data();
+    uint64_t* keep = nullptr;
     if (exact) {
+      keep_b = Buffer<uint64_t>(c, N, "kd small: leaf refs kept");
+      keep = keep_b.data();
       parallel_for(c, "kd small: exact leaf refs", N, [=] BT_HD(uint64_t j) {
         if (choice[j] >= 0) return;
         const KdSmallNode nd = cur[j];

@@ -77,16 +77,9 @@ def test_kdtree_cuda_equals_cpu_and_bruteforce(scene):
 def test_kdtree_large_node_sah_bins_cuda_equals_cpu(scene):
     """The binned-SAH large-node split (option) gives the CPU tree on the GPU, under a bound too."""
     m = _mesh(scene)
-    g = bt.build_kdtree(m, device="cuda", large_node_sah_bins=16)
+    g = _sweep_bounds_on_gpu(m, (0.6,), f"{scene} (binned SAH)", large_node_sah_bins=16)
     c = bt.build_kdtree(m, device="cpu", large_node_sah_bins=16)
     assert g.digest() == c.digest(), f"{scene}: CUDA kd-tree (binned SAH) differs from CPU kd-tree"
-    bound = int(g.stats.peak_bytes * 0.6)
-    try:
-        h = bt.build_kdtree(m, device="cuda", large_node_sah_bins=16, memory_limit=bound)
-    except bt.MemoryLimitError as e:
-        bound = e.required_bytes
-        h = bt.build_kdtree(m, device="cuda", large_node_sah_bins=16, memory_limit=bound)
-    assert h.digest() == g.digest() and h.stats.peak_bytes <= bound
     _assert_traces_match_bruteforce(g, m, 100_000, 8, f"{scene} kd-tree (binned SAH)")
 
 
@@ -99,28 +92,29 @@ def test_bvh_cuda_equals_cpu_and_bruteforce(scene):
     _assert_traces_match_bruteforce(g, m, 100_000, 8, f"{scene} BVH")
 
 
-def _sweep_bounds_on_gpu(m, fracs, label):
-    """Builds `m` under each fraction of its unbounded peak (or, below the minimum, under the
-    bound the error names): the unbounded tree, peak_bytes <= bound, and the device's own
-    free-memory readings during the build within the bound plus the scene and the CUDA
-    runtime's own small allocations."""
+def _sweep_bounds_on_gpu(m, fracs, label, **options):
+    """Builds `m` (with kd-tree `options`) under each fraction of its unbounded peak (or, below
+    the minimum, under the bound the error names): the unbounded tree, peak_bytes <= bound, and
+    the device's own free-memory readings during the build within the bound plus the scene and
+    the CUDA runtime's own small allocations. Returns the unbounded tree."""
     free0 = _device_free_bytes()
-    unb = bt.build_kdtree(m, device="cuda")
+    unb = bt.build_kdtree(m, device="cuda", **options)
     scene_bytes = m.vertices.nbytes + m.indices.nbytes
     for frac in fracs:
         limit = int(unb.stats.peak_bytes * frac)
         lows, progress = _free_memory_lows()
         try:
-            t = bt.build_kdtree(m, memory_limit=limit, device="cuda", progress=progress)
+            t = bt.build_kdtree(m, memory_limit=limit, device="cuda", progress=progress, **options)
         except bt.MemoryLimitError as e:
             assert e.required_bytes > limit
             limit = e.required_bytes
-            t = bt.build_kdtree(m, memory_limit=limit, device="cuda", progress=progress)
+            t = bt.build_kdtree(m, memory_limit=limit, device="cuda", progress=progress, **options)
         assert t.digest() == unb.digest(), f"{label}: tree under {limit} B differs from the unbounded tree"
         assert t.stats.peak_bytes <= limit
         if free0 is not None and lows:
             used = free0 - min(lows)
             assert used <= limit + scene_bytes + (64 << 20), (label, used, limit)
+    return unb
 
 
 @pytest.mark.parametrize("name,tris", [("terrain", 400_000), ("instances", 300_000)])

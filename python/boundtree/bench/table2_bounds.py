@@ -123,10 +123,6 @@ def run(cfg, device, budget, out_dir):
                 times.append(b["build_ms"])
                 del tree
             except Exception as e:  # noqa: BLE001
-                from boundtree import MemoryLimitError
-
-                if isinstance(e, MemoryLimitError) and min_bound and lim < min_bound:
-                    r["expected_failure"] = True  # this fraction is under the smallest bound
                 record_error(r, e)
         # the unbounded point sits at its own peak on the x axis
         xs.append(base_peak / MB)
