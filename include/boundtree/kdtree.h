@@ -31,8 +31,9 @@ struct KdTreeOptions {
   // Large nodes that keep no empty space: 0 = the spatial median (Zhou et al.); B in 2..64 =
   // the best of B - 1 equally spaced planes per axis by SAH (binned counts of ref box ends).
   uint32_t large_node_sah_bins = 0;
-  // The small node stage splits refs by their boxes (Zhou et al.); true: each leaf then keeps
-  // only the refs whose triangle touches its cell (exact test), false: every ref whose box does.
+  // The small node stage splits refs by their boxes (Zhou et al.); true: every small node then
+  // keeps only the refs whose triangle touches its cell (exact test), so its SAH, its children
+  // and its leaf refs count only those; false: every ref whose box does.
   bool exact_leaf_references = true;
   uint32_t max_depth = 0;              // 0 = round(8 + 1.3 log2(n)), n non-degenerate; at most 60
   double clipped_slot_factor = 1.5;    // static clipped-triangle buffer = factor * n slots

@@ -258,8 +258,8 @@ def build_kdtree(mesh: Mesh, memory_limit=None, device="auto", **options) -> KdT
     large_node_threshold, empty_space_ratio, large_node_sah_bins (default 0: large nodes
     keeping no empty space split at the spatial median, as Zhou et al.; B in 2..64: at the
     best of B - 1 planes per axis by binned SAH), exact_leaf_references (default True: each
-    leaf keeps only the refs whose triangle touches its cell; False: every ref whose box does,
-    as Zhou et al.), max_depth, clipped_slot_factor,
+    small node, hence each leaf, keeps only the refs whose triangle touches its cell; False:
+    every ref whose box does, as Zhou et al.), max_depth, clipped_slot_factor,
     small_root_overhead_bytes, freeze_estimator, fail_allocation, profile, progress,
     workers (small node stage workers, default 1: each stage's batch of small roots is cut
     into that many contiguous shares, each fitting ``memory_limit`` on its own; on one device

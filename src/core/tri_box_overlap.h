@@ -57,6 +57,12 @@ BT_INLINE bool tri_box_overlap(Vec3 a, Vec3 b, Vec3 cc, const double c[3], const
 // of the cell's magnitude (far below that tolerance) keeps some triangles that touch the
 // exact cell when rounding would lose them.
 BT_INLINE bool tri_touches_cell(Vec3 a, Vec3 b, Vec3 cc, const Aabb& cell) {
+  // A vertex in the closed cell settles it without the axis tests (most refs of a small node).
+  auto inside = [&cell](const Vec3& v) {
+    return v.x >= cell.lo.x && v.x <= cell.hi.x && v.y >= cell.lo.y && v.y <= cell.hi.y && v.z >= cell.lo.z &&
+           v.z <= cell.hi.z;
+  };
+  if (inside(a) || inside(b) || inside(cc)) return true;
   double c[3], h[3];
   for (int k = 0; k < 3; ++k) {
     const double lo = double(cell.lo[k]), hi = double(cell.hi[k]);

@@ -12,9 +12,10 @@
 // slots. The stage runs group by group (see kd_small_stage). Then BFS over small nodes, one
 // thread per node: SAH = C_t + C_i (|L| A_L + |R| A_R) / A, lowest sorted candidate index on ties, leaf
 // when no candidate beats C_i |node|. No clipping here: refs are split by their boxes, so a
-// leaf can hold a triangle whose box touches its cell while the triangle misses it. With
-// exact_leaf_references (default) each leaf keeps only the refs whose triangle touches its
-// cell (core/tri_box_overlap.h), decided per leaf, so the tree is the same in any schedule.
+// node can hold a triangle whose box touches its cell while the triangle misses it. With
+// exact_leaf_references (default) each node first drops the refs whose triangle misses its
+// cell (core/tri_box_overlap.h) before its SAH, so its choice, its children and a leaf's refs
+// count only triangles in the cell; decided per node, so the tree is the same in any schedule.
 #include <algorithm>
 #include <vector>
 
@@ -61,7 +62,7 @@ void kd_count_small_candidates(KdBuild& b, uint64_t first, uint64_t R, uint32_t*
 }
 
 // BFS over the R small roots whose level-0 nodes are `first` (consecutive roots of the stage).
-void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const KdTask* roots, const uint32_t* refs,
+void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask* roots, const uint32_t* refs,
                         uint32_t rbase, const uint64_t* coff, const float* cpos, const KdCandMask* cmask,
                         const KdCandEnds* cend) {
   Context& c = b.ctx;
@@ -74,7 +75,7 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
   bool at_first = true;
   uint64_t N = R;
   while (N > 0) {
-    const KdSmallNode* cur = at_first ? first : level.data();
+    KdSmallNode* cur = at_first ? first : level.data();
     // Per node its split flag (high 32 bits) and leaf size (low 32 bits) in one word, so one
     // scan and one read give both prefixes (a group's refs, hence leaf sizes, sum below 2^32).
     if (N >= (1ull << 26)) throw Error("kd-tree small stage: a BFS level of more than 2^26 nodes in one group");
@@ -82,6 +83,23 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
     Buffer<uint64_t> pre_b(c, N + 1, "kd small: split flags and leaf sizes");
     int32_t* choice = choice_b.data();
     uint64_t* pre = pre_b.data();
+    // The refs whose triangle touches the cell: the node's mask keeps only those, so its SAH,
+    // its children and, for a leaf, its refs count what the cell really holds.
+    if (exact) {
+      parallel_for(c, "kd small: exact refs", N, [=] BT_HD(uint64_t j) {
+        KdSmallNode& nd = cur[j];
+        const uint32_t base = roots[nd.root].ref_off - rbase;
+        uint64_t mk = nd.mask, kept = 0;
+        while (mk) {
+          const int i = kd_ctz(mk);
+          Vec3 v0, v1, v2;
+          tris.get(slots[refs[base + i]].tri, v0, v1, v2);
+          if (tri_touches_cell(v0, v1, v2, nd.cell)) kept |= 1ull << i;
+          mk &= mk - 1;
+        }
+        nd.mask = kept;
+      });
+    }
     // One item per node; on the GPU its candidates are spread over a warp's lanes (the
     // candidate arrays of a root are read coalesced) and the lanes agree on the lowest
     // (cost, index), the choice one thread makes scanning all of them in order.
@@ -99,28 +117,6 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
       choice[j] = best;
       pre[j] = best >= 0 ? (1ull << 32) : uint64_t(kd_popc(cur[j].mask));
     });
-    // Leaves: the refs whose triangle touches the cell (their count replaces the mask's).
-    Buffer<uint64_t> keep_b;
-    uint64_t* keep = nullptr;
-    if (exact) {
-      keep_b = Buffer<uint64_t>(c, N, "kd small: leaf refs kept");
-      keep = keep_b.data();
-      parallel_for(c, "kd small: exact leaf refs", N, [=] BT_HD(uint64_t j) {
-        if (choice[j] >= 0) return;
-        const KdSmallNode nd = cur[j];
-        const uint32_t base = roots[nd.root].ref_off - rbase;
-        uint64_t mk = nd.mask, kept = 0;
-        while (mk) {
-          const int i = kd_ctz(mk);
-          Vec3 v0, v1, v2;
-          tris.get(slots[refs[base + i]].tri, v0, v1, v2);
-          if (tri_touches_cell(v0, v1, v2, nd.cell)) kept |= 1ull << i;
-          mk &= mk - 1;
-        }
-        keep[j] = kept;
-        pre[j] = uint64_t(kd_popc(kept));
-      });
-    }
     exclusive_scan(c, "kd small: scan", pre, pre, N + 1, uint64_t(0));
     const uint64_t total = read_value(c, pre + N);
     const uint64_t nsplit = total >> 32, nleaf = total & 0xFFFFFFFFull;
@@ -138,7 +134,7 @@ void kd_small_bfs_group(KdBuild& b, const KdSmallNode* first, uint64_t R, const 
       const uint64_t split_rank = pre[j] >> 32;
       if (q < 0) {
         uint64_t first = leaf_base + (pre[j] & 0xFFFFFFFFull);
-        uint64_t mk = exact ? keep[j] : nd.mask, k = 0;
+        uint64_t mk = nd.mask, k = 0;
         while (mk) {
           int i = kd_ctz(mk);
           out.leaf(first + k++) = slots[refs[base + i]].tri;
