@@ -65,10 +65,12 @@ Bvh bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
     ++levels;
   }
   uint64_t num_nodes = lv.first_id;
+  const auto t_copy = bvh_clock::now();
   t.nodes.resize(num_nodes);
   t.prim_indices.resize(n);
   copy_to_host(c, t.nodes.data(), nodes.data(), num_nodes * sizeof(BvhNode));
   copy_to_host(c, t.prim_indices.data(), s.ids.data(), n * 4);
+  st.set("copy_out_ms", bvh_ms_since(t_copy));  // the finished tree into host memory
   return t;
 }
 
@@ -120,12 +122,14 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   t.stats = st;
   t.stats.backend = backend_label();
   t.stats.set("triangles", double(nt));
+  const auto t_measures = bvh_clock::now();
   bvh_fill_tree_stats(t);
+  t.stats.set("measures_ms", bvh_ms_since(t_measures));  // the stats' walk of the finished tree (host cores)
   t.stats.set("peak_bytes", double(pool.high_water()));
   t.stats.set("memory_limit", double(o.memory_limit));
   t.stats.set("out_of_core", ooc ? 1 : 0);
   if (!ooc) t.stats.set("batches", 0);
-  for (const char* k : {"bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms", "transfer_ms", "rollbacks",
+  for (const char* k : {"bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms", "transfer_ms", "copy_out_ms", "rollbacks",
                         "phase1_chunks", "phase1_retries"})
     if (!t.stats.has(k)) t.stats.set(k, 0);
   t.stats.set("morton_levels", p.morton_levels);

@@ -96,30 +96,86 @@ double Bvh::sah_cost() const {
   return (ct * inner + ci * leaf) / root;
 }
 
-void bvh_fill_tree_stats(Bvh& t) {
-  uint64_t leaves = 0, references = 0, distinct = 0;
+namespace {
+struct BvhPartial {
+  double inner_area = 0, leaf_area = 0;
   uint32_t depth = 0;
+  uint64_t leaves = 0, references = 0;
+};
+}  // namespace
+
+// On all host cores (as kd_measures_host.cpp): the top of the tree is expanded breadth-first
+// into a few thousand subtrees walked depth-first on their own, partial sums added in subtree
+// order, so the figures do not depend on the number of threads.
+void bvh_fill_tree_stats(Bvh& t) {
   // Which input triangles some leaf holds: the ones no leaf holds are those the builder left out.
   std::vector<uint8_t> held(t.num_triangles, 0);
-  if (!t.nodes.empty()) {
-    std::vector<std::pair<uint32_t, uint32_t>> stack{{0u, 1u}};
+  BvhPartial top;
+  std::vector<std::pair<uint32_t, uint32_t>> front, next;  // (node, depth)
+  if (!t.nodes.empty()) front.push_back({0u, 1u});
+  while (!front.empty() && front.size() < 4096) {
+    next.clear();
+    bool expanded = false;
+    for (auto [id, d] : front) {
+      const BvhNode& n = t.nodes[id];
+      if (n.is_leaf()) { next.push_back({id, d}); continue; }
+      top.depth = std::max(top.depth, d);
+      top.inner_area += double(n.box.half_area());
+      next.push_back({n.first, d + 1});
+      next.push_back({n.first + 1, d + 1});
+      expanded = true;
+    }
+    front.swap(next);
+    if (!expanded) break;
+  }
+  std::vector<BvhPartial> part(front.size());
+  const int64_t count = int64_t(front.size());
+  uint8_t* hp = held.data();
+  const uint64_t nheld = held.size(), nprims = t.prim_indices.size();
+#pragma omp parallel for schedule(dynamic, 8)
+  for (int64_t i = 0; i < count; ++i) {
+    BvhPartial p;
+    std::vector<std::pair<uint32_t, uint32_t>> stack{front[size_t(i)]};
     while (!stack.empty()) {
       auto [id, d] = stack.back();
       stack.pop_back();
-      depth = std::max(depth, d);
+      p.depth = std::max(p.depth, d);
       const BvhNode& n = t.nodes[id];
-      if (n.is_leaf()) {
-        ++leaves;
-        references += n.count;
-        for (uint64_t k = n.first; k < uint64_t(n.first) + n.count && k < t.prim_indices.size(); ++k) {
-          uint32_t tri = t.prim_indices[k];
-          if (tri < held.size() && !held[tri]) { held[tri] = 1; ++distinct; }
-        }
+      if (!n.is_leaf()) {
+        p.inner_area += double(n.box.half_area());
+        stack.push_back({n.first + 1, d + 1});
+        stack.push_back({n.first, d + 1});
         continue;
       }
-      stack.push_back({n.first, d + 1});
-      stack.push_back({n.first + 1, d + 1});
+      ++p.leaves;
+      p.references += n.count;
+      p.leaf_area += double(n.count) * double(n.box.half_area());
+      for (uint64_t k = n.first; k < uint64_t(n.first) + n.count && k < nprims; ++k) {
+        const uint32_t tri = t.prim_indices[k];
+        if (tri < nheld) __atomic_store_n(hp + tri, uint8_t(1), __ATOMIC_RELAXED);
+      }
     }
+    part[size_t(i)] = p;
+  }
+  for (const BvhPartial& p : part) {
+    top.inner_area += p.inner_area;
+    top.leaf_area += p.leaf_area;
+    top.depth = std::max(top.depth, p.depth);
+    top.leaves += p.leaves;
+    top.references += p.references;
+  }
+  uint64_t distinct = 0;
+  const int64_t nh = int64_t(nheld);
+#pragma omp parallel for reduction(+ : distinct)
+  for (int64_t k = 0; k < nh; ++k) distinct += hp[k];
+  const uint64_t leaves = top.leaves, references = top.references;
+  const uint32_t depth = top.depth;
+  double sah = 0.0;
+  if (!t.nodes.empty()) {
+    const double root = t.nodes[0].box.half_area();
+    if (root > 0.0)
+      sah = (double(t.options.traversal_cost) * top.inner_area + double(t.options.intersection_cost) * top.leaf_area) /
+            root;
   }
   t.stats.set("nodes", double(t.nodes.size()));
   t.stats.set("leaves", double(leaves));
@@ -132,7 +188,7 @@ void bvh_fill_tree_stats(Bvh& t) {
   t.stats.set("degenerate", double(t.num_triangles - distinct));
   t.stats.set("references", double(references));  // == triangles - degenerate
   t.stats.set("depth", double(depth));
-  t.stats.set("sah_cost", t.sah_cost());
+  t.stats.set("sah_cost", sah);  // as Bvh::sah_cost(), summed in another order
 }
 
 namespace {

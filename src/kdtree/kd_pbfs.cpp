@@ -17,6 +17,7 @@
 #include "api/backend_api.h"
 #include "kdtree/kd_build_state.h"
 #include "kdtree/kd_depth_limit.h"
+#include "kdtree/kd_measures.h"
 
 namespace boundtree {
 namespace BT_BACKEND {
@@ -277,38 +278,6 @@ uint64_t kd_block_bytes(uint64_t n) {
   return b;
 }
 
-// SAH cost and depth of the finished tree: pre-order walk with cells, areas in double, the
-// same formula and summation order as KdTree::sah_cost().
-void kd_tree_measures(const KdTree& t, double& sah, uint32_t& depth, uint64_t& leaves, uint64_t& empty) {
-  depth = 0;
-  leaves = empty = 0;
-  struct Item { uint32_t node; uint32_t depth; Aabb cell; };
-  std::vector<Item> stack{{0u, 0u, t.bounds}};
-  double inner_area = 0, leaf_area = 0;
-  while (!stack.empty()) {
-    Item it = stack.back();
-    stack.pop_back();
-    const KdNode& n = t.nodes[it.node];
-    depth = std::max(depth, it.depth);
-    double a = half_area_double(it.cell);
-    if (n.is_leaf()) {
-      ++leaves;
-      if (n.count() == 0) ++empty;
-      leaf_area += double(n.count()) * a;
-      continue;
-    }
-    inner_area += a;
-    Aabb l = it.cell, r = it.cell;
-    l.hi[n.axis()] = n.split();
-    r.lo[n.axis()] = n.split();
-    stack.push_back({n.left() + 1, it.depth + 1, r});
-    stack.push_back({n.left(), it.depth + 1, l});
-  }
-  double root = half_area_double(t.bounds);
-  double cost = double(t.options.traversal_cost) * inner_area + double(t.options.intersection_cost) * leaf_area;
-  sah = root > 0 ? cost / root : 0.0;
-}
-
 // "Unbounded" means all the backend can give, but reserving all of a GPU's memory costs more
 // than a small build itself (cudaMalloc of tens of GB). An unbounded build therefore first
 // reserves a generous size (1 KiB per triangle + 256 MiB, about twice the peaks measured) and
@@ -479,21 +448,20 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
   uint64_t peak = b.pool_peak();
   if (peak_out) *peak_out = peak;
 
-  double sah;
-  uint32_t depth;
-  uint64_t leaves, empty;
-  kd_tree_measures(tree, sah, depth, leaves, empty);
+  const auto t_measures = kd_clock::now();
+  const KdMeasures tm = kd_tree_measures(tree);
+  const double measures_ms = kd_ms_since(t_measures);
   Stats& st = tree.stats;
   st.backend = backend_label();
   st.set("triangles", double(n));
   st.set("degenerate", double(n - nv));
   st.set("nodes", double(tree.nodes.size()));
-  st.set("leaves", double(leaves));
-  st.set("empty_leaves", double(empty));
-  st.set("depth", double(depth));
+  st.set("leaves", double(tm.leaves));
+  st.set("empty_leaves", double(tm.empty_leaves));
+  st.set("depth", double(tm.depth));
   st.set("max_depth", double(b.max_depth));
   st.set("references", double(tree.leaf_indices.size()));
-  st.set("sah_cost", sah);
+  st.set("sah_cost", tm.sah);
   st.set("build_ms", kd_ms_since(t_start));
   st.set("large_stage_ms", b.large_ms);
   st.set("small_stage_ms", b.small_ms);
@@ -501,6 +469,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
   st.set("setup_ms", setup_ms);       // reservation, scene upload, initial references
   st.set("scene_upload_bytes", double(scene.uploaded_bytes()));
   st.set("copy_out_ms", copy_out_ms);
+  st.set("measures_ms", measures_ms);  // the stats' walk of the finished tree (host cores)
   st.set("peak_bytes", double(peak));
   st.set("memory_limit", double(opt.memory_limit));  // as asked; 0 = unbounded
   st.set("reserved_bytes", double(pool.capacity()));  // the pool actually reserved (the bound, or the unbounded try)

@@ -13,6 +13,9 @@ COLUMNS = [
     ("build_ms", "ms", "ms"), ("peak_bytes", "Mpeak MB", "mb"),
 ]
 
+PHASES = ("reserve_ms", "setup_ms", "large_stage_ms", "small_stage_ms", "phase1_ms", "phase2_ms", "transfer_ms",
+          "copy_out_ms", "measures_ms")
+
 
 def run(cfg, device, budget):
     import boundtree as bt
@@ -44,6 +47,8 @@ def run(cfg, device, budget):
             tree, b = timed_build(lambda: fn(mesh), cfg["repeats"])
             row.update(build_ms=b["build_ms"], peak_bytes=b["peak_bytes"],
                        value=mtri_per_s(mesh.num_triangles, b["build_ms"]), out_of_core=stat(tree, "out_of_core"))
+            # Where the last build's time went (JSON only): the builder's own phase timers.
+            row["phases_ms"] = {k: stat(tree, k) for k in PHASES if stat(tree, k) is not None}
             row["verdict"] = verdict(row["value"], target)
             del tree
         except Exception as e:  # noqa: BLE001
