@@ -92,9 +92,17 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
         uint64_t mk = nd.mask, kept = 0;
         while (mk) {
           const int i = kd_ctz(mk);
-          Vec3 v0, v1, v2;
-          tris.get(slots[refs[base + i]].tri, v0, v1, v2);
-          if (tri_touches_cell(v0, v1, v2, nd.cell)) kept |= 1ull << i;
+          const KdRef ref = slots[refs[base + i]];
+          // A ref box (its clipped polygon's) inside the closed cell settles it unread.
+          bool touches = ref.box.lo.x >= nd.cell.lo.x && ref.box.hi.x <= nd.cell.hi.x &&
+                         ref.box.lo.y >= nd.cell.lo.y && ref.box.hi.y <= nd.cell.hi.y &&
+                         ref.box.lo.z >= nd.cell.lo.z && ref.box.hi.z <= nd.cell.hi.z;
+          if (!touches) {
+            Vec3 v0, v1, v2;
+            tris.get(ref.tri, v0, v1, v2);
+            touches = tri_touches_cell(v0, v1, v2, nd.cell);
+          }
+          if (touches) kept |= 1ull << i;
           mk &= mk - 1;
         }
         nd.mask = kept;
