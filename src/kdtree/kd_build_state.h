@@ -82,6 +82,12 @@ constexpr uint64_t kKdSmallBytesPerCand = 4 + 16;
 constexpr uint64_t kKdSmallBytesPerRef = 24;
 constexpr uint64_t kKdSmallBytesPerRoot = 48 + 16 + 8;
 constexpr uint32_t kKdSmallMaxRefs = 64;  // refs of a small root (64-bit masks)
+// Refs per piece of the large stage's per-node reductions (tight boxes, SAH bins).
+#if defined(BOUNDTREE_CUDA_BACKEND)
+constexpr uint32_t kKdBoxPiece = 128;
+#else
+constexpr uint32_t kKdBoxPiece = 2048;
+#endif
 
 // Appends the distinct candidate positions of axis `a` strictly inside (clo, chi) of the ref
 // boxes `boxes[0..count)` to the ascending, duplicate-free list cs[start..n) and returns the new n

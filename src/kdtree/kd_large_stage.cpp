@@ -136,11 +136,7 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
   // over all refs (which on the CPU backend is several arrays of m entries). Boxes hold no -0
   // (canonicalised), so min/max give the same box in any order and any piece size: pieces are
   // short on the GPU (many threads) and long on the CPU (few).
-#if defined(BOUNDTREE_CUDA_BACKEND)
-  constexpr uint32_t kKdBoxPiece = 128;
-#else
-  constexpr uint32_t kKdBoxPiece = 2048;
-#endif
+  // kKdBoxPiece (kd_build_state.h): short on the GPU, long on the CPU.
   Buffer<uint32_t> pieces_b(c, k + 1, "kd large: box pieces");
   uint32_t* pc = pieces_b.data();
   parallel_for(c, "kd large: box pieces", k + 1, [=] BT_HD(uint64_t j) {
