@@ -7,21 +7,23 @@ from conftest import devices
 
 
 def recount(tree):
-    """(leaves, empty_leaves, references, distinct ids) walking nodes() from the root."""
+    """(leaves, empty_leaves, references, distinct ids, depth) walking nodes() from the root."""
     boxes, links = tree.nodes()
     prims = tree.prim_indices()
-    leaves = empty = refs = 0
+    leaves = empty = refs = depth = 0
     seen = set()
-    stack = [0] if len(links) else []
+    stack = [(0, 1)] if len(links) else []
     while stack:
-        first, count = (int(x) for x in links[stack.pop()])
+        node, d = stack.pop()
+        depth = max(depth, d)
+        first, count = (int(x) for x in links[node])
         if count == 0:  # inner node: children at first, first + 1
-            stack += [first, first + 1]
+            stack += [(first, d + 1), (first + 1, d + 1)]
             continue
         leaves += 1
         refs += count
         seen.update(int(p) for p in prims[first:first + count])
-    return leaves, empty, refs, len(seen)
+    return leaves, empty, refs, len(seen), depth
 
 
 def with_degenerates(mesh):
@@ -36,9 +38,11 @@ def assert_stats(tree, mesh):
     s = tree.stats
     for k in ("degenerate", "empty_leaves", "references"):
         assert k in s.as_dict(), k
-    leaves, empty, refs, distinct = recount(tree)
+    leaves, empty, refs, distinct, depth = recount(tree)
     expected_degenerate = mesh.validate()["degenerate"]
     assert s.leaves == leaves
+    assert s.depth == depth
+    assert s.sah_cost == pytest.approx(tree.sah_cost(), rel=1e-12)
     assert s.empty_leaves == empty == 0  # a BVH node with count 0 is an inner node
     assert s.references == refs
     assert s.degenerate == mesh.num_triangles - distinct == expected_degenerate
@@ -56,6 +60,14 @@ def test_bvh_stats_soup(soup, device):
     t = bt.build_bvh(soup, device=device)
     assert_stats(t, soup)
     assert t.stats.degenerate == soup.validate()["degenerate"]
+
+
+def test_bvh_stats_of_a_tree_deeper_than_the_parallel_walks_top():
+    # Enough leaves (> 4096) that the stats' walk hands whole subtrees to the host threads.
+    m = bt.scene("terrain", 40_000)
+    t = bt.build_bvh(m, device="cpu")
+    assert t.stats.leaves > 4096
+    assert_stats(t, m)
 
 
 @pytest.mark.parametrize("device", devices())

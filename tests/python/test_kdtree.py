@@ -56,6 +56,10 @@ def assert_invariants(tree, mesh, allow_box_only=False):
     assert bad == 0 and r["degenerate_references"] == 0, r["examples"]
     assert r["missing_references"] == 0 and r["unreachable_triangles"] == 0, r["examples"]
     assert r["sah_cost"] == pytest.approx(tree.sah_cost(), rel=1e-12)
+    # The build's own stats (a parallel walk on the host) against the checker's sequential one.
+    s = tree.stats
+    assert (s["leaves"], s["depth"]) == (r["leaves"], r["max_depth"])
+    assert s["sah_cost"] == pytest.approx(r["sah_cost"], rel=1e-9)
     return r
 
 
