@@ -67,6 +67,22 @@ def test_validate_names_out_of_range_triangle():
         m.validate()
 
 
+def test_validate_names_the_first_bad_triangle_of_a_large_mesh():
+    # The scan runs on all host cores: the lowest bad index is named, whatever thread saw it,
+    # and the degenerate count and first degenerate triangle are those of the whole mesh.
+    m = bt.scene("terrain", 200_000)
+    idx = m.indices.astype(np.uint32).copy()
+    idx[150_000, 1] = len(m.vertices) + 7
+    idx[70_001, 2] = len(m.vertices)
+    with pytest.raises(bt.InvalidMeshError, match=r"triangle 70001 .*out of range"):
+        bt.Mesh(m.vertices, idx).validate()
+    idx = m.indices.astype(np.uint32).copy()
+    idx[[120_000, 9_999, 180_000]] = idx[[120_000, 9_999, 180_000]][:, [0, 0, 1]]  # zero area
+    assert m.validate()["degenerate"] == 0
+    r = bt.Mesh(m.vertices, idx).validate()
+    assert (r["degenerate"], r["first_degenerate"]) == (3, 9_999)
+
+
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_validate_names_non_finite_coordinate(bad):
     v = TRI_V.copy()
