@@ -1,7 +1,7 @@
 // Triangle vs axis-aligned box by the separating axis theorem (Akenine-Moeller), in double.
-// Touching counts as overlap. Host and device: the kd-tree's small node stage drops leaf
-// references whose triangle misses the leaf cell, and the invariant checker tests references
-// with the same predicate. Plain IEEE double operations (no FMA contraction: see CMakeLists),
+// Touching counts as overlap. Host and device: the kd-tree's small node stage drops, at every
+// small node, the references whose triangle misses the node's cell, and the invariant checker
+// tests references with the same predicate. Plain IEEE double operations (no FMA contraction: see CMakeLists),
 // so both backends decide alike.
 #pragma once
 
