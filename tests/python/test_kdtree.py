@@ -185,4 +185,14 @@ def test_scene_invariants_and_sah_quality(scene):
     assert gpu.stats["sah_cost"] == pytest.approx(gpu.sah_cost(), rel=1e-9)
     ratio = gpu.sah_cost() / ref.sah_cost()
     print(f"{scene}: SAH gpu/reference = {ratio:.3f}")
-    assert ratio < 2.0
+    assert ratio <= 1.10  # the kd-tree issue's quality goal (suzanne 1.095, bullet 1.094)
+
+
+@pytest.mark.xfail(strict=True, reason="known: 7 triangles of the cruiser pass through leaf cells one float ulp "
+                   "thick in z without being referenced there (nearly flat triangles; with box refs too, so "
+                   "from the large node stage); see the kd-tree issue's note")
+@pytest.mark.skipif(not [s for s in BIG_SCENES if s.startswith("flightgear")], reason="shared scene not present")
+def test_cruiser_every_overlapping_triangle_is_referenced():
+    scene = [s for s in BIG_SCENES if s.startswith("flightgear")][0]
+    mesh = load_scene(scene)
+    assert_invariants(bt.build_kdtree(mesh, device="cpu"), mesh)
