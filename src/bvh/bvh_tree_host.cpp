@@ -7,6 +7,7 @@
 
 #include "boundtree/errors.h"
 #include "bvh/bvh_host.h"
+#include "core/parallel_tree_walk.h"
 #include "core/triangle.h"
 
 namespace boundtree {
@@ -104,77 +105,56 @@ struct BvhPartial {
 };
 }  // namespace
 
-// On all host cores (as kd_measures_host.cpp): the top of the tree is expanded breadth-first
-// into a few thousand subtrees walked depth-first on their own, partial sums added in subtree
-// order, so the figures do not depend on the number of threads.
+// On all host cores (core/parallel_tree_walk.h): one walk for the counts, depth, SAH and the
+// triangles some leaf holds.
 void bvh_fill_tree_stats(Bvh& t) {
   // Which input triangles some leaf holds: the ones no leaf holds are those the builder left out.
   std::vector<uint8_t> held(t.num_triangles, 0);
-  BvhPartial top;
-  std::vector<std::pair<uint32_t, uint32_t>> front, next;  // (node, depth)
-  if (!t.nodes.empty()) front.push_back({0u, 1u});
-  while (!front.empty() && front.size() < 4096) {
-    next.clear();
-    bool expanded = false;
-    for (auto [id, d] : front) {
-      const BvhNode& n = t.nodes[id];
-      if (n.is_leaf()) { next.push_back({id, d}); continue; }
-      top.depth = std::max(top.depth, d);
-      top.inner_area += double(n.box.half_area());
-      next.push_back({n.first, d + 1});
-      next.push_back({n.first + 1, d + 1});
-      expanded = true;
-    }
-    front.swap(next);
-    if (!expanded) break;
-  }
-  std::vector<BvhPartial> part(front.size());
-  const int64_t count = int64_t(front.size());
   uint8_t* hp = held.data();
   const uint64_t nheld = held.size(), nprims = t.prim_indices.size();
-#pragma omp parallel for schedule(dynamic, 8)
-  for (int64_t i = 0; i < count; ++i) {
-    BvhPartial p;
-    std::vector<std::pair<uint32_t, uint32_t>> stack{front[size_t(i)]};
-    while (!stack.empty()) {
-      auto [id, d] = stack.back();
-      stack.pop_back();
-      p.depth = std::max(p.depth, d);
-      const BvhNode& n = t.nodes[id];
-      if (!n.is_leaf()) {
-        p.inner_area += double(n.box.half_area());
-        stack.push_back({n.first + 1, d + 1});
-        stack.push_back({n.first, d + 1});
-        continue;
-      }
-      ++p.leaves;
-      p.references += n.count;
-      p.leaf_area += double(n.count) * double(n.box.half_area());
-      for (uint64_t k = n.first; k < uint64_t(n.first) + n.count && k < nprims; ++k) {
-        const uint32_t tri = t.prim_indices[k];
-        if (tri < nheld) __atomic_store_n(hp + tri, uint8_t(1), __ATOMIC_RELAXED);
-      }
+  using Item = std::pair<uint32_t, uint32_t>;  // (node, depth), the root at depth 1
+  auto children = [&t](const Item& it, std::vector<Item>& out) {
+    const BvhNode& n = t.nodes[it.first];
+    if (n.is_leaf()) return false;
+    out.push_back({n.first + 1, it.second + 1});
+    out.push_back({n.first, it.second + 1});
+    return true;
+  };
+  auto visit = [&](BvhPartial& p, const Item& it) {
+    const BvhNode& n = t.nodes[it.first];
+    p.depth = std::max(p.depth, it.second);
+    if (!n.is_leaf()) {
+      p.inner_area += double(n.box.half_area());
+      return;
     }
-    part[size_t(i)] = p;
-  }
-  for (const BvhPartial& p : part) {
-    top.inner_area += p.inner_area;
-    top.leaf_area += p.leaf_area;
-    top.depth = std::max(top.depth, p.depth);
-    top.leaves += p.leaves;
-    top.references += p.references;
-  }
+    ++p.leaves;
+    p.references += n.count;
+    p.leaf_area += double(n.count) * double(n.box.half_area());
+    for (uint64_t k = n.first; k < uint64_t(n.first) + n.count && k < nprims; ++k) {
+      const uint32_t tri = t.prim_indices[k];
+      if (tri < nheld) __atomic_store_n(hp + tri, uint8_t(1), __ATOMIC_RELAXED);  // threads share held
+    }
+  };
+  auto add = [](BvhPartial& total, const BvhPartial& o) {
+    total.inner_area += o.inner_area;
+    total.leaf_area += o.leaf_area;
+    total.depth = std::max(total.depth, o.depth);
+    total.leaves += o.leaves;
+    total.references += o.references;
+  };
+  const BvhPartial all =
+      t.nodes.empty() ? BvhPartial{} : walk_tree_on_host_cores<BvhPartial>(Item{0u, 1u}, children, visit, add);
   uint64_t distinct = 0;
   const int64_t nh = int64_t(nheld);
 #pragma omp parallel for reduction(+ : distinct)
   for (int64_t k = 0; k < nh; ++k) distinct += hp[k];
-  const uint64_t leaves = top.leaves, references = top.references;
-  const uint32_t depth = top.depth;
+  const uint64_t leaves = all.leaves, references = all.references;
+  const uint32_t depth = all.depth;
   double sah = 0.0;
   if (!t.nodes.empty()) {
     const double root = t.nodes[0].box.half_area();
     if (root > 0.0)
-      sah = (double(t.options.traversal_cost) * top.inner_area + double(t.options.intersection_cost) * top.leaf_area) /
+      sah = (double(t.options.traversal_cost) * all.inner_area + double(t.options.intersection_cost) * all.leaf_area) /
             root;
   }
   t.stats.set("nodes", double(t.nodes.size()));
