@@ -87,25 +87,14 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
     // its children and, for a leaf, its refs count what the cell really holds.
     if (exact) {
       parallel_for(c, "kd small: exact refs", N, [=] BT_HD(uint64_t j) {
-        const uint32_t unclipped = triangle_code();
         KdSmallNode& nd = cur[j];
         const uint32_t base = roots[nd.root].ref_off - rbase;
         uint64_t mk = nd.mask, kept = 0;
         while (mk) {
           const int i = kd_ctz(mk);
-          const KdRef ref = slots[refs[base + i]];
-          // An unclipped ref's box is its triangle's: inside the closed cell, its vertices are
-          // too, which settles it unread. (A clipped box is float clipping's, a rounding off
-          // the triangle, so those go to the exact test.)
-          bool touches = ref.code == unclipped && ref.box.lo.x >= nd.cell.lo.x && ref.box.hi.x <= nd.cell.hi.x &&
-                         ref.box.lo.y >= nd.cell.lo.y && ref.box.hi.y <= nd.cell.hi.y &&
-                         ref.box.lo.z >= nd.cell.lo.z && ref.box.hi.z <= nd.cell.hi.z;
-          if (!touches) {
-            Vec3 v0, v1, v2;
-            tris.get(ref.tri, v0, v1, v2);
-            touches = tri_touches_cell(v0, v1, v2, nd.cell);
-          }
-          if (touches) kept |= 1ull << i;
+          Vec3 v0, v1, v2;
+          tris.get(slots[refs[base + i]].tri, v0, v1, v2);
+          if (tri_touches_cell(v0, v1, v2, nd.cell)) kept |= 1ull << i;
           mk &= mk - 1;
         }
         nd.mask = kept;
