@@ -8,12 +8,17 @@
 // "bits [31:28] == 1000" means label 8, unambiguously. A 9-gon takes 4 + 8*3 + 4 = 32 bits.
 //
 // Exactness: every vertex is a fixed function of its two adjacent labels (the triangle and
-// the face values), clamped to the box. Each face label present gives the polygon's AABB that
-// same face value (its vertices have p_k = s exactly), and clamping the same raw points to the
-// AABB or to the box gives the same result, so decode(tri, AABB, code) reproduces the
-// clipping output bit for bit. The orientation v0->v1->v2 is kept by clipping.
+// the face values), clamped to the box. A reference's box lies between its float polygon's
+// AABB and the box it was clipped to; each face label present gives both that same face value
+// (the polygon's vertices have p_k = s exactly), and clamping the same raw points to either
+// gives the same result, so decode(tri, box, code) reproduces the clipping output bit for bit.
+// The box itself is grown to contain the exact polygon (clipped_box_outward): float vertices
+// can round a sliver of a triangle flat, and a later cut at that plane would lose it.
+// The orientation v0->v1->v2 is kept by clipping.
 #pragma once
 
+#include <cfloat>
+#include <cmath>
 #include <cstdint>
 
 #include "boundtree/math.h"
@@ -22,7 +27,7 @@ namespace boundtree {
 
 // One reference of the kd-tree build: 32 bytes.
 struct KdRef {
-  Aabb box;       // AABB of the clipped polygon (== the triangle's AABB when not clipped)
+  Aabb box;       // contains the clipped polygon, exactly (== the triangle's AABB when not clipped)
   uint32_t tri;   // original triangle id
   uint32_t code;  // edge code of the polygon
 };
@@ -179,6 +184,79 @@ BT_INLINE void clip_polygon_half(const Vec3 tv[3], const ClipPolygon& in, int ax
   polygon_vertices(tv, box, out);
 }
 
+// The AABB of triangle ∩ box, rounded outward to floats; empty when the triangle misses the
+// box. Sutherland–Hodgman in double: its polygon is the exact one to double precision, some
+// 2^29 times finer than the float ulps a box is rounded to, and the tree's exactness tests
+// (tri_touches_cell, the invariant checker) decide in double too. Coordinates of a vertex or a
+// face are floats already and stay exact.
+BT_INLINE Aabb clipped_box_outward(const Vec3 tv[3], const Aabb& box) {
+  constexpr int kCap = 12;  // a triangle cut by six planes has at most 9 vertices
+  double p[2][kCap][3];
+  int n = 3, cur = 0;
+  for (int i = 0; i < 3; ++i)
+    for (int a = 0; a < 3; ++a) p[0][i][a] = tv[i][a];
+  for (int a = 0; a < 3 && n > 0; ++a) {
+    for (int side = 0; side < 2 && n > 0; ++side) {
+      const double c = side == 0 ? box.lo[a] : box.hi[a];
+      const double(*in)[3] = p[cur];
+      double(*out)[3] = p[cur ^ 1];
+      int m = 0;
+      for (int i = 0; i < n; ++i) {
+        const int j = i + 1 == n ? 0 : i + 1;
+        const double* P = in[i];
+        const double* Q = in[j];
+        const bool inP = side == 0 ? P[a] >= c : P[a] <= c;
+        const bool inQ = side == 0 ? Q[a] >= c : Q[a] <= c;
+        if (inP && m < kCap) {
+          for (int b = 0; b < 3; ++b) out[m][b] = P[b];
+          ++m;
+        }
+        if (inP != inQ && m < kCap) {
+          // t is exactly 1 when Q lies on the plane (a split at a vertex): then the crossing
+          // is Q itself, which P + (Q - P) need not round back to.
+          const double t = (c - P[a]) / (Q[a] - P[a]);
+          for (int b = 0; b < 3; ++b) out[m][b] = t == 1.0 ? Q[b] : P[b] + t * (Q[b] - P[b]);
+          out[m][a] = c;
+          ++m;
+        }
+      }
+      n = m;
+      cur ^= 1;
+    }
+  }
+  Aabb r = Aabb::empty();
+  if (n == 0) return r;
+  for (int a = 0; a < 3; ++a) {
+    double lo = p[cur][0][a], hi = lo;
+    for (int i = 1; i < n; ++i) {
+      const double v = p[cur][i][a];
+      lo = v < lo ? v : lo;
+      hi = v > hi ? v : hi;
+    }
+    float flo = float(lo), fhi = float(hi);
+    if (double(flo) > lo) flo = ::nextafterf(flo, -FLT_MAX);
+    if (double(fhi) < hi) fhi = ::nextafterf(fhi, FLT_MAX);
+    r.lo[a] = canon0(flo);
+    r.hi[a] = canon0(fhi);
+  }
+  return intersect(r, box);
+}
+
+// The box a clipped half keeps: its float polygon's AABB (decode needs the polygon inside the
+// box, with the box's faces at the polygon's face labels) grown to the exact polygon's outward
+// box, inside `half_box` (the parent's box with the new face). A half whose triangle part
+// rounds away entirely keeps the flat piece of its box at the cut: a superset of nothing.
+BT_INLINE Aabb clipped_half_box(const Vec3 tv[3], const ClipPolygon& half, const Aabb& half_box, int axis, float s) {
+  Aabb b = polygon_bounds(half);
+  b.grow(clipped_box_outward(tv, half_box));
+  b = intersect(b, half_box);
+  if (b.is_empty()) {
+    b = half_box;
+    b.lo[axis] = b.hi[axis] = s;
+  }
+  return b;
+}
+
 // Splits a straddling reference at (axis, s) into its two clipped halves.
 BT_INLINE void clip_ref(const Vec3 tv[3], const KdRef& r, int axis, float s, KdRef& left, KdRef& right) {
   ClipPolygon poly, half;
@@ -187,11 +265,11 @@ BT_INLINE void clip_ref(const Vec3 tv[3], const KdRef& r, int axis, float s, KdR
   lbox.hi[axis] = s;
   rbox.lo[axis] = s;
   clip_polygon_half(tv, poly, axis, s, true, lbox, half);
-  left.box = polygon_bounds(half);
+  left.box = clipped_half_box(tv, half, lbox, axis, s);
   left.tri = r.tri;
   left.code = encode_labels(half.label, half.n);
   clip_polygon_half(tv, poly, axis, s, false, rbox, half);
-  right.box = polygon_bounds(half);
+  right.box = clipped_half_box(tv, half, rbox, axis, s);
   right.tri = r.tri;
   right.code = encode_labels(half.label, half.n);
 }

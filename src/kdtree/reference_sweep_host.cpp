@@ -22,6 +22,7 @@
 
 #include "api/backend_api.h"
 #include "boundtree/errors.h"
+#include "core/clip.h"
 #include "core/triangle.h"
 #include "kdtree/kd_depth_limit.h"
 
@@ -54,54 +55,6 @@ void add_events(EventList& out, uint32_t tri, float lo, float hi) {
     out.push_back({lo, (tri << 2) | kEvStart});
     out.push_back({hi, (tri << 2) | kEvEnd});
   }
-}
-
-// Box of triangle ∩ cell (Sutherland-Hodgman in double; points on a clip plane get the
-// plane's coordinate exactly). Empty when the triangle misses the cell.
-Aabb clip_triangle_box(const Vec3 v[3], const Aabb& cell) {
-  double poly[2][16][3];
-  int n = 3;
-  for (int i = 0; i < 3; ++i)
-    for (int a = 0; a < 3; ++a) poly[0][i][a] = v[i][a];
-  int cur = 0;
-  for (int a = 0; a < 3 && n > 0; ++a) {
-    for (int side = 0; side < 2 && n > 0; ++side) {
-      double c = side == 0 ? cell.lo[a] : cell.hi[a];
-      double(*in)[3] = poly[cur];
-      double(*out)[3] = poly[cur ^ 1];
-      int m = 0;
-      for (int i = 0; i < n; ++i) {
-        const double* P = in[i];
-        const double* Q = in[(i + 1) % n];
-        bool inP = side == 0 ? P[a] >= c : P[a] <= c;
-        bool inQ = side == 0 ? Q[a] >= c : Q[a] <= c;
-        if (inP && m < 16) { out[m][0] = P[0]; out[m][1] = P[1]; out[m][2] = P[2]; ++m; }
-        if (inP != inQ && m < 16) {
-          double t = (c - P[a]) / (Q[a] - P[a]);
-          for (int b = 0; b < 3; ++b) out[m][b] = P[b] + t * (Q[b] - P[b]);
-          out[m][a] = c;
-          ++m;
-        }
-      }
-      n = m;
-      cur ^= 1;
-    }
-  }
-  // Round outward so the float box contains the exact polygon (coordinates that came from
-  // a vertex or a clip plane are floats already and stay exact): a sub-ulp sliver of a
-  // triangle inside a thin cell must not be lost.
-  Aabb box = Aabb::empty();
-  if (n == 0) return box;
-  for (int a = 0; a < 3; ++a) {
-    double lo = poly[cur][0][a], hi = lo;
-    for (int i = 1; i < n; ++i) { lo = std::min(lo, poly[cur][i][a]); hi = std::max(hi, poly[cur][i][a]); }
-    float flo = float(lo), fhi = float(hi);
-    if (double(flo) > lo) flo = std::nextafter(flo, -INFINITY);
-    if (double(fhi) < hi) fhi = std::nextafter(fhi, INFINITY);
-    box.lo[a] = flo;
-    box.hi[a] = fhi;
-  }
-  return intersect(box, cell);
 }
 
 struct Work {
@@ -269,7 +222,7 @@ KdTree build_kdtree_reference(const MeshView& mesh, const KdTreeOptions& options
     for (uint32_t t : straddlers) {
       Vec3 v[3];
       tris.get(t, v[0], v[1], v[2]);
-      Aabb bl = clip_triangle_box(v, L.cell), br = clip_triangle_box(v, R.cell);
+      Aabb bl = clipped_box_outward(v, L.cell), br = clipped_box_outward(v, R.cell);
       // Rounding can empty a sliver that the parent's box said crosses the plane: keep the
       // triangle conservatively with its box cut to the cell.
       if (bl.is_empty()) bl = intersect(tris.bounds(t), L.cell);

@@ -1,7 +1,10 @@
 // Edge codes of clipped triangles (paper Sec. 3.4): decode(encode(clip)) == clip, bit for bit.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <array>
 #include <cstring>
+#include <vector>
 #include <cmath>
 #include <random>
 
@@ -18,43 +21,91 @@ bool inside(const Vec3& p, const Aabb& b) {
   return p.x >= b.lo.x && p.x <= b.hi.x && p.y >= b.lo.y && p.y <= b.hi.y && p.z >= b.lo.z && p.z <= b.hi.z;
 }
 
+// The AABB of triangle ∩ box by Sutherland–Hodgman in long double, unrounded: an oracle of
+// higher precision than the builder's double clipping. Empty when the triangle misses.
+struct WideBox {
+  long double lo[3], hi[3];
+  bool empty;
+};
+WideBox long_double_clip(const Vec3 tv[3], const Aabb& box) {
+  std::vector<std::array<long double, 3>> poly(3), next;
+  for (int i = 0; i < 3; ++i)
+    for (int a = 0; a < 3; ++a) poly[i][a] = tv[i][a];
+  for (int a = 0; a < 3; ++a)
+    for (int side = 0; side < 2; ++side) {
+      long double c = side ? box.hi[a] : box.lo[a];
+      next.clear();
+      for (size_t i = 0; i < poly.size(); ++i) {
+        const auto& P = poly[i];
+        const auto& Q = poly[(i + 1) % poly.size()];
+        bool inP = side ? P[a] <= c : P[a] >= c, inQ = side ? Q[a] <= c : Q[a] >= c;
+        if (inP) next.push_back(P);
+        if (inP != inQ) {
+          long double t = (c - P[a]) / (Q[a] - P[a]);
+          std::array<long double, 3> X;
+          for (int k = 0; k < 3; ++k) X[k] = t == 1 ? Q[k] : P[k] + t * (Q[k] - P[k]);
+          X[a] = c;
+          next.push_back(X);
+        }
+      }
+      poly.swap(next);
+    }
+  WideBox w{{0, 0, 0}, {0, 0, 0}, poly.empty()};
+  for (int a = 0; a < 3 && !w.empty; ++a) {
+    w.lo[a] = w.hi[a] = poly[0][a];
+    for (const auto& P : poly) { w.lo[a] = std::min(w.lo[a], P[a]); w.hi[a] = std::max(w.hi[a], P[a]); }
+  }
+  return w;
+}
+
 struct Checker {
   int sizes[10] = {0};
-  int clips = 0;
+  int clips = 0, grown = 0;
   // Clips ref at (axis, s), checks both halves; returns them.
   void clip_and_check(const Vec3 tv[3], const KdRef& r, int axis, float s, KdRef& left, KdRef& right) {
     ClipPolygon poly;
     decode_polygon(tv, r.box, r.code, poly);
+    clip_ref(tv, r, axis, s, left, right);
     for (int side = 0; side < 2; ++side) {
       Aabb box = r.box;
       if (side == 0) box.hi[axis] = s; else box.lo[axis] = s;
       ClipPolygon half;
       clip_polygon_half(tv, poly, axis, s, side == 0, box, half);
-      ASSERT_GE(half.n, 2);
       ASSERT_LE(half.n, 9);
       sizes[half.n]++;
       // Labels unique.
       for (int i = 0; i < half.n; ++i)
         for (int j = i + 1; j < half.n; ++j) ASSERT_NE(half.label[i], half.label[j]);
-      Aabb aabb = polygon_bounds(half);
       for (int i = 0; i < half.n; ++i) ASSERT_TRUE(inside(half.v[i], box));
-      ASSERT_TRUE(aabb.lo.x >= box.lo.x && aabb.hi.x <= box.hi.x);
-      uint32_t code = encode_labels(half.label, half.n);
+      const KdRef& out = side == 0 ? left : right;
+      ASSERT_EQ(out.tri, r.tri);
+      ASSERT_EQ(out.code, encode_labels(half.label, half.n));
+      // The kept box: inside the half's box, around the float polygon...
+      for (int a = 0; a < 3; ++a) ASSERT_TRUE(out.box.lo[a] >= box.lo[a] && out.box.hi[a] <= box.hi[a]);
+      Aabb aabb = polygon_bounds(half);
+      for (int i = 0; i < half.n; ++i) ASSERT_TRUE(inside(half.v[i], out.box));
+      if (std::memcmp(&aabb, &out.box, sizeof(Aabb)) != 0) ++grown;
+      // ...and around the exact polygon, to double precision (2^-40 of the coordinates'
+      // magnitude: a million times finer than the half float ulp that rounding to nearest
+      // would lose).
+      WideBox exact = long_double_clip(tv, box);
+      for (int a = 0; a < 3 && !exact.empty; ++a) {
+        long double mag = 0;
+        for (int i = 0; i < 3; ++i) mag = std::max(mag, std::fabs((long double)tv[i][a]));
+        const long double tol = std::ldexp(mag, -40);
+        ASSERT_TRUE(exact.lo[a] >= out.box.lo[a] - tol && exact.hi[a] <= out.box.hi[a] + tol)
+            << "axis " << a << ": exact [" << double(exact.lo[a]) << ", " << double(exact.hi[a]) << "] box ["
+            << out.box.lo[a] << ", " << out.box.hi[a] << "]";
+      }
+      // Decoding against the kept box gives the clipping output bit for bit.
       ClipPolygon back;
-      decode_polygon(tv, aabb, code, back);
+      decode_polygon(tv, out.box, out.code, back);
       ASSERT_EQ(back.n, half.n);
       for (int i = 0; i < half.n; ++i) {
         ASSERT_EQ(back.label[i], half.label[i]);
         ASSERT_TRUE(same_bits(back.v[i], half.v[i])) << "vertex " << i << " of a " << half.n << "-gon";
       }
-      KdRef out{aabb, r.tri, code};
-      if (side == 0) left = out; else right = out;
     }
-    // clip_ref gives the same halves.
-    KdRef l2, r2;
-    clip_ref(tv, r, axis, s, l2, r2);
-    ASSERT_EQ(std::memcmp(&l2, &left, sizeof(KdRef)), 0);
-    ASSERT_EQ(std::memcmp(&r2, &right, sizeof(KdRef)), 0);
     ++clips;
   }
 };
@@ -202,4 +253,41 @@ TEST(EdgeCode, NineGonFits32Bits) {
   ASSERT_EQ(decode_labels(nine_code, l), 9);
   EXPECT_EQ(nine_code >> 28, 8u);
   EXPECT_EQ(encode_labels(l, 9), nine_code);
+}
+
+// A nearly flat triangle (one vertex an ulp above the others in z) cut at y = 0.3: the low
+// half's true z extent is 0.3 ulp, which its float vertices round away. Its box must keep
+// that extent, or a later cut at z = 1 would send the ref to the low side only and lose the
+// part of the triangle above it (the cruiser's unreferenced slivers).
+TEST(EdgeCode, SubUlpSliverKeepsItsExtent) {
+  const float z1 = std::nextafter(1.f, 2.f);
+  Vec3 tv[3] = {{0.f, 0.f, 1.f}, {1.f, 0.f, 1.f}, {0.f, 1.f, z1}};
+  Checker ck;
+  KdRef r = initial_ref(tv), low, high;
+  ck.clip_and_check(tv, r, 1, 0.3f, low, high);
+  ASSERT_FALSE(HasFatalFailure());
+  ClipPolygon poly;
+  decode_polygon(tv, low.box, low.code, poly);
+  EXPECT_EQ(polygon_bounds(poly).hi.z, 1.f);  // the float polygon is flat...
+  EXPECT_EQ(low.box.hi.z, z1);                // ...its box is not
+  EXPECT_EQ(low.box.lo.z, 1.f);
+  EXPECT_EQ(high.box.hi.z, z1);
+  EXPECT_GT(ck.grown, 0);
+}
+
+// The outward box of a clip is exact where nothing was interpolated: a triangle inside the
+// box keeps its own AABB, and one cut only by planes keeps the planes' values.
+TEST(EdgeCode, OutwardBoxKeepsExactCoordinates) {
+  Vec3 tv[3] = {{0.1f, 0.2f, 0.3f}, {0.9f, 0.25f, 0.35f}, {0.4f, 0.8f, 0.7f}};
+  Aabb all{{0.f, 0.f, 0.f}, {1.f, 1.f, 1.f}};
+  Aabb b = clipped_box_outward(tv, all);
+  Aabb t = Aabb::empty();
+  for (auto& v : tv) t.grow(v);
+  EXPECT_EQ(std::memcmp(&b, &t, sizeof(Aabb)), 0);
+  Aabb cut = all;
+  cut.hi.x = 0.5f;
+  b = clipped_box_outward(tv, cut);
+  EXPECT_EQ(b.hi.x, 0.5f);
+  EXPECT_EQ(b.lo.x, 0.1f);
+  EXPECT_TRUE(clipped_box_outward(tv, Aabb{{2.f, 2.f, 2.f}, {3.f, 3.f, 3.f}}).is_empty());
 }

@@ -188,12 +188,10 @@ def test_scene_invariants_and_sah_quality(scene):
     assert ratio <= 1.10  # the kd-tree issue's quality goal (suzanne 1.095, bullet 1.094)
 
 
-@pytest.mark.xfail(strict=True, reason="known: 7 nearly flat triangles of the cruiser pass through leaf cells one "
-                   "float ulp thick in z without being referenced there: a clipped box, rounded to nearest, "
-                   "loses the sliver's sub-ulp z extent and the ref goes to one side of a later cut at that "
-                   "plane (large node stage); see the kd-tree issue's note")
 @pytest.mark.skipif(not [s for s in BIG_SCENES if s.startswith("flightgear")], reason="shared scene not present")
 def test_cruiser_every_overlapping_triangle_is_referenced():
+    """Nearly flat triangles through cells one float ulp thick: every overlap is referenced
+    (a clipped box rounded to nearest once lost a sliver's sub-ulp extent)."""
     scene = [s for s in BIG_SCENES if s.startswith("flightgear")][0]
     mesh = load_scene(scene)
     assert_invariants(bt.build_kdtree(mesh, device="cpu"), mesh)
