@@ -199,6 +199,9 @@ BT_INLINE Aabb clipped_box_outward(const Vec3 tv[3], const Aabb& box) {
     for (int side = 0; side < 2 && n > 0; ++side) {
       const double c = side == 0 ? box.lo[a] : box.hi[a];
       const double(*in)[3] = p[cur];
+      bool all_in = true;
+      for (int i = 0; i < n; ++i) all_in = all_in && (side == 0 ? in[i][a] >= c : in[i][a] <= c);
+      if (all_in) continue;  // most planes of a half's box do not cut the triangle
       double(*out)[3] = p[cur ^ 1];
       int m = 0;
       for (int i = 0; i < n; ++i) {
