@@ -11,6 +11,7 @@
 // Phase A computes everything and allocates every buffer; phase B (plain kernels, no
 // allocation) commits: a PoolExhausted thrown in phase A leaves the build unchanged.
 
+#include "core/tri_box_overlap.h"
 #include "kdtree/kd_build_state.h"
 
 namespace boundtree {
@@ -232,16 +233,27 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
 
   // Per-ref flags, scanned in place (m + 1 entries: the last gives the total). Right flags are
   // not stored: every ref not in a leaf goes left, right or both, so r = 1 - o - l + s and its
-  // prefix is i - FO[i] - FL[i] + FS[i] (kd_large_right_prefix).
+  // prefix is i - FO[i] - FL[i] + FS[i] (kd_large_right_prefix). A leaf's refs (o) free their
+  // slots; those it keeps (f) are written out: with exact_leaf_references, the refs whose
+  // triangle touches the leaf's cell, as in the small node stage.
   Buffer<uint32_t> fl_b(c, m + 1, "kd large: left flags");
   Buffer<uint32_t> fs_b(c, m + 1, "kd large: straddle flags"), fo_b(c, m + 1, "kd large: leaf flags");
-  uint32_t *fl = fl_b.data(), *fs = fs_b.data(), *fo = fo_b.data();
+  Buffer<uint32_t> fk_b(c, m + 1, "kd large: kept leaf ref flags");
+  uint32_t *fl = fl_b.data(), *fs = fs_b.data(), *fo = fo_b.data(), *fk = fk_b.data();
+  const bool exact = b.opt.exact_leaf_references;
   parallel_for(c, "kd large: classify", m + 1, [=] BT_HD(uint64_t i) {
-    uint32_t l = 0, r = 0, o = 0;
+    uint32_t l = 0, r = 0, o = 0, f = 0;
     if (i < m) {
       KdLargeSplit d = D[O[i]];
-      if (d.kind == 3) o = 1;
-      else if (d.kind == 1) r = 1;
+      if (d.kind == 3) {
+        o = 1;
+        f = 1;
+        if (exact) {
+          Vec3 v0, v1, v2;
+          tris.get(slots[S[i]].tri, v0, v1, v2);
+          f = tri_touches_cell(v0, v1, v2, T[O[i]].cell) ? 1u : 0u;
+        }
+      } else if (d.kind == 1) r = 1;
       else if (d.kind == 2) l = 1;
       else {
         const Aabb& box = slots[S[i]].box;
@@ -251,12 +263,13 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
         else l = r = 1;              // straddles: clipped
       }
     }
-    fl[i] = l; fs[i] = l & r; fo[i] = o;
+    fl[i] = l; fs[i] = l & r; fo[i] = o; fk[i] = f;
   });
   exclusive_scan(c, "kd large: scan", fl, fl, m + 1, 0u);
   exclusive_scan(c, "kd large: scan", fs, fs, m + 1, 0u);
   exclusive_scan(c, "kd large: scan", fo, fo, m + 1, 0u);
-  const uint64_t K = read_value(c, fs + m), Lout = read_value(c, fo + m);
+  exclusive_scan(c, "kd large: scan", fk, fk, m + 1, 0u);
+  const uint64_t K = read_value(c, fs + m), Lout = read_value(c, fo + m), Lkept = read_value(c, fk + m);
   if (K > b.free_top) {
     slots_needed = K;
     return false;
@@ -305,7 +318,7 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
   Buffer<uint32_t> next_owner(c, ML, "kd large: active ref owners");
   kd_pending_reserve(b, NS, MS);
   kd_ensure_nodes(b, b.node_count + 2 * nsplit);
-  kd_ensure_leaves(b, b.leaf_count + Lout);
+  kd_ensure_leaves(b, b.leaf_count + Lkept);
   std::vector<uint32_t> new_counts(NS), new_cands(NS);
   // Distinct candidate counts of the new small roots (filled after the commit, when their refs'
   // slots are final): the scheduler's exact per-root size.
@@ -335,7 +348,7 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
     uint32_t j = O[i];
     uint32_t slot = S[i];
     if (fo[i + 1] != fo[i]) {
-      out.leaf(leaf_base + fo[i]) = slots[slot].tri;
+      if (fk[i + 1] != fk[i]) out.leaf(leaf_base + fk[i]) = slots[slot].tri;
       return;
     }
     KdLargeSplit d = D[j];
@@ -374,7 +387,8 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
     KdTask t = T[j];
     KdLargeSplit d = D[j];
     if (d.kind == 3) {
-      out.node(t.node) = KdNode::leaf(uint32_t(leaf_base + fo[t.ref_off]), t.ref_count);
+      const uint32_t kept = fk[t.ref_off + t.ref_count] - fk[t.ref_off];
+      out.node(t.node) = kept ? KdNode::leaf(uint32_t(leaf_base + fk[t.ref_off]), kept) : KdNode::leaf(0, 0);
       return;
     }
     uint64_t left = node_base + 2 * uint64_t(sp[j]);
@@ -425,7 +439,7 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
   b.slots_peak = std::max<uint64_t>(b.slots_peak, b.slot_capacity - pop_base);
   b.free_top = pop_base + Lout;
   b.node_count += 2 * nsplit;
-  b.leaf_count += Lout;
+  b.leaf_count += Lkept;
   b.pend_tail += NS;
   b.pref_tail += MS;
   for (uint64_t i = 0; i < NS; ++i) b.pend_push(new_counts[i], new_cands[i]);

@@ -108,7 +108,7 @@ uint64_t kd_avail(const KdBuild& b) { return b.pool.capacity() - b.pool.footprin
 uint64_t kd_large_need(const KdBuild& b) {
   const uint64_t hist_bytes = 6ull * b.opt.large_node_sah_bins * sizeof(uint32_t);
   const uint64_t pieces = b.large_ref_count / kKdBoxPiece + b.large_count;
-  return b.large_ref_count * (24 + 16 + 2 * 8 + 2 * 4) + b.large_count * (12 + 8 + 2 * 16 + 8 + 2 * 40) +
+  return b.large_ref_count * (24 + 16 + 2 * 8 + 2 * 4 + 4) + b.large_count * (12 + 8 + 2 * 16 + 8 + 2 * 40) +
          (pieces + b.large_count) * hist_bytes + 65536;
 }
 

@@ -188,6 +188,20 @@ def test_scene_invariants_and_sah_quality(scene):
     assert ratio <= 1.10  # the kd-tree issue's quality goal (suzanne 1.095, bullet 1.094)
 
 
+def test_depth_limit_leaves_of_the_large_stage_keep_exact_references():
+    """A large node at the depth limit becomes a leaf; with exact_leaf_references it keeps only
+    the refs whose triangle touches its cell, as small-stage leaves do. Long slivers clipped
+    down to nodes of 4 refs give such leaves refs whose (outward-rounded) box touches the cell
+    while the triangle misses it: 3 of them before the large stage tested its leaves."""
+    mesh = bt.scene("slivers", 4000)
+    kd = bt.build_kdtree(mesh, device="cpu", large_node_threshold=4)
+    assert kd.stats["forced_leaves"] > 0
+    assert_invariants(kd, mesh)
+    for device in devices():
+        o, d = random_rays(mesh, 20_000 if device == "cuda" else 2000, seed=21)
+        assert_hits_match(kd, mesh, o, d, device)
+
+
 @pytest.mark.skipif(not [s for s in BIG_SCENES if s.startswith("flightgear")], reason="shared scene not present")
 def test_cruiser_every_overlapping_triangle_is_referenced():
     """Nearly flat triangles through cells one float ulp thick: every overlap is referenced
