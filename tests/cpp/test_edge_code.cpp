@@ -71,6 +71,9 @@ struct Checker {
       if (side == 0) box.hi[axis] = s; else box.lo[axis] = s;
       ClipPolygon half;
       clip_polygon_half(tv, poly, axis, s, side == 0, box, half);
+      // Empty only when float clipping rounds the half away (its box then comes from the
+      // outward double clip alone); never a single edge.
+      ASSERT_TRUE(half.n == 0 || half.n >= 2) << half.n;
       ASSERT_LE(half.n, 9);
       sizes[half.n]++;
       // Labels unique.
