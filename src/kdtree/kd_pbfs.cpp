@@ -73,10 +73,22 @@ void kd_ensure_leaves(KdBuild& b, uint64_t count) {
   }
 }
 
+// Slots a growth for `needed` clipped triangles adds: at least half the capacity, so that
+// growths stay few.
+uint64_t kd_slot_growth(const KdBuild& b, uint64_t needed) {
+  return std::max<uint64_t>(needed > b.free_top ? needed - b.free_top : 0, b.slot_capacity / 2 + 1);
+}
+
+// Pool bytes a growth takes while it runs: the new chunk, and the new free stack beside the old.
+uint64_t kd_slot_growth_bytes(const KdBuild& b, uint64_t needed) {
+  const uint64_t add = kd_slot_growth(b, needed);
+  return add * sizeof(KdRef) + (b.slot_capacity + add) * sizeof(uint32_t) + 2 * MemoryPool::kAlignment;
+}
+
 // Adds a chunk of clipped-triangle slots from the pool's dynamic region.
 void kd_grow_slots(KdBuild& b, uint64_t needed) {
   if (b.slot_chunks.size() >= size_t(kKdMaxSlotChunks)) throw Error("kd-tree: too many clipped-slot chunks");
-  uint64_t add = std::max<uint64_t>(needed - b.free_top, b.slot_capacity / 2 + 1);
+  uint64_t add = kd_slot_growth(b, needed);
   if (b.slot_capacity + add > 0xFFFFFFF0ull) throw Error("kd-tree: more than 2^32 clipped triangles");
   Context& c = b.ctx;
   Buffer<KdRef> chunk(c, add, "kd clipped slots (grown)");
@@ -236,6 +248,13 @@ void kd_progress(const KdBuild& b, uint64_t total_refs) {
   b.opt.progress("kd-tree", std::min(1.0, std::max(0.0, f)));
 }
 
+// Whether growing the slots for `needed` clipped triangles leaves room for the pending roots'
+// estimated need and the next large iteration's.
+bool kd_slots_affordable(const KdBuild& b, uint64_t needed) {
+  const double est = double(b.pend_exact) + b.factor * double(b.pend_counts.size());
+  return est + double(kd_large_need(b)) + double(kd_slot_growth_bytes(b, needed)) <= double(kd_avail(b));
+}
+
 void kd_schedule(KdBuild& b, KdWorkers& w, uint64_t total_refs) {
   while (true) {
     if (b.large_count > 0) {
@@ -260,7 +279,10 @@ void kd_schedule(KdBuild& b, KdWorkers& w, uint64_t total_refs) {
       }
       b.large_ms += kd_ms_since(t0);
       if (!done) {
-        if (b.pending() > 0) kd_run_small_stage(b, w);
+        // Out of slots: a small node stage frees some, unless the pool can afford more slots
+        // beside the pending roots and the retried iteration (as an unbounded build can),
+        // which keeps the roots together for one wide stage.
+        if (b.pending() > 0 && !kd_slots_affordable(b, needed)) kd_run_small_stage(b, w);
         else kd_grow_slots(b, needed);
         continue;
       }

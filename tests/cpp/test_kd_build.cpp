@@ -127,7 +127,7 @@ TEST(KdBuild, StructureAndInvariants) {
   EXPECT_EQ(stat(t, "references"), double(t.leaf_indices.size()));
   EXPECT_GT(stat(t, "large_iterations"), 3);
   EXPECT_GT(stat(t, "clipped_slots"), 0);
-  EXPECT_LE(stat(t, "small_node_stages"), 2);  // unbounded: one, or two when slots ran short
+  EXPECT_EQ(stat(t, "small_node_stages"), 1);  // unbounded: slots that run short are grown, not freed by a stage
   KdTreeOptions roomy;
   roomy.clipped_slot_factor = 4.0;
   KdTree two_stage = build(m, 0, roomy);
@@ -229,7 +229,7 @@ TEST(KdBuild, SlotsReusedAndGrown) {
   Mesh m = soup(5000, 6, 0.03f, 1000);
   KdTree full = build(m);
   KdTreeOptions o;
-  o.clipped_slot_factor = 1.0;  // no spare slots: small stages free some, then the buffer grows
+  o.clipped_slot_factor = 1.0;  // no spare slots: the unbounded pool affords growing them
   KdTree t = build(m, 0, o);
   EXPECT_EQ(t.digest(), full.digest());
   EXPECT_GT(stat(t, "clipped_slot_grows"), 0);
