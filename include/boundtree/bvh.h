@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "boundtree/device.h"
+#include "boundtree/host_vector.h"
 #include "boundtree/kdtree.h"  // ProgressFn
 #include "boundtree/math.h"
 #include "boundtree/mesh.h"
@@ -63,8 +64,8 @@ struct BvhTimelineEvent {
 };
 
 struct Bvh {
-  std::vector<BvhNode> nodes;          // root at 0
-  std::vector<uint32_t> prim_indices;  // triangle ids
+  HostVector<BvhNode> nodes;          // root at 0
+  HostVector<uint32_t> prim_indices;  // triangle ids
   uint64_t num_triangles = 0;
   BvhOptions options;
   Stats stats;

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "boundtree/device.h"
+#include "boundtree/host_vector.h"
 #include "boundtree/math.h"
 #include "boundtree/mesh.h"
 #include "boundtree/stats.h"
@@ -77,8 +78,8 @@ struct KdTreeView {
 };
 
 struct KdTree {
-  std::vector<KdNode> nodes;          // construction order, root at 0
-  std::vector<uint32_t> leaf_indices; // triangle ids, per leaf a contiguous range
+  HostVector<KdNode> nodes;          // construction order, root at 0
+  HostVector<uint32_t> leaf_indices; // triangle ids, per leaf a contiguous range
   Aabb bounds = Aabb::empty();        // root cell
   uint64_t num_triangles = 0;
   KdTreeOptions options;

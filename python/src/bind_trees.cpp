@@ -135,7 +135,7 @@ void bind_trees(nb::module_& m) {
         std::memcpy(w.data(), t.nodes.data(), w.size() * 4);
         return to_numpy(std::move(w), {t.nodes.size(), 2});
       })
-      .def("leaf_indices", [](const KdTree& t) { return to_numpy(std::vector<uint32_t>(t.leaf_indices), {t.leaf_indices.size()}); })
+      .def("leaf_indices", [](const KdTree& t) { return to_numpy(std::vector<uint32_t>(t.leaf_indices.begin(), t.leaf_indices.end()), {t.leaf_indices.size()}); })
       .def("bounds", [](const KdTree& t) {
         return nb::make_tuple(nb::make_tuple(t.bounds.lo.x, t.bounds.lo.y, t.bounds.lo.z),
                               nb::make_tuple(t.bounds.hi.x, t.bounds.hi.y, t.bounds.hi.z));
@@ -189,7 +189,7 @@ void bind_trees(nb::module_& m) {
         }
         return out;
       })
-      .def("prim_indices", [](const Bvh& t) { return to_numpy(std::vector<uint32_t>(t.prim_indices), {t.prim_indices.size()}); })
+      .def("prim_indices", [](const Bvh& t) { return to_numpy(std::vector<uint32_t>(t.prim_indices.begin(), t.prim_indices.end()), {t.prim_indices.size()}); })
       .def("trace", [](const Bvh& t, const Vertices& v, const Indices& i, const Rays& o, const Rays& d,
                        float tmin, float tmax, bool any_hit, const std::string& device,
                        std::optional<HitDistances> out_t, std::optional<HitTriangles> out_prim) {

@@ -23,6 +23,7 @@
 #include <vector>
 
 #include "boundtree/errors.h"
+#include "boundtree/host_vector.h"
 #include "boundtree/stats.h"
 #include "boundtree/tree_io.h"
 
@@ -152,7 +153,8 @@ class Reader {
     return s;
   }
   // n u32 values into out (resized); checks the size against the bytes left first.
-  void u32_array(std::vector<uint32_t>& out, uint64_t n, const char* what) {
+  template <class Vec>
+  void u32_array(Vec& out, uint64_t n, const char* what) {
     if (n > left() / 4) throw Error(path_ + ": truncated or corrupt (" + what + ": " + std::to_string(n) +
                                     " entries, " + std::to_string(left()) + " bytes left)");
     out.resize(n);
@@ -194,7 +196,7 @@ class Reader {
 // the kind's own fields written by `fields(Writer&)`.
 template <class Node, class Fields>
 void save_tree(const std::string& path, const char* format_name, uint64_t num_triangles, const Stats& stats,
-               const std::vector<Node>& nodes, const std::vector<uint32_t>& ids, Fields&& fields) {
+               const HostVector<Node>& nodes, const HostVector<uint32_t>& ids, Fields&& fields) {
   static_assert(sizeof(Node) % 4 == 0 && std::is_trivially_copyable<Node>::value, "nodes are u32 words");
   Writer w;
   w.u64(num_triangles);
@@ -221,7 +223,7 @@ struct ArrayNames {
 // lengths and that nothing follows; the kind then checks its nodes' structure.
 template <class Node, class Fields>
 void load_tree(const std::string& path, const char* format_name, const ArrayNames& names, uint64_t& num_triangles,
-               Stats& stats, std::vector<Node>& nodes, std::vector<uint32_t>& ids, Fields&& fields) {
+               Stats& stats, HostVector<Node>& nodes, HostVector<uint32_t>& ids, Fields&& fields) {
   static_assert(sizeof(Node) % 4 == 0 && std::is_trivially_copyable<Node>::value, "nodes are u32 words");
   Reader r(path);
   r.header(format_name);

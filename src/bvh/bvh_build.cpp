@@ -13,6 +13,7 @@
 #include "bvh/bvh_levels.h"
 #include "bvh/bvh_out_of_core.h"
 #include "bvh/bvh_prepare.h"
+#include "core/host_pages.h"
 #include "core/triangle.h"
 #include "trace/ray_arrays.h"
 #include "exec/exec.h"
@@ -68,6 +69,8 @@ Bvh bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
   const auto t_copy = bvh_clock::now();
   t.nodes.resize(num_nodes);
   t.prim_indices.resize(n);
+  host_prefault(t.nodes.data(), num_nodes * sizeof(BvhNode));
+  host_prefault(t.prim_indices.data(), n * 4);
   copy_to_host(c, t.nodes.data(), nodes.data(), num_nodes * sizeof(BvhNode));
   copy_to_host(c, t.prim_indices.data(), s.ids.data(), n * 4);
   st.set("copy_out_ms", bvh_ms_since(t_copy));  // the finished tree into host memory

@@ -18,9 +18,9 @@ struct Timings;  // src/exec/exec.h
 // ranges [split_begin, split_begin + split_count). Nodes listed in lbvh_inner (parents before
 // children) are LBVH splits whose boxes are filled from their children once phase 2 is done.
 struct BvhPhase1 {
-  std::vector<BvhNode> nodes;
+  HostVector<BvhNode> nodes;
   std::vector<Aabb> aabb;
-  std::vector<uint32_t> ids;
+  HostVector<uint32_t> ids;
   uint64_t n = 0;
   std::vector<uint32_t> split_ids, split_begin, split_count;
   std::vector<uint32_t> lbvh_inner;
@@ -31,7 +31,7 @@ struct BvhPhase1 {
 };
 
 // The LBVH nodes' boxes, from their children's, once every other node is built.
-inline void bvh_fill_lbvh_boxes(const BvhPhase1& ph, std::vector<BvhNode>& nodes) {
+inline void bvh_fill_lbvh_boxes(const BvhPhase1& ph, HostVector<BvhNode>& nodes) {
   for (size_t i = ph.lbvh_inner.size(); i-- > 0;) {
     BvhNode& nd = nodes[ph.lbvh_inner[i]];
     nd.box = merge(nodes[nd.first].box, nodes[nd.first + 1].box);
@@ -41,9 +41,9 @@ inline void bvh_fill_lbvh_boxes(const BvhPhase1& ph, std::vector<BvhNode>& nodes
 // Host halves of the chunked phase 1 (src/bvh/bvh_out_of_core_host.cpp), parallel over the host's
 // cores: merges runs [run_begin[k], run_begin[k+1]) each sorted by (code, id) into one sorted
 // array, in place; boxes[i] = tri_boxes[ids[i]].
-void bvh_merge_sorted_runs(std::vector<uint64_t>& codes, std::vector<uint32_t>& ids,
+void bvh_merge_sorted_runs(std::vector<uint64_t>& codes, HostVector<uint32_t>& ids,
                            const std::vector<uint64_t>& run_begin);
-void bvh_gather_boxes(const std::vector<Aabb>& tri_boxes, const std::vector<uint32_t>& ids, std::vector<Aabb>& boxes);
+void bvh_gather_boxes(const std::vector<Aabb>& tri_boxes, const HostVector<uint32_t>& ids, std::vector<Aabb>& boxes);
 
 // One finished phase 2 batch: `size` nodes with local ids (0..k-1: splitting nodes j0..j0+k-1
 // of the phase 1 list), leaves relative to primitive `rb`.
@@ -53,7 +53,7 @@ struct BvhBatchNodes {
 };
 // Appends the batches' nodes to the phase 1 nodes in batch order (src/bvh/bvh_out_of_core_host.cpp),
 // renumbering their links, over the host's cores.
-void bvh_assemble_batches(std::vector<BvhNode>& tree, const std::vector<uint32_t>& split_ids,
+void bvh_assemble_batches(HostVector<BvhNode>& tree, const std::vector<uint32_t>& split_ids,
                           const std::vector<BvhBatchNodes>& parts);
 
 // The whole out-of-core build (src/bvh/bvh_out_of_core.cpp) and its phase 1

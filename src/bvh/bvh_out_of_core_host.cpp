@@ -51,12 +51,12 @@ void merge_piece(const KeyRef& k, const RunPair& r, uint64_t t, uint64_t* out_co
 
 }  // namespace
 
-void bvh_merge_sorted_runs(std::vector<uint64_t>& codes, std::vector<uint32_t>& ids,
+void bvh_merge_sorted_runs(std::vector<uint64_t>& codes, HostVector<uint32_t>& ids,
                            const std::vector<uint64_t>& run_begin) {
   std::vector<uint64_t> runs = run_begin;  // boundaries, runs.size() - 1 runs
   if (runs.size() <= 2) return;
   std::vector<uint64_t> tmp_code(codes.size());
-  std::vector<uint32_t> tmp_id(ids.size());
+  HostVector<uint32_t> tmp_id(ids.size());
   while (runs.size() > 2) {
     // One round: runs 2p and 2p + 1 merge (an odd last run pairs with an empty one, a copy);
     // every pair's pieces of about 64K outputs go to the threads together.
@@ -81,14 +81,14 @@ void bvh_merge_sorted_runs(std::vector<uint64_t>& codes, std::vector<uint32_t>& 
   }
 }
 
-void bvh_gather_boxes(const std::vector<Aabb>& tri_boxes, const std::vector<uint32_t>& ids, std::vector<Aabb>& boxes) {
+void bvh_gather_boxes(const std::vector<Aabb>& tri_boxes, const HostVector<uint32_t>& ids, std::vector<Aabb>& boxes) {
   const int64_t n = int64_t(ids.size());
   boxes.resize(ids.size());
 #pragma omp parallel for schedule(static)
   for (int64_t i = 0; i < n; ++i) boxes[size_t(i)] = tri_boxes[ids[size_t(i)]];
 }
 
-void bvh_assemble_batches(std::vector<BvhNode>& tree, const std::vector<uint32_t>& split_ids,
+void bvh_assemble_batches(HostVector<BvhNode>& tree, const std::vector<uint32_t>& split_ids,
                           const std::vector<BvhBatchNodes>& parts) {
   // Batch i's nodes k.. go to [base_i, base_i + size - k) after the phase 1 nodes.
   std::vector<uint64_t> base(parts.size() + 1, tree.size());

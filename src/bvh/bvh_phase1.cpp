@@ -98,7 +98,7 @@ std::vector<BvhOpenNode> bvh_host_sah_level(Context& c, const BvhParams& p, BvhP
   bvh_process_level(c, p, P, lv, out.data(), next);
   // Children come back with ids S + 2 * (rank among the split nodes); they are appended.
   const uint64_t base = r.nodes.size();
-  r.nodes.resize(base + next.size);
+  r.nodes.resize(base + next.size, BvhNode{});  // children are written as their level runs
   for (uint64_t s = 0; s < S; ++s) {
     BvhNode nd = out[s];
     nd.first = nd.is_leaf() ? nd.first + lo : uint32_t(base + (nd.first - S));

@@ -132,7 +132,7 @@ KdCheckReport check_kdtree(const KdTree& tree, const MeshView& mesh, int max_exa
 
   // ---- (a) references touch their cells; degenerate and out-of-range ids -----------------
   std::vector<uint8_t> referenced(mesh.num_triangles, 0);
-  std::vector<uint32_t> sorted_refs(tree.leaf_indices);
+  std::vector<uint32_t> sorted_refs(tree.leaf_indices.begin(), tree.leaf_indices.end());
   for (const LeafInfo& L : leaves) {
     const KdNode& n = tree.nodes[L.node];
     std::sort(sorted_refs.begin() + n.first(), sorted_refs.begin() + n.first() + n.count());

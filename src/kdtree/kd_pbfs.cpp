@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "api/backend_api.h"
+#include "core/host_pages.h"
 #include "kdtree/kd_build_state.h"
 #include "kdtree/kd_depth_limit.h"
 #include "kdtree/kd_measures.h"
@@ -458,6 +459,8 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
   // The tree is complete in the pool (its peak includes it): copy it out of the blocks.
   tree.nodes.resize(b.node_count);
   tree.leaf_indices.resize(b.leaf_count);
+  host_prefault(tree.nodes.data(), b.node_count * sizeof(KdNode));
+  host_prefault(tree.leaf_indices.data(), b.leaf_count * 4);
   for (size_t i = 0; i < b.node_blocks.size(); ++i) {
     uint64_t first = i * b.nodes_per_block;
     if (first >= b.node_count) break;

@@ -17,7 +17,7 @@ namespace {
 // Runs as phase 1 pass 2 makes them: ids grow from run to run, each run sorted by code
 // (stable: ids ascending on equal codes); few distinct codes, so ties cross runs.
 void make_runs(uint64_t n, const std::vector<uint64_t>& sizes, std::vector<uint64_t>& codes,
-               std::vector<uint32_t>& ids, std::vector<uint64_t>& run_begin, uint32_t seed) {
+               HostVector<uint32_t>& ids, std::vector<uint64_t>& run_begin, uint32_t seed) {
   std::mt19937_64 rng(seed);
   codes.resize(n);
   ids.resize(n);
@@ -44,7 +44,7 @@ TEST(BvhOutOfCoreHost, MergedRunsEqualOneStableSort) {
            std::vector<uint64_t>(41, 1500)}) {
     const uint64_t n = std::accumulate(sizes.begin(), sizes.end(), uint64_t(0));
     std::vector<uint64_t> codes, run_begin;
-    std::vector<uint32_t> ids;
+    HostVector<uint32_t> ids;
     make_runs(n, sizes, codes, ids, run_begin, uint32_t(n));
     std::vector<std::pair<uint64_t, uint32_t>> want(n);
     for (uint64_t i = 0; i < n; ++i) want[i] = {codes[i], ids[i]};
@@ -61,7 +61,7 @@ TEST(BvhOutOfCoreHost, MergedRunsEqualOneStableSort) {
 TEST(BvhOutOfCoreHost, GatherBoxesFollowsIds) {
   std::vector<Aabb> tri(1000);
   for (uint32_t t = 0; t < tri.size(); ++t) tri[t] = Aabb{Vec3{float(t), 0.f, 0.f}, Vec3{float(t) + 1.f, 1.f, 1.f}};
-  std::vector<uint32_t> ids(400);
+  HostVector<uint32_t> ids(400);
   for (uint32_t i = 0; i < ids.size(); ++i) ids[i] = (i * 7919u) % 1000u;
   std::vector<Aabb> out;
   bvh_gather_boxes(tri, ids, out);

@@ -1,0 +1,18 @@
+#include "core/host_pages.h"
+
+#include <unistd.h>
+
+namespace boundtree {
+
+void host_prefault(void* p, uint64_t bytes) {
+  // Below a few MB the fault cost is small next to starting the threads.
+  if (!p || bytes < (4ull << 20)) return;
+  const long ps = sysconf(_SC_PAGESIZE);
+  const int64_t page = ps > 0 ? int64_t(ps) : 4096;
+  char* base = static_cast<char*>(p);
+  const int64_t pages = int64_t((bytes + uint64_t(page) - 1) / uint64_t(page));
+#pragma omp parallel for schedule(static, 256)
+  for (int64_t i = 0; i < pages; ++i) base[i * page] = 0;
+}
+
+}  // namespace boundtree
