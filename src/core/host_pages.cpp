@@ -2,6 +2,8 @@
 
 #include <unistd.h>
 
+#include <cstring>
+
 namespace boundtree {
 
 void host_prefault(void* p, uint64_t bytes) {
@@ -13,6 +15,22 @@ void host_prefault(void* p, uint64_t bytes) {
   const int64_t pages = int64_t((bytes + uint64_t(page) - 1) / uint64_t(page));
 #pragma omp parallel for schedule(static, 256)
   for (int64_t i = 0; i < pages; ++i) base[i * page] = 0;
+}
+
+void host_copy(void* dst, const void* src, uint64_t bytes) {
+  constexpr uint64_t kPiece = 1ull << 20;
+  if (bytes < (4ull << 20)) {
+    if (bytes) std::memcpy(dst, src, bytes);
+    return;
+  }
+  char* d = static_cast<char*>(dst);
+  const char* s = static_cast<const char*>(src);
+  const int64_t pieces = int64_t((bytes + kPiece - 1) / kPiece);
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < pieces; ++i) {
+    const uint64_t off = uint64_t(i) * kPiece;
+    std::memcpy(d + off, s + off, bytes - off < kPiece ? bytes - off : kPiece);
+  }
 }
 
 }  // namespace boundtree

@@ -1,4 +1,4 @@
-// Page faults of fresh host memory on all host cores (host code, OpenMP).
+// Page faults and copies of host memory on all host cores (host code, OpenMP).
 #pragma once
 
 #include <cstdint>
@@ -9,5 +9,9 @@ namespace boundtree {
 // it (a DMA's pageable staging, or a memcpy) no longer takes its page faults one at a time.
 // The bytes written are zero; the memory's contents are otherwise unspecified before and after.
 void host_prefault(void* p, uint64_t bytes);
+
+// memcpy on all host cores (one thread below a few MB): a copy into fresh memory takes its
+// page faults in parallel, and a copy into or out of pinned staging keeps up with the DMA.
+void host_copy(void* dst, const void* src, uint64_t bytes);
 
 }  // namespace boundtree

@@ -29,6 +29,7 @@
 #include "boundtree/config.h"
 #include "boundtree/errors.h"
 #include "boundtree/mesh.h"
+#include "core/host_pages.h"
 #include "memory/pool.h"
 
 #if defined(BOUNDTREE_CUDA_BACKEND)
@@ -351,7 +352,7 @@ inline void copy_to_device(Context& c, void* dst, const void* src, uint64_t byte
   BT_CUDA_CHECK(cudaStreamSynchronize(c.stream));
 #else
   (void)c;
-  std::memcpy(dst, src, bytes);
+  host_copy(dst, src, bytes);
 #endif
 }
 inline void copy_to_host(Context& c, void* dst, const void* src, uint64_t bytes) {
@@ -361,7 +362,7 @@ inline void copy_to_host(Context& c, void* dst, const void* src, uint64_t bytes)
   BT_CUDA_CHECK(cudaStreamSynchronize(c.stream));
 #else
   (void)c;
-  std::memcpy(dst, src, bytes);
+  host_copy(dst, src, bytes);
 #endif
 }
 inline void copy_on_device(Context& c, void* dst, const void* src, uint64_t bytes) {

@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <cstring>
 
+#include "core/host_pages.h"
 #include "exec/exec.h"
 
 namespace boundtree {
@@ -57,13 +58,13 @@ class StagedCopier {
       const int k = int(j & 1);
       const uint64_t len = bytes - off < kChunkBytes ? bytes - off : kChunkBytes;
       BT_CUDA_CHECK(cudaEventSynchronize(done_[k]));  // the DMA that last read this chunk is done
-      std::memcpy(stage_[k], static_cast<const char*>(src) + off, len);
+      host_copy(stage_[k], static_cast<const char*>(src) + off, len);
       BT_CUDA_CHECK(cudaMemcpyAsync(static_cast<char*>(dst) + off, stage_[k], len, cudaMemcpyHostToDevice, stream_));
       BT_CUDA_CHECK(cudaEventRecord(done_[k], stream_));
     }
     sync();
 #else
-    std::memcpy(dst, src, bytes);
+    host_copy(dst, src, bytes);
 #endif
   }
 
@@ -85,10 +86,10 @@ class StagedCopier {
       const int k = int(j & 1);
       const uint64_t off = j * kChunkBytes, len = bytes - off < kChunkBytes ? bytes - off : kChunkBytes;
       BT_CUDA_CHECK(cudaEventSynchronize(done_[k]));
-      std::memcpy(static_cast<char*>(dst) + off, stage_[k], len);
+      host_copy(static_cast<char*>(dst) + off, stage_[k], len);
     }
 #else
-    std::memcpy(dst, src, bytes);
+    host_copy(dst, src, bytes);
 #endif
   }
 
