@@ -42,6 +42,7 @@ struct BvhBatchResult {
   uint64_t size = 0;
   BvhNode* resize(uint64_t n) {
     nodes.reset(new BvhNode[n]);
+    host_prefault(nodes.get(), n * sizeof(BvhNode));
     size = n;
     return nodes.get();
   }

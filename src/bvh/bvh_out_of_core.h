@@ -19,7 +19,7 @@ struct Timings;  // src/exec/exec.h
 // children) are LBVH splits whose boxes are filled from their children once phase 2 is done.
 struct BvhPhase1 {
   HostVector<BvhNode> nodes;
-  std::vector<Aabb> aabb;
+  HostVector<Aabb> aabb;
   HostVector<uint32_t> ids;
   uint64_t n = 0;
   std::vector<uint32_t> split_ids, split_begin, split_count;
@@ -41,9 +41,9 @@ inline void bvh_fill_lbvh_boxes(const BvhPhase1& ph, HostVector<BvhNode>& nodes)
 // Host halves of the chunked phase 1 (src/bvh/bvh_out_of_core_host.cpp), parallel over the host's
 // cores: merges runs [run_begin[k], run_begin[k+1]) each sorted by (code, id) into one sorted
 // array, in place; boxes[i] = tri_boxes[ids[i]].
-void bvh_merge_sorted_runs(std::vector<uint64_t>& codes, HostVector<uint32_t>& ids,
+void bvh_merge_sorted_runs(HostVector<uint64_t>& codes, HostVector<uint32_t>& ids,
                            const std::vector<uint64_t>& run_begin);
-void bvh_gather_boxes(const std::vector<Aabb>& tri_boxes, const HostVector<uint32_t>& ids, std::vector<Aabb>& boxes);
+void bvh_gather_boxes(const HostVector<Aabb>& tri_boxes, const HostVector<uint32_t>& ids, HostVector<Aabb>& boxes);
 
 // One finished phase 2 batch: `size` nodes with local ids (0..k-1: splitting nodes j0..j0+k-1
 // of the phase 1 list), leaves relative to primitive `rb`.

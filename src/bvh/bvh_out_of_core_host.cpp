@@ -51,11 +51,11 @@ void merge_piece(const KeyRef& k, const RunPair& r, uint64_t t, uint64_t* out_co
 
 }  // namespace
 
-void bvh_merge_sorted_runs(std::vector<uint64_t>& codes, HostVector<uint32_t>& ids,
+void bvh_merge_sorted_runs(HostVector<uint64_t>& codes, HostVector<uint32_t>& ids,
                            const std::vector<uint64_t>& run_begin) {
   std::vector<uint64_t> runs = run_begin;  // boundaries, runs.size() - 1 runs
   if (runs.size() <= 2) return;
-  std::vector<uint64_t> tmp_code(codes.size());
+  HostVector<uint64_t> tmp_code(codes.size());
   HostVector<uint32_t> tmp_id(ids.size());
   while (runs.size() > 2) {
     // One round: runs 2p and 2p + 1 merge (an odd last run pairs with an empty one, a copy);
@@ -81,7 +81,7 @@ void bvh_merge_sorted_runs(std::vector<uint64_t>& codes, HostVector<uint32_t>& i
   }
 }
 
-void bvh_gather_boxes(const std::vector<Aabb>& tri_boxes, const HostVector<uint32_t>& ids, std::vector<Aabb>& boxes) {
+void bvh_gather_boxes(const HostVector<Aabb>& tri_boxes, const HostVector<uint32_t>& ids, HostVector<Aabb>& boxes) {
   const int64_t n = int64_t(ids.size());
   boxes.resize(ids.size());
 #pragma omp parallel for schedule(static)

@@ -31,7 +31,7 @@ namespace BT_BACKEND {
 BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t splitting_nodes,
                      uint64_t max_node_prims, Timings* timings) {
   BvhPhase1 r;
-  std::vector<uint64_t> codes;
+  HostVector<uint64_t> codes;
   {
     Context c;
     c.pool = &pool;
@@ -46,11 +46,14 @@ BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
     if (r.n == 0) return r;
     r.aabb.resize(r.n);
     r.ids.resize(r.n);
+    host_prefault(r.aabb.data(), r.n * sizeof(Aabb));
+    host_prefault(r.ids.data(), r.n * 4);
     copy_to_host(c, r.aabb.data(), s.aabb.data(), r.n * sizeof(Aabb));
     copy_to_host(c, r.ids.data(), s.ids.data(), r.n * 4);
     r.bytes_to_host += double(r.n * (sizeof(Aabb) + 4));
     if (p.morton_levels) {
       codes.resize(r.n);
+      host_prefault(codes.data(), r.n * 8);
       copy_to_host(c, codes.data(), s.morton.data(), r.n * 8);
       r.bytes_to_host += double(r.n * 8);
     }

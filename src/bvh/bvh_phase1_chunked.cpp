@@ -85,7 +85,8 @@ BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPoo
   };
 
   // Pass 1: AABBs (empty: degenerate) and the centroid bounds.
-  std::vector<Aabb> tri_box(nt);
+  HostVector<Aabb> tri_box(nt);  // filled chunk by chunk
+  host_prefault(tri_box.data(), nt * sizeof(Aabb));
   Aabb cbounds = Aabb::empty();
   {
     Buffer<uint32_t> staging(c, scene_read_in_place(mesh) ? 1 : 3 * chunk, "bvh phase 1: index chunk");
@@ -117,8 +118,10 @@ BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPoo
   const MortonFrame frame = MortonFrame::make(cbounds);
 
   // Pass 2: per chunk, the kept ids sorted by Morton code, appended as one run.
-  std::vector<uint64_t> codes(nt);
+  HostVector<uint64_t> codes(nt);
   r.ids.resize(nt);
+  host_prefault(codes.data(), nt * 8);
+  host_prefault(r.ids.data(), nt * 4);
   std::vector<uint64_t> run_begin;
   uint64_t n = 0;
   {
@@ -151,7 +154,7 @@ BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPoo
   bvh_merge_sorted_runs(codes, r.ids, run_begin);
   r.aabb.resize(n);
   bvh_gather_boxes(tri_box, r.ids, r.aabb);
-  tri_box = std::vector<Aabb>();
+  tri_box = HostVector<Aabb>();
   cpu::bvh_phase1_top(r, p.morton_levels ? codes.data() : nullptr, p, splitting_nodes, max_node_prims, timings);
   return r;
 }

@@ -16,7 +16,7 @@ namespace {
 
 // Runs as phase 1 pass 2 makes them: ids grow from run to run, each run sorted by code
 // (stable: ids ascending on equal codes); few distinct codes, so ties cross runs.
-void make_runs(uint64_t n, const std::vector<uint64_t>& sizes, std::vector<uint64_t>& codes,
+void make_runs(uint64_t n, const std::vector<uint64_t>& sizes, HostVector<uint64_t>& codes,
                HostVector<uint32_t>& ids, std::vector<uint64_t>& run_begin, uint32_t seed) {
   std::mt19937_64 rng(seed);
   codes.resize(n);
@@ -43,7 +43,8 @@ TEST(BvhOutOfCoreHost, MergedRunsEqualOneStableSort) {
            {5}, {1, 1}, {0, 7, 0}, {300000, 1, 250000}, {70000, 90000, 65536, 100, 131072}, {3, 200000, 5, 7, 11, 13, 17},
            std::vector<uint64_t>(41, 1500)}) {
     const uint64_t n = std::accumulate(sizes.begin(), sizes.end(), uint64_t(0));
-    std::vector<uint64_t> codes, run_begin;
+    HostVector<uint64_t> codes;
+    std::vector<uint64_t> run_begin;
     HostVector<uint32_t> ids;
     make_runs(n, sizes, codes, ids, run_begin, uint32_t(n));
     std::vector<std::pair<uint64_t, uint32_t>> want(n);
@@ -59,11 +60,11 @@ TEST(BvhOutOfCoreHost, MergedRunsEqualOneStableSort) {
 }
 
 TEST(BvhOutOfCoreHost, GatherBoxesFollowsIds) {
-  std::vector<Aabb> tri(1000);
+  HostVector<Aabb> tri(1000);
   for (uint32_t t = 0; t < tri.size(); ++t) tri[t] = Aabb{Vec3{float(t), 0.f, 0.f}, Vec3{float(t) + 1.f, 1.f, 1.f}};
   HostVector<uint32_t> ids(400);
   for (uint32_t i = 0; i < ids.size(); ++i) ids[i] = (i * 7919u) % 1000u;
-  std::vector<Aabb> out;
+  HostVector<Aabb> out;
   bvh_gather_boxes(tri, ids, out);
   ASSERT_EQ(out.size(), ids.size());
   for (uint32_t i = 0; i < ids.size(); ++i) EXPECT_EQ(out[i].lo.x, float(ids[i]));
