@@ -2,8 +2,9 @@
 //
 // Large and small node stages alternate. A small node stage runs on the oldest pending small
 // roots whenever (a) their estimated need plus the next large iteration's would not fit the
-// pool, (b) a large iteration ran out of pool memory or of clipped-triangle slots, or (c) the
-// large stage is done. The number of roots per stage comes from their exact precomputed size
+// pool, (b) a large iteration ran out of pool memory, or of clipped-triangle slots when the
+// pool cannot also afford growing them (an unbounded build grows them and keeps its roots for
+// one wide stage), or (c) the large stage is done. The number of roots per stage comes from their exact precomputed size
 // plus `factor` bytes per root, a factor that starts conservative and is set from the
 // measured pool usage after each stage. A stage that exhausts the pool is rolled back and
 // retried with half the roots. PBFS only reorders work: every node's decision depends on its
