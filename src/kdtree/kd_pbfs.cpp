@@ -4,9 +4,9 @@
 // roots whenever (a) their estimated need plus the next large iteration's would not fit the
 // pool, (b) a large iteration ran out of pool memory, or of clipped-triangle slots when the
 // pool cannot also afford growing them (an unbounded build grows them and keeps its roots for
-// one wide stage), or (c) the large stage is done. The number of roots per stage comes from their exact precomputed size
-// plus `factor` bytes per root, a factor that starts conservative and is set from the
-// measured pool usage after each stage. A stage that exhausts the pool is rolled back and
+// one wide stage), or (c) the large stage is done. The number of roots per stage comes from
+// their exact precomputed size plus `factor` bytes per root, a factor that starts
+// conservative and is set from the measured pool usage after each stage. A stage that exhausts the pool is rolled back and
 // retried with half the roots. PBFS only reorders work: every node's decision depends on its
 // own refs (in canonical parent order) and cell, so the tree is the one unbounded BFS builds.
 #include <algorithm>
@@ -250,21 +250,25 @@ void kd_progress(const KdBuild& b, uint64_t total_refs) {
   b.opt.progress("kd-tree", std::min(1.0, std::max(0.0, f)));
 }
 
+// The pending roots' estimated need: their exact precomputed size plus `factor` per root.
+double kd_pending_estimate(const KdBuild& b) {
+  return double(b.pend_exact) + b.factor * double(b.pend_counts.size());
+}
+
 // Whether growing the slots for `needed` clipped triangles leaves room for the pending roots'
 // estimated need and the next large iteration's.
 bool kd_slots_affordable(const KdBuild& b, uint64_t needed) {
-  const double est = double(b.pend_exact) + b.factor * double(b.pend_counts.size());
-  return est + double(kd_large_need(b)) + double(kd_slot_growth_bytes(b, needed)) <= double(kd_avail(b));
+  return kd_pending_estimate(b) + double(kd_large_need(b)) + double(kd_slot_growth_bytes(b, needed)) <=
+         double(kd_avail(b));
 }
 
 void kd_schedule(KdBuild& b, KdWorkers& w, uint64_t total_refs) {
   while (true) {
     if (b.large_count > 0) {
       if (b.pending() > 0) {
-        const double est = double(b.pend_exact) + b.factor * double(b.pend_counts.size());
         if (b.frugal) {
           while (b.pending() > 0) kd_run_small_stage(b, w);
-        } else if (est + double(kd_large_need(b)) > double(kd_avail(b))) {
+        } else if (kd_pending_estimate(b) + double(kd_large_need(b)) > double(kd_avail(b))) {
           kd_run_small_stage(b, w);
         }
       }
