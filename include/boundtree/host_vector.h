@@ -3,7 +3,7 @@
 // would touch every page twice; on a large tree that first touch, page faults included, costs
 // several times the copy (288 MB: 217 ms against a 21 ms memcpy on a 2-core VM). The
 // allocator default-initializes instead, which leaves trivial element types untouched;
-// host_prefault (src/core/host_pages.h) then faults the pages in on all host cores.
+// resize_for_copy (src/core/host_pages.h) then faults the pages in on all host cores.
 #pragma once
 
 #include <memory>

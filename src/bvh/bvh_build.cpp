@@ -67,10 +67,8 @@ Bvh bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
   }
   uint64_t num_nodes = lv.first_id;
   const auto t_copy = bvh_clock::now();
-  t.nodes.resize(num_nodes);
-  t.prim_indices.resize(n);
-  host_prefault(t.nodes.data(), num_nodes * sizeof(BvhNode));
-  host_prefault(t.prim_indices.data(), n * 4);
+  resize_for_copy(t.nodes, num_nodes);
+  resize_for_copy(t.prim_indices, n);
   copy_to_host(c, t.nodes.data(), nodes.data(), num_nodes * sizeof(BvhNode));
   copy_to_host(c, t.prim_indices.data(), s.ids.data(), n * 4);
   st.set("copy_out_ms", bvh_ms_since(t_copy));  // the finished tree into host memory

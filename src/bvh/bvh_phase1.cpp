@@ -44,16 +44,13 @@ BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
     bvh_prepare(c, tris, s);
     r.n = s.n;
     if (r.n == 0) return r;
-    r.aabb.resize(r.n);
-    r.ids.resize(r.n);
-    host_prefault(r.aabb.data(), r.n * sizeof(Aabb));
-    host_prefault(r.ids.data(), r.n * 4);
+    resize_for_copy(r.aabb, r.n);
+    resize_for_copy(r.ids, r.n);
     copy_to_host(c, r.aabb.data(), s.aabb.data(), r.n * sizeof(Aabb));
     copy_to_host(c, r.ids.data(), s.ids.data(), r.n * 4);
     r.bytes_to_host += double(r.n * (sizeof(Aabb) + 4));
     if (p.morton_levels) {
-      codes.resize(r.n);
-      host_prefault(codes.data(), r.n * 8);
+      resize_for_copy(codes, r.n);
       copy_to_host(c, codes.data(), s.morton.data(), r.n * 8);
       r.bytes_to_host += double(r.n * 8);
     }

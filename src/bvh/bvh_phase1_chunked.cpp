@@ -85,8 +85,8 @@ BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPoo
   };
 
   // Pass 1: AABBs (empty: degenerate) and the centroid bounds.
-  HostVector<Aabb> tri_box(nt);  // filled chunk by chunk
-  host_prefault(tri_box.data(), nt * sizeof(Aabb));
+  HostVector<Aabb> tri_box;
+  resize_for_copy(tri_box, nt);  // filled chunk by chunk
   Aabb cbounds = Aabb::empty();
   {
     Buffer<uint32_t> staging(c, scene_read_in_place(mesh) ? 1 : 3 * chunk, "bvh phase 1: index chunk");
@@ -118,10 +118,9 @@ BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPoo
   const MortonFrame frame = MortonFrame::make(cbounds);
 
   // Pass 2: per chunk, the kept ids sorted by Morton code, appended as one run.
-  HostVector<uint64_t> codes(nt);
-  r.ids.resize(nt);
-  host_prefault(codes.data(), nt * 8);
-  host_prefault(r.ids.data(), nt * 4);
+  HostVector<uint64_t> codes;
+  resize_for_copy(codes, nt);
+  resize_for_copy(r.ids, nt);
   std::vector<uint64_t> run_begin;
   uint64_t n = 0;
   {

@@ -6,9 +6,13 @@
 
 namespace boundtree {
 
+namespace {
+// Below a few MB one thread is quicker than starting the others.
+constexpr uint64_t kParallelBytes = 4ull << 20;
+}  // namespace
+
 void host_prefault(void* p, uint64_t bytes) {
-  // Below a few MB the fault cost is small next to starting the threads.
-  if (!p || bytes < (4ull << 20)) return;
+  if (!p || bytes < kParallelBytes) return;
   const long ps = sysconf(_SC_PAGESIZE);
   const int64_t page = ps > 0 ? int64_t(ps) : 4096;
   char* base = static_cast<char*>(p);
@@ -19,7 +23,7 @@ void host_prefault(void* p, uint64_t bytes) {
 
 void host_copy(void* dst, const void* src, uint64_t bytes) {
   constexpr uint64_t kPiece = 1ull << 20;
-  if (bytes < (4ull << 20)) {
+  if (bytes < kParallelBytes) {
     if (bytes) std::memcpy(dst, src, bytes);
     return;
   }

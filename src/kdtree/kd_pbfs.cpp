@@ -462,10 +462,8 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
   const auto t_copy = kd_clock::now();
 
   // The tree is complete in the pool (its peak includes it): copy it out of the blocks.
-  tree.nodes.resize(b.node_count);
-  tree.leaf_indices.resize(b.leaf_count);
-  host_prefault(tree.nodes.data(), b.node_count * sizeof(KdNode));
-  host_prefault(tree.leaf_indices.data(), b.leaf_count * 4);
+  resize_for_copy(tree.nodes, b.node_count);
+  resize_for_copy(tree.leaf_indices, b.leaf_count);
   for (size_t i = 0; i < b.node_blocks.size(); ++i) {
     uint64_t first = i * b.nodes_per_block;
     if (first >= b.node_count) break;
