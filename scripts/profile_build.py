@@ -5,8 +5,10 @@ the synchronised per-label times of every exec-layer call (top labels by total m
     python3 scripts/profile_build.py [--device cuda] [--tree kd,bvh] [--sizes 1M,4M,8M] [--json FILE]
                                      [--compare-warp]
 
---compare-warp also times the same builds with BOUNDTREE_WARP_KERNELS=0 (the GPU's one-thread
-twins of its warp-cooperative kernels) in the same run, and checks that the trees are equal.
+--compare NAME=VALUE (repeatable) also times the same builds with that environment switch in
+the same run and checks that the trees are equal: BOUNDTREE_WARP_KERNELS=0 (the GPU's one-thread
+twins of its warp-cooperative kernels; --compare-warp for short), BOUNDTREE_STAGED_COPIES=0
+(large host <-> GPU copies straight from pageable memory rather than through pinned chunks).
 
 Scenes are instanced copies of the procedural terrain (``boundtree.scene("instances", n)``).
 Profiled builds synchronise after every labelled call, so their total is slower than an
@@ -35,6 +37,27 @@ def build(tree, mesh, device, **kw):
     return t, (time.perf_counter() - t0) * 1e3
 
 
+def compare_variant(switch, tree, mesh, device, repeats, reference, row):
+    """The same build with one environment switch set, against the default row."""
+    name, _, value = switch.partition("=")
+    before = os.environ.get(name)
+    os.environ[name] = value
+    try:
+        ms, copy_ms = [], []
+        for _ in range(repeats):
+            tv, _w = build(tree, mesh, device)
+            ms.append(tv.stats["build_ms"])
+            copy_ms.append(tv._native.stats.get("copy_out_ms", 0.0))
+    finally:
+        if before is None:
+            del os.environ[name]
+        else:
+            os.environ[name] = before
+    return {"switch": switch, "build_ms": statistics.median(ms), "copy_out_ms": statistics.median(copy_ms),
+            "default_vs_variant": statistics.median(ms) / row["build_ms"],
+            "same_tree": tv.digest() == reference.digest()}
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default="auto")
@@ -44,8 +67,11 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--top", type=int, default=14)
     ap.add_argument("--json")
+    ap.add_argument("--compare", action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--compare-warp", action="store_true")
     a = ap.parse_args()
+    if a.compare_warp:
+        a.compare.append("BOUNDTREE_WARP_KERNELS=0")
     out = []
     for size in a.sizes.split(","):
         n = parse_size(size)
@@ -70,27 +96,16 @@ def main():
                     "large_iterations", "small_node_stages", "nodes", "peak_bytes", "batches", "pool_allocations")},
                 "profile": dict(sorted(prof.items(), key=lambda kv: -kv[1])),
             }
-            if a.compare_warp:
-                os.environ["BOUNDTREE_WARP_KERNELS"] = "0"
-                try:
-                    twins = []
-                    for _ in range(a.repeats):
-                        tt, _w = build(tree, mesh, a.device)
-                        twins.append(tt.stats["build_ms"])
-                    row["twins_build_ms"] = statistics.median(twins)
-                    row["warp_speedup"] = row["twins_build_ms"] / row["build_ms"]
-                    row["twins_same_tree"] = tt.digest() == t.digest()
-                finally:
-                    del os.environ["BOUNDTREE_WARP_KERNELS"]
+            row["variants"] = [compare_variant(sw, tree, mesh, a.device, a.repeats, t, row) for sw in a.compare]
             out.append(row)
             print(f"\n== {tree} {a.scene} {mesh.num_triangles:,} tris on {row['backend']}: "
                   f"build {row['build_ms']:.1f} ms ({row['mtri_s']:.1f} Mtri/s), wall {row['wall_ms']:.1f} ms; "
                   f"profiled {wp:.1f} ms, labels sum {row['labels_ms']:.1f} ms")
             print("   " + ", ".join(f"{k}={v:.1f}" if isinstance(v, float) else f"{k}={v}"
                                    for k, v in row["stats"].items()))
-            if "twins_build_ms" in row:
-                print(f"   one-thread twins (BOUNDTREE_WARP_KERNELS=0): build {row['twins_build_ms']:.1f} ms, "
-                      f"warp kernels {row['warp_speedup']:.2f}x faster, same tree: {row['twins_same_tree']}")
+            for v in row["variants"]:
+                print(f"   {v['switch']}: build {v['build_ms']:.1f} ms (default {v['default_vs_variant']:.2f}x faster), "
+                      f"copy_out {v['copy_out_ms']:.1f} ms, same tree: {v['same_tree']}")
             for k, v in list(row["profile"].items())[: a.top]:
                 calls = tp._native.stats.get("calls." + k)
                 print(f"   {v:9.2f} ms  {int(calls or 0):6d} calls  {k}")

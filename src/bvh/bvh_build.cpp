@@ -39,7 +39,9 @@ Bvh bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
   c.pool = &pool;
   c.profile = o.profile;
   c.timings = timings;
+  const auto t_upload = bvh_clock::now();
   SceneArrays scene(c, mesh);
+  st.set("upload_ms", bvh_ms_since(t_upload));  // the mesh onto the device (0 for a mesh already there)
   st.set("scene_upload_bytes", double(scene.uploaded_bytes()));
   TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
   BvhSorted s;
@@ -130,7 +132,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   t.stats.set("memory_limit", double(o.memory_limit));
   t.stats.set("out_of_core", ooc ? 1 : 0);
   if (!ooc) t.stats.set("batches", 0);
-  for (const char* k : {"bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms", "transfer_ms", "copy_out_ms", "rollbacks",
+  for (const char* k : {"bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms", "transfer_ms", "copy_out_ms", "upload_ms", "rollbacks",
                         "phase1_chunks", "phase1_retries"})
     if (!t.stats.has(k)) t.stats.set(k, 0);
   t.stats.set("morton_levels", p.morton_levels);

@@ -3,8 +3,10 @@
 
 #include <algorithm>
 #include <cstdlib>
+#include <mutex>
 
 #include "exec/exec.h"
+#include "exec/staged_copy.h"
 
 namespace boundtree {
 namespace BT_BACKEND {
@@ -14,6 +16,36 @@ namespace BT_BACKEND {
 namespace {
 void release_device(void* base, uint64_t) { cudaFree(base); }
 }  // namespace
+
+bool staged_copy(Context& c, void* dst, const void* src, uint64_t bytes, bool to_host) {
+  const char* e = std::getenv("BOUNDTREE_STAGED_COPIES");
+  if (e && e[0] == '0') return false;
+  const void* host = to_host ? dst : src;
+  cudaPointerAttributes a{};
+  if (cudaPointerGetAttributes(&a, host) != cudaSuccess) {
+    cudaGetLastError();
+    return false;
+  }
+  if (a.type != cudaMemoryTypeUnregistered) return false;  // pinned or device memory: the DMA reads it directly
+  int device = 0;
+  BT_CUDA_CHECK(cudaGetDevice(&device));
+  // One staging per device for the process's lifetime (pinning 16 MB costs about as much as
+  // copying it). Never freed: at exit the CUDA runtime may be gone before static destructors.
+  constexpr int kMaxDevices = 64;
+  static std::mutex guard[kMaxDevices];
+  static StagedCopier* staging[kMaxDevices] = {};
+  if (device < 0 || device >= kMaxDevices) return false;
+  std::unique_lock<std::mutex> lock(guard[device], std::try_to_lock);
+  if (!lock.owns_lock()) return false;  // another thread's copy holds it
+  if (!staging[device]) staging[device] = new StagedCopier();
+  if (!staging[device]->pinned()) return false;
+  BT_CUDA_CHECK(cudaStreamSynchronize(c.stream));  // the staging's stream runs after c's work
+  if (to_host)
+    staging[device]->to_host(dst, src, bytes);
+  else
+    staging[device]->to_device(dst, src, bytes);
+  return true;
+}
 
 uint64_t unbounded_bytes() {
   size_t free_b = 0, total_b = 0;

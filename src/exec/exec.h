@@ -344,10 +344,23 @@ void fill(Context& c, T* p, uint64_t n, T value) {
   thrust::fill_n(policy(c), p, n, value);
 }
 
+#if defined(BOUNDTREE_CUDA_BACKEND)
+// Copies of at least this many bytes between pageable host memory and the GPU go through the
+// process's pinned staging chunks (staged_copy, backend_memory.cpp): the DMA runs at pinned
+// speed and the host side of each chunk on all host cores, where a pageable cudaMemcpy stages
+// through the driver's buffers with one thread. Below it, a plain copy costs less than the hops.
+constexpr uint64_t kStagedCopyMinBytes = 16ull << 20;
+// Returns false, having copied nothing, when the staging is off (BOUNDTREE_STAGED_COPIES=0,
+// for comparisons), busy on another thread, cannot be pinned, or the host side is pinned
+// already; the caller then copies directly.
+bool staged_copy(Context& c, void* dst, const void* src, uint64_t bytes, bool to_host);
+#endif
+
 // Copies between host memory and the backend's memory (plain memcpy on the CPU backend).
 inline void copy_to_device(Context& c, void* dst, const void* src, uint64_t bytes) {
   if (!bytes) return;
 #if defined(BOUNDTREE_CUDA_BACKEND)
+  if (bytes >= kStagedCopyMinBytes && staged_copy(c, dst, src, bytes, false)) return;
   BT_CUDA_CHECK(cudaMemcpyAsync(dst, src, bytes, cudaMemcpyHostToDevice, c.stream));
   BT_CUDA_CHECK(cudaStreamSynchronize(c.stream));
 #else
@@ -358,6 +371,7 @@ inline void copy_to_device(Context& c, void* dst, const void* src, uint64_t byte
 inline void copy_to_host(Context& c, void* dst, const void* src, uint64_t bytes) {
   if (!bytes) return;
 #if defined(BOUNDTREE_CUDA_BACKEND)
+  if (bytes >= kStagedCopyMinBytes && staged_copy(c, dst, src, bytes, true)) return;
   BT_CUDA_CHECK(cudaMemcpyAsync(dst, src, bytes, cudaMemcpyDeviceToHost, c.stream));
   BT_CUDA_CHECK(cudaStreamSynchronize(c.stream));
 #else

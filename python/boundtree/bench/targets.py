@@ -14,7 +14,7 @@ COLUMNS = [
 ]
 
 PHASES = ("reserve_ms", "setup_ms", "large_stage_ms", "small_stage_ms", "phase1_ms", "phase2_ms", "transfer_ms",
-          "copy_out_ms", "measures_ms")
+          "upload_ms", "copy_out_ms", "measures_ms")
 
 
 def run(cfg, device, budget):
