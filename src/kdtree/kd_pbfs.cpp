@@ -339,6 +339,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
   // The scene is uploaded before the pool is reserved: an unbounded pool takes what the device
   // has free, which must not include the room the upload needs.
   SceneArrays scene(ctx, mesh);
+  const double upload_ms = kd_ms_since(t_start);
   const auto t_reserve = kd_clock::now();
   const uint64_t limit = size.sized_first_try ? kd_unbounded_first_try(n) : size.limit;
   MemoryPool pool(reserve_backend_memory(limit), kd_block_bytes(n));
@@ -499,6 +500,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
   st.set("small_stage_ms", b.small_ms);
   st.set("reserve_ms", reserve_ms);   // the pool's one device reservation
   st.set("setup_ms", setup_ms);       // reservation, scene upload, initial references
+  st.set("upload_ms", upload_ms);     // the mesh onto the device (0 for a mesh already there)
   st.set("scene_upload_bytes", double(scene.uploaded_bytes()));
   st.set("copy_out_ms", copy_out_ms);
   st.set("measures_ms", measures_ms);  // the stats' walk of the finished tree (host cores)

@@ -10,11 +10,17 @@ from .common import GiB, Section, load_scene, mtri_per_s, primary_rays, record_e
 COLUMNS = [
     ("measure", "measure", "str"), ("scene", "scene", "str"), ("triangles", "tris", "int"),
     ("value", "value", "f1"), ("unit", "unit", "str"), ("target", "target", "f1"), ("verdict", "pass?", "str"),
-    ("build_ms", "ms", "ms"), ("peak_bytes", "Mpeak MB", "mb"),
+    ("build_ms", "ms", "ms"), ("host_ms", "host ms", "ms"), ("device_value", "w/o host", "f1"),
+    ("peak_bytes", "Mpeak MB", "mb"),
 ]
 
 PHASES = ("reserve_ms", "setup_ms", "large_stage_ms", "small_stage_ms", "phase1_ms", "phase2_ms", "transfer_ms",
           "upload_ms", "copy_out_ms", "measures_ms")
+# The parts of build_ms that are not the build on the device: reserving the pool, the mesh's
+# upload, the tree's download, the stats' walk on the host. "w/o host" is the rate without them
+# (what a mesh already on the GPU and a tree left there would see); the target is judged on
+# build_ms.
+HOST_PHASES = ("reserve_ms", "upload_ms", "copy_out_ms", "measures_ms")
 
 
 def run(cfg, device, budget):
@@ -49,6 +55,10 @@ def run(cfg, device, budget):
                        value=mtri_per_s(mesh.num_triangles, b["build_ms"]), out_of_core=stat(tree, "out_of_core"))
             # Where the last build's time went (JSON only): the builder's own phase timers.
             row["phases_ms"] = {k: stat(tree, k) for k in PHASES if stat(tree, k) is not None}
+            host = sum(row["phases_ms"].get(k, 0.0) for k in HOST_PHASES)
+            row["host_ms"] = host
+            if b["build_ms"] > host:
+                row["device_value"] = mtri_per_s(mesh.num_triangles, b["build_ms"] - host)
             row["verdict"] = verdict(row["value"], target)
             del tree
         except Exception as e:  # noqa: BLE001
@@ -76,4 +86,6 @@ def run(cfg, device, budget):
             row["verdict"] = "FAIL" if device == "cuda" else "n/a"
     sec.notes.append("ms column: build time for builds, trace time for traces; rays: "
                      f"{cfg['width']}x{cfg['height']} primary")
+    sec.notes.append("host ms: the last build's pool reservation, mesh upload, tree download and stats walk; "
+                     "w/o host: Mtri/s of build ms minus host ms (the verdict is on build ms)")
     return sec
