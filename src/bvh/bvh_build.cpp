@@ -11,6 +11,7 @@
 #include "bvh/bvh_budget.h"
 #include "bvh/bvh_host.h"
 #include "bvh/bvh_levels.h"
+#include "bvh/bvh_measures.h"
 #include "bvh/bvh_out_of_core.h"
 #include "bvh/bvh_prepare.h"
 #include "core/host_pages.h"
@@ -48,7 +49,10 @@ Bvh bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
   bvh_prepare(c, tris, s);
   Bvh t;
   const uint64_t n = s.n;
-  if (n == 0) return t;
+  if (n == 0) {
+    bvh_set_tree_stats(st, BvhMeasureSums{}, 0, 0, mesh.num_triangles, o);
+    return t;
+  }
   Buffer<BvhNode> nodes(c, 2 * n - 1, "bvh: nodes (2n-1)");
   Buffer<Aabb> tmp_aabb(c, n, "bvh: partition scratch AABBs");
   Buffer<uint32_t> tmp_ids(c, n, "bvh: partition scratch ids");
@@ -68,6 +72,14 @@ Bvh bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
     ++levels;
   }
   uint64_t num_nodes = lv.first_id;
+  // The stats' sums over the node array while it is on the device; the depth is the number of
+  // levels, the left-out (degenerate) triangles those bvh_prepare dropped.
+  const double inv_root = bvh_inv_root_area(read_value(c, nodes.data()).box);
+  const BvhNode* nd = nodes.data();
+  const BvhMeasureSums sums = transform_reduce(c, "bvh/measures", num_nodes, [=] BT_HD(uint64_t i) {
+    return BvhMeasureSums::node(nd[i], inv_root);
+  }, BvhMeasureSums{}, BvhMeasureAdd{});
+  bvh_set_tree_stats(st, sums, num_nodes, levels, mesh.num_triangles - n, o);
   const auto t_copy = bvh_clock::now();
   resize_for_copy(t.nodes, num_nodes);
   resize_for_copy(t.prim_indices, n);
@@ -125,9 +137,11 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   t.stats = st;
   t.stats.backend = backend_label();
   t.stats.set("triangles", double(nt));
-  const auto t_measures = bvh_clock::now();
-  bvh_fill_tree_stats(t);
-  t.stats.set("measures_ms", bvh_ms_since(t_measures));  // the stats' walk of the finished tree (host cores)
+  if (ooc) {
+    const auto t_measures = bvh_clock::now();
+    bvh_fill_tree_stats(t);
+    t.stats.set("measures_ms", bvh_ms_since(t_measures));  // the stats' walk of the finished tree (host cores)
+  }
   t.stats.set("peak_bytes", double(pool.high_water()));
   t.stats.set("memory_limit", double(o.memory_limit));
   t.stats.set("out_of_core", ooc ? 1 : 0);

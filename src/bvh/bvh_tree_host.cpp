@@ -7,6 +7,7 @@
 
 #include "boundtree/errors.h"
 #include "bvh/bvh_host.h"
+#include "bvh/bvh_measures.h"
 #include "core/parallel_tree_walk.h"
 #include "core/triangle.h"
 
@@ -97,21 +98,37 @@ double Bvh::sah_cost() const {
   return (ct * inner + ci * leaf) / root;
 }
 
+void bvh_set_tree_stats(Stats& st, const BvhMeasureSums& m, uint64_t nodes, uint32_t depth, uint64_t degenerate,
+                        const BvhOptions& o) {
+  st.set("nodes", double(nodes));
+  st.set("leaves", double(m.leaves));
+  // A BVH node with count 0 is an inner node (BvhNode::is_leaf), so a leaf is never empty:
+  // 0 by construction, kept for parity with the kd-tree's stats.
+  st.set("empty_leaves", 0.0);
+  // Both builders (bvh_prepare.h, bvh_reference_host.cpp) leave out exactly the zero-area
+  // triangles (triangle_is_degenerate) and hold every other one once; check_bvh verifies that
+  // against the mesh.
+  st.set("degenerate", double(degenerate));
+  st.set("references", double(m.references));  // == triangles - degenerate
+  st.set("depth", double(depth));
+  st.set("sah_cost", double(o.traversal_cost) * m.inner_area.value() +
+                         double(o.intersection_cost) * m.leaf_area.value());  // as Bvh::sah_cost()
+}
+
 namespace {
 struct BvhPartial {
-  double inner_area = 0, leaf_area = 0;
+  BvhMeasureSums sums;
   uint32_t depth = 0;
-  uint64_t leaves = 0, references = 0;
 };
 }  // namespace
 
-// On all host cores (core/parallel_tree_walk.h): one walk for the counts, depth, SAH and the
-// triangles some leaf holds.
+// On all host cores (core/parallel_tree_walk.h): one walk for the sums, the depth and the
+// triangles some leaf holds (those no leaf holds are the degenerate ones).
 void bvh_fill_tree_stats(Bvh& t) {
-  // Which input triangles some leaf holds: the ones no leaf holds are those the builder left out.
   std::vector<uint8_t> held(t.num_triangles, 0);
   uint8_t* hp = held.data();
   const uint64_t nheld = held.size(), nprims = t.prim_indices.size();
+  const double inv_root = t.nodes.empty() ? 0.0 : bvh_inv_root_area(t.nodes[0].box);
   using Item = std::pair<uint32_t, uint32_t>;  // (node, depth), the root at depth 1
   auto children = [&t](const Item& it, std::vector<Item>& out) {
     const BvhNode& n = t.nodes[it.first];
@@ -123,24 +140,16 @@ void bvh_fill_tree_stats(Bvh& t) {
   auto visit = [&](BvhPartial& p, const Item& it) {
     const BvhNode& n = t.nodes[it.first];
     p.depth = std::max(p.depth, it.second);
-    if (!n.is_leaf()) {
-      p.inner_area += double(n.box.half_area());
-      return;
-    }
-    ++p.leaves;
-    p.references += n.count;
-    p.leaf_area += double(n.count) * double(n.box.half_area());
+    p.sums = p.sums + BvhMeasureSums::node(n, inv_root);
+    if (!n.is_leaf()) return;
     for (uint64_t k = n.first; k < uint64_t(n.first) + n.count && k < nprims; ++k) {
       const uint32_t tri = t.prim_indices[k];
       if (tri < nheld) __atomic_store_n(hp + tri, uint8_t(1), __ATOMIC_RELAXED);  // threads share held
     }
   };
   auto add = [](BvhPartial& total, const BvhPartial& o) {
-    total.inner_area += o.inner_area;
-    total.leaf_area += o.leaf_area;
+    total.sums = total.sums + o.sums;
     total.depth = std::max(total.depth, o.depth);
-    total.leaves += o.leaves;
-    total.references += o.references;
   };
   const BvhPartial all =
       t.nodes.empty() ? BvhPartial{} : walk_tree_on_host_cores<BvhPartial>(Item{0u, 1u}, children, visit, add);
@@ -148,27 +157,7 @@ void bvh_fill_tree_stats(Bvh& t) {
   const int64_t nh = int64_t(nheld);
 #pragma omp parallel for reduction(+ : distinct)
   for (int64_t k = 0; k < nh; ++k) distinct += hp[k];
-  const uint64_t leaves = all.leaves, references = all.references;
-  const uint32_t depth = all.depth;
-  double sah = 0.0;
-  if (!t.nodes.empty()) {
-    const double root = t.nodes[0].box.half_area();
-    if (root > 0.0)
-      sah = (double(t.options.traversal_cost) * all.inner_area + double(t.options.intersection_cost) * all.leaf_area) /
-            root;
-  }
-  t.stats.set("nodes", double(t.nodes.size()));
-  t.stats.set("leaves", double(leaves));
-  // A BVH node with count 0 is an inner node (BvhNode::is_leaf), so a leaf is never empty:
-  // 0 by construction, kept for parity with the kd-tree's stats.
-  t.stats.set("empty_leaves", 0.0);
-  // Both builders (bvh_prepare.h, bvh_reference_host.cpp) leave out exactly the zero-area
-  // triangles (triangle_is_degenerate) and hold every other one once, so the triangles no
-  // leaf holds are the degenerate ones; check_bvh verifies that against the mesh.
-  t.stats.set("degenerate", double(t.num_triangles - distinct));
-  t.stats.set("references", double(references));  // == triangles - degenerate
-  t.stats.set("depth", double(depth));
-  t.stats.set("sah_cost", sah);  // as Bvh::sah_cost(), summed in another order
+  bvh_set_tree_stats(t.stats, all.sums, t.nodes.size(), all.depth, t.num_triangles - distinct, t.options);
 }
 
 namespace {

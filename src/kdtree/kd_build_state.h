@@ -15,6 +15,7 @@
 #include "core/clip.h"
 #include "core/triangle.h"
 #include "exec/exec.h"
+#include "kdtree/kd_measures.h"
 
 namespace boundtree {
 namespace BT_BACKEND {
@@ -228,6 +229,8 @@ struct KdBuild {
   uint64_t small_stages = 0, rollbacks = 0, small_roots = 0, large_iterations = 0, forced_leaves = 0;
   uint64_t clipped = 0, slots_peak = 0, slot_grows = 0;
   double large_ms = 0, small_ms = 0;
+  KdMeasureSums measures;    // of the nodes finished so far (kd_measures.h)
+  double inv_root_area = 0;  // 1 / the root cell's half area (0 when flat)
 
   KdBuild(Context& c, MemoryPool& p, const KdTreeOptions& o) : ctx(c), pool(p), opt(o) {}
 

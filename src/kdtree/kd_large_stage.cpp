@@ -414,6 +414,24 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
     }
   });
 
+  // The nodes this iteration finished: its inner nodes, depth-limit leaves and empty children.
+  const double inv_root = b.inv_root_area;
+  const KdMeasureSums finished = transform_reduce(c, "kd large: measures", k, [=] BT_HD(uint64_t j) {
+    const KdTask t = T[j];
+    const KdLargeSplit d = D[j];
+    if (d.kind == 3)
+      return KdMeasureSums::node(t.cell, t.depth, true, fk[t.ref_off + t.ref_count] - fk[t.ref_off], inv_root);
+    KdMeasureSums m = KdMeasureSums::node(t.cell, t.depth, false, 0, inv_root);
+    for (int side = 0; side < 2; ++side) {
+      const uint64_t ch = 2 * j + side;
+      if (cl[ch + 1] != cl[ch] || cs[ch + 1] != cs[ch]) continue;
+      Aabb cell = t.cell;
+      if (side == 0) cell.hi[d.axis] = d.s; else cell.lo[d.axis] = d.s;
+      m = m + KdMeasureSums::node(cell, t.depth + 1, true, 0, inv_root);
+    }
+    return m;
+  }, KdMeasureSums{}, KdMeasureAdd{});
+
   // Slots of refs that went into depth-limit leaves are free again (after the pops above).
   if (Lout) {
     parallel_for(c, "kd large: free leaf slots", m, [=] BT_HD(uint64_t i) {
@@ -435,6 +453,7 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
     for (auto& d : hd) forced += d.kind == 3;
   }
   b.forced_leaves += forced;
+  b.measures = b.measures + finished;
   b.clipped += K;
   b.slots_peak = std::max<uint64_t>(b.slots_peak, b.slot_capacity - pop_base);
   b.free_top = pop_base + Lout;

@@ -19,7 +19,6 @@
 #include "core/host_pages.h"
 #include "kdtree/kd_build_state.h"
 #include "kdtree/kd_depth_limit.h"
-#include "kdtree/kd_measures.h"
 
 namespace boundtree {
 namespace BT_BACKEND {
@@ -146,6 +145,7 @@ uint64_t kd_run_share(KdBuild& b, KdWorkers& w, uint64_t R, uint64_t MR, bool ma
   const uint64_t asked = R;
   while (true) {
     const uint64_t nodes0 = b.node_count, leaves0 = b.leaf_count;
+    const KdMeasureSums measures0 = b.measures;
     const size_t nb0 = b.node_blocks.size(), lb0 = b.leaf_blocks.size(), pb0 = b.pool.block_count();
     const size_t lowb0 = b.low_blocks.size();
     const uint64_t fp0 = b.pool.footprint();
@@ -161,6 +161,7 @@ uint64_t kd_run_share(KdBuild& b, KdWorkers& w, uint64_t R, uint64_t MR, bool ma
       b.peak_seen = b.pool_peak();
       b.node_count = nodes0;
       b.leaf_count = leaves0;
+      b.measures = measures0;
       b.node_blocks.resize(nb0);
       b.leaf_blocks.resize(lb0);
       b.pool.release_blocks_to(pb0);
@@ -422,10 +423,13 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
     root = reduce(ctx, "kd init: root box", bx, nv, Aabb::empty(), AabbMerge());
   }
   tree.bounds = root;
+  const double root_area = half_area_double(root);
+  b.inv_root_area = root_area > 0 ? 1.0 / root_area : 0.0;
   kd_ensure_nodes(b, 1);
   if (nv == 0) {
     write_value(ctx, static_cast<KdNode*>(b.node_blocks[0]), KdNode::leaf(0, 0));
     b.node_count = 1;
+    b.measures = KdMeasureSums::node(root, 0, true, 0, 0.0);
   } else {
     b.node_count = 1;
     KdTask t;
@@ -481,9 +485,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
   uint64_t peak = b.pool_peak();
   if (peak_out) *peak_out = peak;
 
-  const auto t_measures = kd_clock::now();
-  const KdMeasures tm = kd_tree_measures(tree);
-  const double measures_ms = kd_ms_since(t_measures);
+  const KdMeasureSums& tm = b.measures;
   Stats& st = tree.stats;
   st.backend = backend_label();
   st.set("triangles", double(n));
@@ -494,7 +496,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
   st.set("depth", double(tm.depth));
   st.set("max_depth", double(b.max_depth));
   st.set("references", double(tree.leaf_indices.size()));
-  st.set("sah_cost", tm.sah);
+  st.set("sah_cost", tm.sah(opt.traversal_cost, opt.intersection_cost));
   st.set("build_ms", kd_ms_since(t_start));
   st.set("large_stage_ms", b.large_ms);
   st.set("small_stage_ms", b.small_ms);
@@ -503,7 +505,6 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
   st.set("upload_ms", upload_ms);     // the mesh onto the device (0 for a mesh already there)
   st.set("scene_upload_bytes", double(scene.uploaded_bytes()));
   st.set("copy_out_ms", copy_out_ms);
-  st.set("measures_ms", measures_ms);  // the stats' walk of the finished tree (host cores)
   st.set("peak_bytes", double(peak));
   st.set("memory_limit", double(opt.memory_limit));  // as asked; 0 = unbounded
   st.set("reserved_bytes", double(pool.capacity()));  // the pool actually reserved (the bound, or the unbounded try)

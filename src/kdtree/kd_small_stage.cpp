@@ -161,6 +161,11 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
       nx[2 * split_rank] = l;
       nx[2 * split_rank + 1] = r;
     });
+    const double inv_root = b.inv_root_area;
+    b.measures = b.measures + transform_reduce(c, "kd small: measures", N, [=] BT_HD(uint64_t j) {
+      const KdSmallNode& nd = cur[j];
+      return KdMeasureSums::node(nd.cell, nd.depth, choice[j] < 0, uint32_t(kd_popc(nd.mask)), inv_root);
+    }, KdMeasureSums{}, KdMeasureAdd{});
     b.node_count += 2 * nsplit;
     b.leaf_count += nleaf;
     level = std::move(next);

@@ -33,6 +33,10 @@ def grid(n_side, z=0.0):
 def check(tree, mesh):
     r = _core.check_bvh(tree._native, mesh.vertices, mesh.indices)
     assert r["ok"], r["errors"]
+    # The builder's stats against the checker's own walk.
+    s = tree.stats
+    assert (s["nodes"], s["leaves"], s["depth"]) == (r["nodes"], r["leaves"], r["depth"])
+    assert s["references"] == r["reachable_prims"] and s["degenerate"] == mesh.num_triangles - r["expected_prims"]
     return r
 
 
@@ -76,7 +80,10 @@ def test_out_of_core_equals_in_core_and_oracle(soup20k, any_hit):
     assert b.stats.out_of_core == 1 and b.stats.batches > 1
     assert b.stats.peak_bytes <= 3 * 2**20
     assert a.digest() == b.digest()
-    assert a.stats.sah_cost == pytest.approx(b.stats.sah_cost, rel=1e-12)
+    # In core the stats are summed over the nodes on the device, out of core by a host walk:
+    # exact sums of the same nodes, so equal.
+    for k in ("sah_cost", "leaves", "references", "depth", "degenerate", "nodes"):
+        assert a.stats[k] == b.stats[k], k
     check(b, soup20k)
     o, d = random_rays(soup20k, 300, seed=5)
     assert_hits_equal(b, soup20k, o, d, any_hit=any_hit)

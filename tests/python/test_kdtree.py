@@ -56,9 +56,11 @@ def assert_invariants(tree, mesh, allow_box_only=False):
     assert bad == 0 and r["degenerate_references"] == 0, r["examples"]
     assert r["missing_references"] == 0 and r["unreachable_triangles"] == 0, r["examples"]
     assert r["sah_cost"] == pytest.approx(tree.sah_cost(), rel=1e-12)
-    # The build's own stats (a parallel walk on the host) against the checker's sequential one.
+    # The build's own stats (summed as its stages finish nodes) against the checker's walk.
     s = tree.stats
     assert (s["leaves"], s["depth"]) == (r["leaves"], r["max_depth"])
+    word0 = np.asarray(tree.nodes())[:, 0]
+    assert s["empty_leaves"] == np.count_nonzero(((word0 & 3) == 3) & ((word0 >> 2) == 0))
     assert s["sah_cost"] == pytest.approx(r["sah_cost"], rel=1e-9)
     return r
 

@@ -9,6 +9,12 @@ from scenes_util import build_kd as build
 from scenes_util import full, mesh, soup  # noqa: F401 (fixtures)
 
 
+def same_measures(t, full):
+    """The stats summed as the stages finish nodes: exact sums, so equal in any schedule."""
+    for k in ("sah_cost", "leaves", "empty_leaves", "depth"):
+        assert t.stats[k] == full.stats[k], k
+
+
 def test_deterministic(mesh, full):
     assert build(mesh).digest() == full.digest()
     assert full.stats.backend == "cpu"
@@ -36,6 +42,7 @@ def test_bound_sweep_same_tree(mesh, full):
         t = build(mesh, bound)
         assert t.digest() == full.digest(), bound
         assert t.stats.peak_bytes <= bound
+        same_measures(t, full)
         stages.append(t.stats.small_node_stages)
     assert stages == sorted(stages)
     assert stages[-1] > full.stats.small_node_stages
@@ -47,6 +54,7 @@ def test_rollback_forced(mesh, full):
     assert t.stats.rollbacks > 0
     assert t.digest() == full.digest()
     assert t.stats.peak_bytes <= bound
+    same_measures(t, full)  # a rolled-back stage's nodes are not counted twice
 
 
 def test_slot_reuse_and_growth():
