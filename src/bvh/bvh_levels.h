@@ -73,6 +73,51 @@ BT_INLINE BvhPartitionPlane bvh_partition_plane(uint32_t code, const Aabb& cbox,
   return {axis, code & 0xffffu, bins, cbox.lo[axis], bvh_axis_scale(cbox, axis, bins)};
 }
 
+// The bins of primitives [b, e) on all three axes of centroid box cbox, into out[axis * nb + j]
+// (empty bins on an axis of zero extent). One thread, one pass over the primitives: each box
+// is read once for the three axes.
+BT_INLINE void bvh_chunk_bins(const Aabb* aabb, uint32_t b, uint32_t e, const Aabb& cbox, uint32_t nb, BvhBin* out) {
+  float lo[3], scale[3];
+  for (int axis = 0; axis < 3; ++axis) {
+    lo[axis] = cbox.lo[axis];
+    scale[axis] = bvh_axis_scale(cbox, axis, nb);
+  }
+  for (uint32_t j = 0; j < 3 * nb; ++j) {
+    out[j].box = Aabb::empty();
+    out[j].count = 0;
+  }
+  for (uint32_t i = b; i < e; ++i) {
+    const Aabb a = aabb[i];
+    const Vec3 c = bvh_centroid(a);
+    for (int axis = 0; axis < 3; ++axis) {
+      if (scale[axis] == 0.f) continue;
+      BvhBin& bin = out[axis * nb + bvh_bin_of(c[axis], lo[axis], scale[axis], nb)];
+      bin.box.grow(a);
+      bin.count++;
+    }
+  }
+}
+
+// bvh_chunk_bins by the 32 lanes of a warp (nb <= 32): lane j gathers bin j of each axis in
+// registers, reading every box (the same address in all lanes). Exact min/max and integer
+// counts: the same bins.
+BT_INLINE void bvh_chunk_bins_lanes(const Aabb* aabb, uint32_t b, uint32_t e, const Aabb& cbox, uint32_t nb,
+                                    BvhBin* out, uint32_t lane) {
+  for (int axis = 0; axis < 3; ++axis) {
+    const float lo = cbox.lo[axis], scale = bvh_axis_scale(cbox, axis, nb);
+    BvhBin mine{Aabb::empty(), 0};
+    if (scale != 0.f)
+      for (uint32_t i = b; i < e; ++i) {
+        const Aabb a = aabb[i];
+        if (bvh_bin_of(bvh_centroid(a)[axis], lo, scale, nb) == lane) {
+          mine.box.grow(a);
+          mine.count++;
+        }
+      }
+    if (lane < nb) out[axis * nb + lane] = mine;
+  }
+}
+
 // Whole small node in one thread. Writes the node's box and its split position
 // (kBvhLeafMarker for a leaf); partitions [b, b+c) stably through the tmp arrays.
 BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, uint32_t depth,
@@ -89,25 +134,34 @@ BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b,
   }
   BvhSplit best = BvhSplit::none();
   float area = box.half_area();
-  BvhBin bins[kBvhMaxBins];
   if (c > 1) {
+    // One pass over the primitives for the three axes; only bins a primitive falls in are
+    // touched (bins <= 64: a bit each).
+    BvhBin bins[3][kBvhMaxBins];
+    uint64_t occupied[3] = {0, 0, 0};
+    float lo[3], scale[3];
     for (int axis = 0; axis < 3; ++axis) {
-      float scale = bvh_axis_scale(cbox, axis, p.bins);
-      if (scale == 0.f) continue;
-      float lo = cbox.lo[axis];
-      uint64_t occupied = 0;  // bins <= 64: only bins a primitive falls in are touched
-      for (uint32_t i = b; i < b + c; ++i) {
-        uint32_t k = bvh_bin_of(bvh_centroid(P.aabb[i])[axis], lo, scale, p.bins);
-        if (!((occupied >> k) & 1u)) {
-          occupied |= 1ull << k;
-          bins[k].box = Aabb::empty();
-          bins[k].count = 0;
-        }
-        bins[k].box.grow(P.aabb[i]);
-        bins[k].count++;
-      }
-      bvh_sweep_axis(p, area, axis, bins, occupied, best);
+      lo[axis] = cbox.lo[axis];
+      scale[axis] = bvh_axis_scale(cbox, axis, p.bins);
     }
+    for (uint32_t i = b; i < b + c; ++i) {
+      const Aabb a = P.aabb[i];
+      const Vec3 cen = bvh_centroid(a);
+      for (int axis = 0; axis < 3; ++axis) {
+        if (scale[axis] == 0.f) continue;
+        const uint32_t k = bvh_bin_of(cen[axis], lo[axis], scale[axis], p.bins);
+        BvhBin& bin = bins[axis][k];
+        if (!((occupied[axis] >> k) & 1u)) {
+          occupied[axis] |= 1ull << k;
+          bin.box = Aabb::empty();
+          bin.count = 0;
+        }
+        bin.box.grow(a);
+        bin.count++;
+      }
+    }
+    for (int axis = 0; axis < 3; ++axis)
+      if (scale[axis] != 0.f) bvh_sweep_axis(p, area, axis, bins[axis], occupied[axis], best);
   }
   if (bvh_make_leaf(p, c, best.axis >= 0, best.cost)) { *split_pos = kBvhLeafMarker; return; }
   if (best.axis < 0) { *split_pos = b + c / 2; return; }  // all centroids equal: middle
@@ -329,26 +383,22 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       const uint32_t NB = prm.bins;
       Buffer<BvhBin> chbins(c, K * 3 * NB, "bvh level: chunk bins");
       BvhBin* bins = chbins.data();
-      parallel_for(c, "bvh/chunk_bins", K, [=] BT_HD(uint64_t k) {
-        uint32_t s = own[k];
-        if (sp[s] != kBvhPending) return;
-        const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
-        Aabb cbox = cb[2 * off[s] + 1];
-        BvhBin local[kBvhMaxBins];
-        for (int axis = 0; axis < 3; ++axis) {
-          for (uint32_t j = 0; j < NB; ++j) { local[j].box = Aabb::empty(); local[j].count = 0; }
-          float scale = bvh_axis_scale(cbox, axis, NB);
-          if (scale != 0.f) {
-            float lo = cbox.lo[axis];
-            for (uint32_t i = r.begin; i < r.end; ++i) {
-              uint32_t j = bvh_bin_of(bvh_centroid(PP.aabb[i])[axis], lo, scale, NB);
-              local[j].box.grow(PP.aabb[i]);
-              local[j].count++;
-            }
-          }
-          for (uint32_t j = 0; j < NB; ++j) bins[(k * 3 + axis) * NB + j] = local[j];
-        }
-      });
+      // A warp per chunk on the GPU (bins in registers rather than a thread's local memory).
+      if (warp_kernels() && NB <= 32) {
+        parallel_for_lanes(c, "bvh/chunk_bins", K, [=] BT_HD(uint64_t k, uint32_t lane) {
+          const uint32_t s = own[k];
+          if (sp[s] != kBvhPending) return;
+          const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
+          bvh_chunk_bins_lanes(PP.aabb, r.begin, r.end, cb[2 * off[s] + 1], NB, bins + k * 3 * NB, lane);
+        });
+      } else {
+        parallel_for(c, "bvh/chunk_bins", K, [=] BT_HD(uint64_t k) {
+          const uint32_t s = own[k];
+          if (sp[s] != kBvhPending) return;
+          const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
+          bvh_chunk_bins(PP.aabb, r.begin, r.end, cb[2 * off[s] + 1], NB, bins + k * 3 * NB);
+        });
+      }
       // Exact per-(node, axis, bin) reduction into the node's first chunk.
       parallel_for(c, "bvh/bin_reduce", K * 3 * NB, [=] BT_HD(uint64_t t) {
         uint64_t k0 = t / (3 * NB);

@@ -76,6 +76,36 @@ TEST(WarpLanes, BvhSmallNodeEqualsOneThread) {
   EXPECT_GT(cases, 100);
 }
 
+// A large node's chunk: the warp's bins (lane j gathers bin j) equal the one-thread pass's,
+// bit for bit, on every axis, including axes of zero extent and chunks shorter than a warp.
+TEST(WarpLanes, BvhChunkBinsEqualOneThread) {
+  std::mt19937 rng(11);
+  int cases = 0;
+  for (uint32_t c : {1u, 7u, 32u, 100u, 256u})
+    for (int kind = 0; kind < 4; ++kind)
+      for (uint32_t bins : {2u, 13u, 32u}) {
+        const uint32_t off = 5;
+        std::vector<Aabb> boxes(off + c);
+        std::vector<Aabb> node = node_boxes(rng, c, kind);
+        std::copy(node.begin(), node.end(), boxes.begin() + off);
+        Aabb cbox = Aabb::empty();
+        for (const Aabb& b : node) cbox.grow(bvh_centroid(b));
+        std::vector<BvhBin> one(3 * bins), warp(3 * bins);
+        bvh_chunk_bins(boxes.data(), off, off + c, cbox, bins, one.data());
+        run_warp([&](uint32_t lane) { bvh_chunk_bins_lanes(boxes.data(), off, off + c, cbox, bins, warp.data(), lane); });
+        SCOPED_TRACE("c=" + std::to_string(c) + " kind=" + std::to_string(kind) + " bins=" + std::to_string(bins));
+        uint32_t total = 0;
+        for (uint32_t j = 0; j < 3 * bins; ++j) {
+          EXPECT_EQ(one[j].count, warp[j].count);
+          if (one[j].count) EXPECT_TRUE(same_bits(&one[j].box, &warp[j].box, sizeof(Aabb)));
+          total += one[j].count;
+        }
+        EXPECT_EQ(total % c, 0u);  // each axis bins every primitive, or none (zero extent)
+        ++cases;
+      }
+  EXPECT_EQ(cases, 60);
+}
+
 // A small root's candidates on a coarse grid (many equal costs), random masks, and nodes with
 // random sub-cells: the warp's choice (strided lanes + lanes_argmin) is the one-lane scan's.
 TEST(WarpLanes, KdSmallNodeSahEqualsOneLane) {
