@@ -70,6 +70,8 @@ def test_kdtree_cuda_equals_cpu_and_bruteforce(scene):
     assert g.digest() == c.digest(), f"{scene}: CUDA kd-tree differs from CPU kd-tree"
     assert g.stats.backend == "cuda"
     assert g.stats.sah_cost == pytest.approx(c.stats.sah_cost, rel=1e-12)
+    for k in ("leaves", "empty_leaves", "depth", "nodes", "references"):  # summed by the kernels
+        assert g.stats[k] == c.stats[k], k
     _assert_traces_match_bruteforce(g, m, 100_000, 7, f"{scene} kd-tree")
 
 
@@ -89,6 +91,9 @@ def test_bvh_cuda_equals_cpu_and_bruteforce(scene):
     g = bt.build_bvh(m, device="cuda")
     c = bt.build_bvh(m, device="cpu")
     assert g.digest() == c.digest(), f"{scene}: CUDA BVH differs from CPU BVH"
+    assert g.stats.sah_cost == pytest.approx(c.stats.sah_cost, rel=1e-12)
+    for k in ("leaves", "depth", "nodes", "references", "degenerate"):  # summed on the device
+        assert g.stats[k] == c.stats[k], k
     _assert_traces_match_bruteforce(g, m, 100_000, 8, f"{scene} BVH")
 
 
