@@ -186,6 +186,124 @@ BT_INLINE Aabb bvh_shuffle_box(const Aabb& b, Shuffle shuffle) {
   return r;
 }
 
+#if BT_WARP_CODE
+// Bounds and centroid bounds of primitives [b, e) by the warp's lanes, in every lane.
+BT_INLINE void bvh_bounds_lanes(const Aabb* aabb, uint32_t b, uint32_t e, Aabb& box, Aabb& cbox, uint32_t lane) {
+  box = Aabb::empty();
+  cbox = Aabb::empty();
+  for (uint32_t i = b + lane; i < e; i += 32) {
+    box.grow(aabb[i]);
+    cbox.grow(bvh_centroid(aabb[i]));
+  }
+  for (int m = 16; m > 0; m >>= 1) {
+    auto across = [m](float v) { return __shfl_xor_sync(0xffffffffu, v, m); };
+    box.grow(bvh_shuffle_box(box, across));
+    cbox.grow(bvh_shuffle_box(cbox, across));
+  }
+}
+
+// How many primitives of [b, e) go left, in every lane.
+template <class Left>
+BT_INLINE uint32_t bvh_count_left_lanes(const Aabb* aabb, uint32_t b, uint32_t e, Left left, uint32_t lane) {
+  uint32_t n = 0;
+  for (uint32_t i = b + lane; i < e; i += 32) n += left(aabb[i]) ? 1u : 0u;
+  for (int m = 16; m > 0; m >>= 1) n += __shfl_xor_sync(0xffffffffu, n, m);
+  return n;
+}
+
+// Stable partition of [b, e) into the tmp arrays, the left ones from li on, the right ones
+// from ri on, 32 primitives a round (ballot ranks within the round): the one-thread order.
+template <class Left>
+BT_INLINE void bvh_partition_lanes(const BvhPrims& P, uint32_t b, uint32_t e, uint32_t li, uint32_t ri, Left left_of,
+                                   uint32_t lane) {
+  const uint32_t below = (1u << lane) - 1u;
+  for (uint32_t r = b; r < e; r += 32) {
+    const uint32_t i = r + lane;
+    const bool valid = i < e;
+    Aabb a;
+    uint32_t id = 0;
+    bool left = false;
+    if (valid) {
+      a = P.aabb[i];
+      id = P.ids[i];
+      left = left_of(a);
+    }
+    const uint32_t lmask = __ballot_sync(0xffffffffu, valid && left);
+    const uint32_t rmask = __ballot_sync(0xffffffffu, valid && !left);
+    if (valid) {
+      const uint32_t d = left ? li + __popc(lmask & below) : ri + __popc(rmask & below);
+      P.tmp_aabb[d] = a;
+      P.tmp_ids[d] = id;
+    }
+    li += __popc(lmask);
+    ri += __popc(rmask);
+  }
+}
+
+// [b, e) back from the tmp arrays, strided over the lanes.
+BT_INLINE void bvh_copy_back_lanes(const BvhPrims& P, uint32_t b, uint32_t e, uint32_t lane) {
+  for (uint32_t i = b + lane; i < e; i += 32) {
+    P.aabb[i] = P.tmp_aabb[i];
+    P.ids[i] = P.tmp_ids[i];
+  }
+}
+#endif
+
+// A large node's chunk [b, e) in the per-chunk passes: by the warp's lanes when `lanes` (on
+// the GPU), else by one thread (lane 0); the same result either way. (The branch lives here,
+// not in the kernels' lambdas: nvcc needs a lambda's captures equal in its host and device
+// passes.)
+BT_INLINE void bvh_chunk_bounds(const Aabb* aabb, uint32_t b, uint32_t e, Aabb& box, Aabb& cbox, bool lanes,
+                                uint32_t lane) {
+#if BT_WARP_CODE
+  if (lanes) { bvh_bounds_lanes(aabb, b, e, box, cbox, lane); return; }
+#endif
+  (void)lanes;
+  (void)lane;
+  box = Aabb::empty();
+  cbox = Aabb::empty();
+  for (uint32_t i = b; i < e; ++i) {
+    box.grow(aabb[i]);
+    cbox.grow(bvh_centroid(aabb[i]));
+  }
+}
+BT_INLINE uint32_t bvh_chunk_count_left(const Aabb* aabb, uint32_t b, uint32_t e, const BvhPartitionPlane& plane,
+                                        bool lanes, uint32_t lane) {
+#if BT_WARP_CODE
+  if (lanes) return bvh_count_left_lanes(aabb, b, e, [&plane](const Aabb& a) { return plane.left(a); }, lane);
+#endif
+  (void)lanes;
+  (void)lane;
+  uint32_t n = 0;
+  for (uint32_t i = b; i < e; ++i) n += plane.left(aabb[i]) ? 1u : 0u;
+  return n;
+}
+// Stable partition of the chunk into the tmp arrays: left ones from li on, right ones from ri on.
+BT_INLINE void bvh_chunk_partition(const BvhPrims& P, uint32_t b, uint32_t e, uint32_t li, uint32_t ri,
+                                   const BvhPartitionPlane& plane, bool lanes, uint32_t lane) {
+#if BT_WARP_CODE
+  if (lanes) { bvh_partition_lanes(P, b, e, li, ri, [&plane](const Aabb& a) { return plane.left(a); }, lane); return; }
+#endif
+  (void)lanes;
+  (void)lane;
+  for (uint32_t i = b; i < e; ++i) {
+    const uint32_t d = plane.left(P.aabb[i]) ? li++ : ri++;
+    P.tmp_aabb[d] = P.aabb[i];
+    P.tmp_ids[d] = P.ids[i];
+  }
+}
+BT_INLINE void bvh_chunk_copy_back(const BvhPrims& P, uint32_t b, uint32_t e, bool lanes, uint32_t lane) {
+#if BT_WARP_CODE
+  if (lanes) { bvh_copy_back_lanes(P, b, e, lane); return; }
+#endif
+  (void)lanes;
+  (void)lane;
+  for (uint32_t i = b; i < e; ++i) {
+    P.aabb[i] = P.tmp_aabb[i];
+    P.ids[i] = P.tmp_ids[i];
+  }
+}
+
 // bvh_small_node with the node's work spread over the 32 lanes of a warp (bins <= 32: lane j
 // owns bin j): strided bounds, per-lane bins, prefix/suffix scans of the bins by shuffles,
 // the (cost, axis, bin) minimum by lanes_argmin and a stable ballot partition. Bounds are
@@ -193,16 +311,8 @@ BT_INLINE Aabb bvh_shuffle_box(const Aabb& b, Shuffle shuffle) {
 BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, uint32_t depth,
                                     BvhNode* out, uint32_t* split_pos, uint32_t lane) {
 #if BT_WARP_CODE
-  Aabb box = Aabb::empty(), cbox = Aabb::empty();
-  for (uint32_t i = b + lane; i < b + c; i += 32) {
-    box.grow(P.aabb[i]);
-    cbox.grow(bvh_centroid(P.aabb[i]));
-  }
-  for (int m = 16; m > 0; m >>= 1) {
-    auto across = [m](float v) { return __shfl_xor_sync(0xffffffffu, v, m); };
-    box.grow(bvh_shuffle_box(box, across));
-    cbox.grow(bvh_shuffle_box(cbox, across));
-  }
+  Aabb box, cbox;
+  bvh_bounds_lanes(P.aabb, b, b + c, box, cbox, lane);
   if (lane == 0) out->box = box;
   if (P.morton && bvh_use_morton(p, depth, c)) {
     uint32_t m = bvh_morton_split(P.morton, b, b + c);
@@ -254,36 +364,11 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
   const int axis = best_index / 32;
   const uint32_t bin = uint32_t(best_index % 32);
   const float lo = cbox.lo[axis], scale = bvh_axis_scale(cbox, axis, nb);
-  // Stable partition, 32 primitives a round: ballot ranks within the round.
-  uint32_t nl = 0;
-  for (uint32_t i = b + lane; i < b + c; i += 32)
-    nl += bvh_bin_of(bvh_centroid(P.aabb[i])[axis], lo, scale, nb) <= bin;
-  for (int m = 16; m > 0; m >>= 1) nl += __shfl_xor_sync(0xffffffffu, nl, m);
-  uint32_t li = b, ri = b + nl;
-  const uint32_t below = (1u << lane) - 1u;
-  for (uint32_t r = b; r < b + c; r += 32) {
-    const uint32_t i = r + lane;
-    const bool valid = i < b + c;
-    Aabb a;
-    uint32_t id = 0;
-    bool left = false;
-    if (valid) {
-      a = P.aabb[i];
-      id = P.ids[i];
-      left = bvh_bin_of(bvh_centroid(a)[axis], lo, scale, nb) <= bin;
-    }
-    const uint32_t lmask = __ballot_sync(0xffffffffu, valid && left);
-    const uint32_t rmask = __ballot_sync(0xffffffffu, valid && !left);
-    if (valid) {
-      const uint32_t d = left ? li + __popc(lmask & below) : ri + __popc(rmask & below);
-      P.tmp_aabb[d] = a;
-      P.tmp_ids[d] = id;
-    }
-    li += __popc(lmask);
-    ri += __popc(rmask);
-  }
+  auto left = [=](const Aabb& a) { return bvh_bin_of(bvh_centroid(a)[axis], lo, scale, nb) <= bin; };
+  const uint32_t nl = bvh_count_left_lanes(P.aabb, b, b + c, left, lane);
+  bvh_partition_lanes(P, b, b + c, b, b + nl, left, lane);
   __syncwarp();
-  for (uint32_t i = b + lane; i < b + c; i += 32) { P.aabb[i] = P.tmp_aabb[i]; P.ids[i] = P.tmp_ids[i]; }
+  bvh_copy_back_lanes(P, b, b + c, lane);
   if (lane == 0) *split_pos = b + nl;
 #else
   if (lane == 0) bvh_small_node(p, P, b, c, depth, out, split_pos);
@@ -353,16 +438,18 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       bvh_max_scan(c, own, own, K);
       Buffer<Aabb> chbox(c, 2 * K, "bvh level: chunk bounds");
       Aabb* cb = chbox.data();
-      parallel_for(c, "bvh/chunk_bounds", K, [=] BT_HD(uint64_t k) {
+      // On the GPU a warp takes each chunk in the per-chunk passes below (coalesced reads, 32
+      // times the threads); the one-thread twins do the same work in the same order.
+      const bool lanes = warp_kernels();
+      parallel_for_lanes(c, "bvh/chunk_bounds", K, [=] BT_HD(uint64_t k, uint32_t lane) {
         uint32_t s = own[k];
         const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
-        Aabb box = Aabb::empty(), cbox = Aabb::empty();
-        for (uint32_t i = r.begin; i < r.end; ++i) {
-          box.grow(PP.aabb[i]);
-          cbox.grow(bvh_centroid(PP.aabb[i]));
+        Aabb box, cbox;
+        bvh_chunk_bounds(PP.aabb, r.begin, r.end, box, cbox, lanes, lane);
+        if (lane == 0) {
+          cb[2 * k] = box;
+          cb[2 * k + 1] = cbox;
         }
-        cb[2 * k] = box;
-        cb[2 * k + 1] = cbox;
       });
       // Node bounds (exact min/max over chunks) into the node and the first chunk's slot;
       // LBVH split where it applies.
@@ -435,18 +522,19 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       Buffer<uint32_t> chloff(c, K, "bvh level: chunk left offsets");
       uint32_t* cl = chleft.data();
       uint32_t* clo = chloff.data();
-      parallel_for(c, "bvh/chunk_left", K, [=] BT_HD(uint64_t k) {
+      parallel_for_lanes(c, "bvh/chunk_left", K, [=] BT_HD(uint64_t k, uint32_t lane) {
         uint32_t s = own[k];
-        cl[k] = 0;
-        if (sab[s] == kBvhNoPartition) return;
+        if (sab[s] == kBvhNoPartition) {
+          if (lane == 0) cl[k] = 0;
+          return;
+        }
         const BvhPartitionPlane plane = bvh_partition_plane(sab[s], cb[2 * off[s] + 1], NB);
         const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
-        uint32_t n = 0;
-        for (uint32_t i = r.begin; i < r.end; ++i) n += plane.left(PP.aabb[i]);
-        cl[k] = n;
+        const uint32_t n = bvh_chunk_count_left(PP.aabb, r.begin, r.end, plane, lanes, lane);
+        if (lane == 0) cl[k] = n;
       });
       exclusive_scan(c, "bvh/left_scan", cl, clo, K, uint32_t(0));
-      parallel_for(c, "bvh/chunk_scatter", K, [=] BT_HD(uint64_t k) {
+      parallel_for_lanes(c, "bvh/chunk_scatter", K, [=] BT_HD(uint64_t k, uint32_t lane) {
         uint32_t s = own[k];
         if (sab[s] == kBvhNoPartition) return;
         const BvhPartitionPlane plane = bvh_partition_plane(sab[s], cb[2 * off[s] + 1], NB);
@@ -454,18 +542,13 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
         uint32_t left_before = clo[k] - clo[off[s]];
         uint32_t b = nb[s], nl = sp[s] - b;  // the left child's size: [b, b+nl) | [b+nl, end)
         uint32_t li = b + left_before, ri = b + nl + (r.begin - b - left_before);
-        for (uint32_t i = r.begin; i < r.end; ++i) {
-          bool left = plane.left(PP.aabb[i]);
-          uint32_t d = left ? li++ : ri++;
-          PP.tmp_aabb[d] = PP.aabb[i];
-          PP.tmp_ids[d] = PP.ids[i];
-        }
+        bvh_chunk_partition(PP, r.begin, r.end, li, ri, plane, lanes, lane);
       });
-      parallel_for(c, "bvh/chunk_copy_back", K, [=] BT_HD(uint64_t k) {
+      parallel_for_lanes(c, "bvh/chunk_copy_back", K, [=] BT_HD(uint64_t k, uint32_t lane) {
         uint32_t s = own[k];
         if (sab[s] == kBvhNoPartition) return;
         const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
-        for (uint32_t i = r.begin; i < r.end; ++i) { PP.aabb[i] = PP.tmp_aabb[i]; PP.ids[i] = PP.tmp_ids[i]; }
+        bvh_chunk_copy_back(PP, r.begin, r.end, lanes, lane);
       });
     }
   }

@@ -106,6 +106,50 @@ TEST(WarpLanes, BvhChunkBinsEqualOneThread) {
   EXPECT_EQ(cases, 60);
 }
 
+// A large node's chunk passes (bounds, left count, stable partition to offsets, copy back):
+// the warp's results equal one thread's, bit for bit, for chunks not a multiple of 32 long.
+TEST(WarpLanes, BvhChunkPassesEqualOneThread) {
+  std::mt19937 rng(13);
+  int cases = 0;
+  for (uint32_t c : {1u, 5u, 32u, 33u, 200u, 256u})
+    for (int kind = 0; kind < 4; ++kind) {
+      const uint32_t off = 9, nb = 16;
+      std::vector<Aabb> node = node_boxes(rng, c, kind);
+      std::vector<Aabb> a1(off + c + 40), a2;
+      std::vector<uint32_t> i1(off + c + 40), i2;
+      std::copy(node.begin(), node.end(), a1.begin() + off);
+      for (uint32_t k = 0; k < i1.size(); ++k) i1[k] = 500 + k;
+      a2 = a1;
+      i2 = i1;
+      std::vector<Aabb> t1(a1.size()), t2(a1.size());
+      std::vector<uint32_t> u1(a1.size()), u2(a1.size());
+      BvhPrims P1{a1.data(), i1.data(), nullptr, t1.data(), u1.data()};
+      BvhPrims P2{a2.data(), i2.data(), nullptr, t2.data(), u2.data()};
+      Aabb box1, cbox1, box2[32], cbox2[32];  // a lane's results are its own (registers)
+      bvh_chunk_bounds(a1.data(), off, off + c, box1, cbox1, false, 0);
+      run_warp([&](uint32_t lane) { bvh_chunk_bounds(a2.data(), off, off + c, box2[lane], cbox2[lane], true, lane); });
+      for (uint32_t l = 0; l < 32; ++l)
+        EXPECT_TRUE(same_bits(&box1, &box2[l], sizeof(Aabb)) && same_bits(&cbox1, &cbox2[l], sizeof(Aabb)));
+      const BvhPartitionPlane plane = bvh_partition_plane((uint32_t(c % 3) << 16) | 7u, cbox1, nb);
+      const uint32_t n1 = bvh_chunk_count_left(a1.data(), off, off + c, plane, false, 0);
+      uint32_t n2[32];
+      run_warp([&](uint32_t lane) { n2[lane] = bvh_chunk_count_left(a2.data(), off, off + c, plane, true, lane); });
+      for (uint32_t l = 0; l < 32; ++l) EXPECT_EQ(n1, n2[l]);
+      // Left ones from the chunk's start, right ones after them.
+      const uint32_t li = off, ri = off + n1;
+      bvh_chunk_partition(P1, off, off + c, li, ri, plane, false, 0);
+      run_warp([&](uint32_t lane) { bvh_chunk_partition(P2, off, off + c, li, ri, plane, true, lane); });
+      EXPECT_TRUE(same_bits(t1.data() + off, t2.data() + off, c * sizeof(Aabb)));
+      EXPECT_TRUE(std::equal(u1.begin() + off, u1.begin() + off + c, u2.begin() + off));
+      bvh_chunk_copy_back(P1, off, off + c, false, 0);
+      run_warp([&](uint32_t lane) { bvh_chunk_copy_back(P2, off, off + c, true, lane); });
+      EXPECT_TRUE(same_bits(a1.data(), a2.data(), a1.size() * sizeof(Aabb)));
+      EXPECT_EQ(i1, i2);
+      ++cases;
+    }
+  EXPECT_EQ(cases, 24);
+}
+
 // A small root's candidates on a coarse grid (many equal costs), random masks, and nodes with
 // random sub-cells: the warp's choice (strided lanes + lanes_argmin) is the one-lane scan's.
 TEST(WarpLanes, KdSmallNodeSahEqualsOneLane) {
