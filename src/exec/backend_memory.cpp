@@ -17,34 +17,57 @@ namespace {
 void release_device(void* base, uint64_t) { cudaFree(base); }
 }  // namespace
 
-bool staged_copy(Context& c, void* dst, const void* src, uint64_t bytes, bool to_host) {
-  const char* e = std::getenv("BOUNDTREE_STAGED_COPIES");
-  if (e && e[0] == '0') return false;
-  const void* host = to_host ? dst : src;
+namespace {
+
+// Whether `host` is pageable host memory (pinned or device memory: the DMA reads it directly).
+bool pageable(const void* host) {
   cudaPointerAttributes a{};
   if (cudaPointerGetAttributes(&a, host) != cudaSuccess) {
     cudaGetLastError();
     return false;
   }
-  if (a.type != cudaMemoryTypeUnregistered) return false;  // pinned or device memory: the DMA reads it directly
+  return a.type == cudaMemoryTypeUnregistered;
+}
+
+// Runs `copy` on the current device's staging, after c's work; false (nothing copied) when the
+// staging is switched off, busy on another thread or cannot be pinned. One staging per device
+// for the process's lifetime (pinning 16 MB costs about as much as copying it), never freed:
+// at exit the CUDA runtime may be gone before static destructors run.
+template <class Copy>
+bool with_staging(Context& c, Copy copy) {
+  const char* e = std::getenv("BOUNDTREE_STAGED_COPIES");
+  if (e && e[0] == '0') return false;
   int device = 0;
   BT_CUDA_CHECK(cudaGetDevice(&device));
-  // One staging per device for the process's lifetime (pinning 16 MB costs about as much as
-  // copying it). Never freed: at exit the CUDA runtime may be gone before static destructors.
   constexpr int kMaxDevices = 64;
   static std::mutex guard[kMaxDevices];
   static StagedCopier* staging[kMaxDevices] = {};
   if (device < 0 || device >= kMaxDevices) return false;
   std::unique_lock<std::mutex> lock(guard[device], std::try_to_lock);
-  if (!lock.owns_lock()) return false;  // another thread's copy holds it
+  if (!lock.owns_lock()) return false;
   if (!staging[device]) staging[device] = new StagedCopier();
   if (!staging[device]->pinned()) return false;
   BT_CUDA_CHECK(cudaStreamSynchronize(c.stream));  // the staging's stream runs after c's work
-  if (to_host)
-    staging[device]->to_host(dst, src, bytes);
-  else
-    staging[device]->to_device(dst, src, bytes);
+  copy(*staging[device]);
   return true;
+}
+
+}  // namespace
+
+bool staged_copy(Context& c, void* dst, const void* src, uint64_t bytes, bool to_host) {
+  if (!pageable(to_host ? dst : src)) return false;
+  return with_staging(c, [&](StagedCopier& s) {
+    if (to_host)
+      s.to_host(dst, src, bytes);
+    else
+      s.to_device(dst, src, bytes);
+  });
+}
+
+bool staged_copy_to_host(Context& c, const CopySegment* segs, size_t count) {
+  for (size_t i = 0; i < count; ++i)
+    if (segs[i].bytes && !pageable(segs[i].dst)) return false;
+  return with_staging(c, [&](StagedCopier& s) { s.to_host(segs, count); });
 }
 
 uint64_t unbounded_bytes() {

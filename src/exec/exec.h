@@ -344,6 +344,13 @@ void fill(Context& c, T* p, uint64_t n, T value) {
   thrust::fill_n(policy(c), p, n, value);
 }
 
+// One range of a gathered copy (copy_segments_to_host).
+struct CopySegment {
+  void* dst;
+  const void* src;
+  uint64_t bytes;
+};
+
 #if defined(BOUNDTREE_CUDA_BACKEND)
 // Copies of at least this many bytes between pageable host memory and the GPU go through the
 // process's pinned staging chunks (staged_copy, backend_memory.cpp): the DMA runs at pinned
@@ -354,6 +361,8 @@ constexpr uint64_t kStagedCopyMinBytes = 16ull << 20;
 // for comparisons), busy on another thread, cannot be pinned, or the host side is pinned
 // already; the caller then copies directly.
 bool staged_copy(Context& c, void* dst, const void* src, uint64_t bytes, bool to_host);
+// The same for several device ranges into host memory, counted together against the threshold.
+bool staged_copy_to_host(Context& c, const CopySegment* segs, size_t count);
 #endif
 
 // Copies between host memory and the backend's memory (plain memcpy on the CPU backend).
@@ -378,6 +387,15 @@ inline void copy_to_host(Context& c, void* dst, const void* src, uint64_t bytes)
   (void)c;
   host_copy(dst, src, bytes);
 #endif
+}
+// Several device ranges (say, a tree's blocks) into host memory.
+inline void copy_segments_to_host(Context& c, const CopySegment* segs, size_t count) {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  uint64_t total = 0;
+  for (size_t i = 0; i < count; ++i) total += segs[i].bytes;
+  if (total >= kStagedCopyMinBytes && staged_copy_to_host(c, segs, count)) return;
+#endif
+  for (size_t i = 0; i < count; ++i) copy_to_host(c, segs[i].dst, segs[i].src, segs[i].bytes);
 }
 inline void copy_on_device(Context& c, void* dst, const void* src, uint64_t bytes) {
   if (!bytes) return;

@@ -8,6 +8,7 @@
 
 #include <cstdint>
 #include <cstring>
+#include <vector>
 
 #include "core/host_pages.h"
 #include "exec/exec.h"
@@ -69,27 +70,46 @@ class StagedCopier {
   }
 
   void to_host(void* dst, const void* src, uint64_t bytes) {
-    if (!bytes) return;
+    const CopySegment one{dst, src, bytes};
+    to_host(&one, 1);
+  }
+
+  // Several device ranges into host memory (e.g. a tree's node blocks), pipelined across all
+  // of them: the DMA of the next chunk runs while the host drains this one.
+  void to_host(const CopySegment* segs, size_t count) {
 #if defined(BOUNDTREE_CUDA_BACKEND)
     BT_CUDA_CHECK(cudaSetDevice(device_));
-    if (!pinned_) { BT_CUDA_CHECK(cudaMemcpyAsync(dst, src, bytes, cudaMemcpyDeviceToHost, stream_)); sync(); return; }
-    const uint64_t chunks = (bytes + kChunkBytes - 1) / kChunkBytes;
-    auto issue = [&](uint64_t j) {
-      const uint64_t off = j * kChunkBytes, len = bytes - off < kChunkBytes ? bytes - off : kChunkBytes;
+    if (!pinned_) {
+      for (size_t i = 0; i < count; ++i)
+        if (segs[i].bytes)
+          BT_CUDA_CHECK(cudaMemcpyAsync(segs[i].dst, segs[i].src, segs[i].bytes, cudaMemcpyDeviceToHost, stream_));
+      sync();
+      return;
+    }
+    struct Piece {
+      char* dst;
+      const char* src;
+      uint64_t len;
+    };
+    std::vector<Piece> pieces;  // every segment cut into chunks of at most kChunkBytes
+    for (size_t i = 0; i < count; ++i)
+      for (uint64_t off = 0; off < segs[i].bytes; off += kChunkBytes)
+        pieces.push_back({static_cast<char*>(segs[i].dst) + off, static_cast<const char*>(segs[i].src) + off,
+                          segs[i].bytes - off < kChunkBytes ? segs[i].bytes - off : kChunkBytes});
+    auto issue = [&](size_t j) {
       const int k = int(j & 1);
-      BT_CUDA_CHECK(cudaMemcpyAsync(stage_[k], static_cast<const char*>(src) + off, len, cudaMemcpyDeviceToHost, stream_));
+      BT_CUDA_CHECK(cudaMemcpyAsync(stage_[k], pieces[j].src, pieces[j].len, cudaMemcpyDeviceToHost, stream_));
       BT_CUDA_CHECK(cudaEventRecord(done_[k], stream_));
     };
-    issue(0);
-    for (uint64_t j = 0; j < chunks; ++j) {
-      if (j + 1 < chunks) issue(j + 1);  // its chunk was drained by the host in step j - 1
+    if (!pieces.empty()) issue(0);
+    for (size_t j = 0; j < pieces.size(); ++j) {
+      if (j + 1 < pieces.size()) issue(j + 1);  // its chunk was drained by the host in step j - 1
       const int k = int(j & 1);
-      const uint64_t off = j * kChunkBytes, len = bytes - off < kChunkBytes ? bytes - off : kChunkBytes;
       BT_CUDA_CHECK(cudaEventSynchronize(done_[k]));
-      host_copy(static_cast<char*>(dst) + off, stage_[k], len);
+      host_copy(pieces[j].dst, stage_[k], pieces[j].len);
     }
 #else
-    host_copy(dst, src, bytes);
+    for (size_t i = 0; i < count; ++i) host_copy(segs[i].dst, segs[i].src, segs[i].bytes);
 #endif
   }
 

@@ -469,18 +469,20 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
   // The tree is complete in the pool (its peak includes it): copy it out of the blocks.
   resize_for_copy(tree.nodes, b.node_count);
   resize_for_copy(tree.leaf_indices, b.leaf_count);
+  std::vector<CopySegment> blocks;  // all blocks in one pipelined download
   for (size_t i = 0; i < b.node_blocks.size(); ++i) {
     uint64_t first = i * b.nodes_per_block;
     if (first >= b.node_count) break;
     uint64_t cnt = std::min(b.nodes_per_block, b.node_count - first);
-    copy_to_host(ctx, tree.nodes.data() + first, b.node_blocks[i], cnt * sizeof(KdNode));
+    blocks.push_back({tree.nodes.data() + first, b.node_blocks[i], cnt * sizeof(KdNode)});
   }
   for (size_t i = 0; i < b.leaf_blocks.size(); ++i) {
     uint64_t first = i * b.leaves_per_block;
     if (first >= b.leaf_count) break;
     uint64_t cnt = std::min(b.leaves_per_block, b.leaf_count - first);
-    copy_to_host(ctx, tree.leaf_indices.data() + first, b.leaf_blocks[i], cnt * sizeof(uint32_t));
+    blocks.push_back({tree.leaf_indices.data() + first, b.leaf_blocks[i], cnt * sizeof(uint32_t)});
   }
+  copy_segments_to_host(ctx, blocks.data(), blocks.size());
   const double copy_out_ms = kd_ms_since(t_copy);
   uint64_t peak = b.pool_peak();
   if (peak_out) *peak_out = peak;
