@@ -12,6 +12,7 @@
 
 #include "boundtree/bvh.h"
 #include "boundtree/math.h"
+#include "core/bits.h"
 #include "core/morton.h"
 
 namespace boundtree {
@@ -88,8 +89,7 @@ BT_INLINE void bvh_sweep_axis(const BvhParams& p, float node_area, int axis, con
                               BvhSplit& best) {
   uint8_t order[kBvhMaxBins];
   uint32_t m = 0;
-  for (uint32_t k = 0; k < p.bins; ++k)
-    if ((occupied >> k) & 1u) order[m++] = uint8_t(k);
+  for (uint64_t rest = occupied; rest; rest &= rest - 1) order[m++] = uint8_t(bt_ctz64(rest));
   float right_area[kBvhMaxBins];
   uint32_t right_count[kBvhMaxBins];
   Aabb acc = Aabb::empty();

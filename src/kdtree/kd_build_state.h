@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "boundtree/kdtree.h"
+#include "core/bits.h"
 #include "core/clip.h"
 #include "core/triangle.h"
 #include "exec/exec.h"
@@ -19,27 +20,6 @@
 
 namespace boundtree {
 namespace BT_BACKEND {
-
-BT_INLINE int kd_popc(uint64_t x) {
-#if defined(__CUDA_ARCH__)
-  return __popcll(x);
-#elif defined(__POPCNT__)
-  return __builtin_popcountll(x);
-#else
-  // Inline SWAR count: without -mpopcnt the builtin is a libgcc call, hot in the small stage.
-  x = x - ((x >> 1) & 0x5555555555555555ull);
-  x = (x & 0x3333333333333333ull) + ((x >> 2) & 0x3333333333333333ull);
-  x = (x + (x >> 4)) & 0x0f0f0f0f0f0f0f0full;
-  return int((x * 0x0101010101010101ull) >> 56);
-#endif
-}
-BT_INLINE int kd_ctz(uint64_t x) {
-#if defined(__CUDA_ARCH__)
-  return __ffsll((long long)x) - 1;
-#else
-  return __builtin_ctzll(x);
-#endif
-}
 
 // A node waiting to be split: an active large node or a pending small root.
 struct KdTask {

@@ -33,7 +33,7 @@ struct KdSmallNode {
 BT_INLINE void kd_small_node_sah(const KdSmallNode& nd, const uint64_t* coff, const float* cpos,
                                  const KdCandMask* cmask, const KdCandEnds* cend, float ct, float ci, uint32_t maxd,
                                  uint32_t lane, uint32_t lanes, float& best_cost, int32_t& best) {
-  const int n = kd_popc(nd.mask);
+  const int n = bt_popc64(nd.mask);
   best = -1;
   best_cost = ci * float(n);
   const float area = nd.cell.half_area();
@@ -58,7 +58,7 @@ BT_INLINE void kd_small_node_sah(const KdSmallNode& nd, const uint64_t* coff, co
       lc.hi[a] = s;
       rc.lo[a] = s;
       KdCandMask m = cm[q];
-      float nl = float(kd_popc(nd.mask & m.left)), nr = float(kd_popc(nd.mask & m.right));
+      float nl = float(bt_popc64(nd.mask & m.left)), nr = float(bt_popc64(nd.mask & m.right));
       float cost = ct + ci * (nl * lc.half_area() + nr * rc.half_area()) / area;
       if (cost < best_cost) { best_cost = cost; best = int32_t(q); }
     }

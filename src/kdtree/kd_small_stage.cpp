@@ -91,7 +91,7 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
         const uint32_t base = roots[nd.root].ref_off - rbase;
         uint64_t mk = nd.mask, kept = 0;
         while (mk) {
-          const int i = kd_ctz(mk);
+          const int i = bt_ctz64(mk);
           Vec3 v0, v1, v2;
           tris.get(slots[refs[base + i]].tri, v0, v1, v2);
           if (tri_touches_cell(v0, v1, v2, nd.cell)) kept |= 1ull << i;
@@ -115,7 +115,7 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
       if (lanes > 1) lanes_argmin(best_cost, best);
       if (lane != 0) return;
       choice[j] = best;
-      pre[j] = best >= 0 ? (1ull << 32) : uint64_t(kd_popc(cur[j].mask));
+      pre[j] = best >= 0 ? (1ull << 32) : uint64_t(bt_popc64(cur[j].mask));
     });
     exclusive_scan(c, "kd small: scan", pre, pre, N + 1, uint64_t(0));
     const uint64_t total = read_value(c, pre + N);
@@ -136,7 +136,7 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
         uint64_t first = leaf_base + (pre[j] & 0xFFFFFFFFull);
         uint64_t mk = nd.mask, k = 0;
         while (mk) {
-          int i = kd_ctz(mk);
+          int i = bt_ctz64(mk);
           out.leaf(first + k++) = slots[refs[base + i]].tri;
           mk &= mk - 1;
         }
@@ -164,7 +164,7 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
     const double inv_root = b.inv_root_area;
     b.measures = b.measures + transform_reduce(c, "kd small: measures", N, [=] BT_HD(uint64_t j) {
       const KdSmallNode& nd = cur[j];
-      return KdMeasureSums::node(nd.cell, nd.depth, choice[j] < 0, uint32_t(kd_popc(nd.mask)), inv_root);
+      return KdMeasureSums::node(nd.cell, nd.depth, choice[j] < 0, uint32_t(bt_popc64(nd.mask)), inv_root);
     }, KdMeasureSums{}, KdMeasureAdd{});
     b.node_count += 2 * nsplit;
     b.leaf_count += nleaf;
