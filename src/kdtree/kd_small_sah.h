@@ -1,11 +1,14 @@
-// The small node stage's per-node SAH choice (Zhou et al. 2008), shared by the stage's kernel
-// and the warp-emulation test: candidates are the root's sorted, de-duplicated AABB faces with
+// The small node stage's per-node work shared by the stage's kernels and the warp-emulation
+// test: the exact-reference filter (which of a node's refs touch its cell) and the SAH choice
+// (Zhou et al. 2008): candidates are the root's sorted, de-duplicated AABB faces with
 // precomputed 64-bit left/right masks; a node scans the candidates strictly inside its cell.
 #pragma once
 
 #include <cstdint>
 
 #include "boundtree/math.h"
+#include "core/tri_box_overlap.h"
+#include "core/triangle.h"
 #include "kdtree/kd_build_state.h"
 
 namespace boundtree {
@@ -64,6 +67,33 @@ BT_INLINE void kd_small_node_sah(const KdSmallNode& nd, const uint64_t* coff, co
     }
     begin = end;
   }
+}
+
+// The bits of `mask` whose ref's triangle touches `cell` (core/tri_box_overlap.h): bit i is
+// ref refs[i]. With `lanes` (the GPU's warp) lane l tests bits l and l + 32 and a ballot
+// gathers them, in every lane; else one thread tests them all (lane 0).
+BT_INLINE uint64_t kd_refs_touching_cell(const TriangleArrays& tris, const KdSlotView& slots, const uint32_t* refs,
+                                         uint64_t mask, const Aabb& cell, bool lanes, uint32_t lane) {
+  auto touches = [&](int i) {
+    Vec3 v0, v1, v2;
+    tris.get(slots[refs[i]].tri, v0, v1, v2);
+    return tri_touches_cell(v0, v1, v2, cell);
+  };
+#if BT_WARP_CODE
+  if (lanes) {
+    const bool lo = ((mask >> lane) & 1u) && touches(int(lane));
+    const bool hi = ((mask >> (lane + 32)) & 1u) && touches(int(lane + 32));
+    return uint64_t(__ballot_sync(0xffffffffu, lo)) | (uint64_t(__ballot_sync(0xffffffffu, hi)) << 32);
+  }
+#endif
+  (void)lanes;
+  (void)lane;
+  uint64_t kept = 0;
+  for (uint64_t rest = mask; rest; rest &= rest - 1) {
+    const int i = bt_ctz64(rest);
+    if (touches(i)) kept |= 1ull << i;
+  }
+  return kept;
 }
 
 }  // namespace BT_BACKEND

@@ -86,18 +86,14 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
     // The refs whose triangle touches the cell: the node's mask keeps only those, so its SAH,
     // its children and, for a leaf, its refs count what the cell really holds.
     if (exact) {
-      parallel_for(c, "kd small: exact refs", N, [=] BT_HD(uint64_t j) {
+      // On the GPU a warp per node, a lane per two refs: a node's tests (up to 64, each
+      // reading its triangle from the mesh) run side by side instead of in one thread.
+      const bool lanes = warp_kernels();
+      parallel_for_lanes(c, "kd small: exact refs", N, [=] BT_HD(uint64_t j, uint32_t lane) {
         KdSmallNode& nd = cur[j];
-        const uint32_t base = roots[nd.root].ref_off - rbase;
-        uint64_t mk = nd.mask, kept = 0;
-        while (mk) {
-          const int i = bt_ctz64(mk);
-          Vec3 v0, v1, v2;
-          tris.get(slots[refs[base + i]].tri, v0, v1, v2);
-          if (tri_touches_cell(v0, v1, v2, nd.cell)) kept |= 1ull << i;
-          mk &= mk - 1;
-        }
-        nd.mask = kept;
+        const uint32_t* node_refs = refs + (roots[nd.root].ref_off - rbase);
+        const uint64_t kept = kd_refs_touching_cell(tris, slots, node_refs, nd.mask, nd.cell, lanes, lane);
+        if (lane == 0) nd.mask = kept;
       });
     }
     // One item per node; on the GPU its candidates are spread over a warp's lanes (the

@@ -150,6 +150,49 @@ TEST(WarpLanes, BvhChunkPassesEqualOneThread) {
   EXPECT_EQ(cases, 24);
 }
 
+// The exact-reference filter of a small node: the warp's ballots (a lane per two refs) keep
+// the same refs as one thread's loop, for masks with bits in both halves, empty masks and
+// cells that cut through the triangles.
+TEST(WarpLanes, KdExactRefsEqualOneThread) {
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<float> u(0.f, 10.f);
+  const uint32_t nt = 64;
+  std::vector<float> verts;
+  std::vector<uint32_t> idx;
+  for (uint32_t t = 0; t < nt; ++t)
+    for (int k = 0; k < 3; ++k) {
+      idx.push_back(uint32_t(verts.size() / 3));
+      verts.insert(verts.end(), {u(rng), u(rng), u(rng)});
+    }
+  const TriangleArrays tris{verts.data(), idx.data(), nt};
+  std::vector<KdRef> slot_store(nt);
+  std::vector<uint32_t> refs(nt);
+  for (uint32_t i = 0; i < nt; ++i) {
+    slot_store[i].tri = (i * 37) % nt;  // refs name triangles in another order
+    refs[i] = (i * 11 + 5) % nt;        // and slots in yet another
+  }
+  KdSlotView slots{};
+  slots.chunk[0] = slot_store.data();
+  slots.nchunks = 1;
+  int kept_some = 0, dropped_some = 0;
+  for (int trial = 0; trial < 100; ++trial) {
+    const uint64_t mask = trial == 0 ? 0 : (trial == 1 ? ~0ull : rng());
+    Aabb cell;
+    const float a = u(rng) * 0.8f, b = u(rng) * 0.8f, c = u(rng) * 0.8f;
+    cell.lo = {a, b, c};
+    cell.hi = {a + 1.f + u(rng) * 0.3f, b + 1.f + u(rng) * 0.3f, c + 1.f + u(rng) * 0.3f};
+    const uint64_t one = kd_refs_touching_cell(tris, slots, refs.data(), mask, cell, false, 0);
+    uint64_t warp[32];
+    run_warp([&](uint32_t lane) { warp[lane] = kd_refs_touching_cell(tris, slots, refs.data(), mask, cell, true, lane); });
+    for (int l = 0; l < 32; ++l) EXPECT_EQ(warp[l], one) << "trial " << trial << " lane " << l;
+    EXPECT_EQ(one & ~mask, 0u);
+    kept_some += one != 0;
+    dropped_some += one != mask;
+  }
+  EXPECT_GT(kept_some, 10);
+  EXPECT_GT(dropped_some, 10);
+}
+
 // A small root's candidates on a coarse grid (many equal costs), random masks, and nodes with
 // random sub-cells: the warp's choice (strided lanes + lanes_argmin) is the one-lane scan's.
 TEST(WarpLanes, KdSmallNodeSahEqualsOneLane) {
