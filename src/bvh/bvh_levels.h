@@ -390,9 +390,12 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
   const uint32_t* nb = lv.begin.data();
   const uint32_t* nc = lv.count.data();
   Buffer<uint32_t> split_pos(c, S, "bvh level: split positions");
-  Buffer<uint32_t> nchunk(c, S, "bvh level: chunk counts");
+  // One entry past the level, 0: a scan of S + 1 entries ends with the total, so one read (one
+  // host sync) gives it.
+  Buffer<uint32_t> nchunk(c, S + 1, "bvh level: chunk counts");
   uint32_t* sp = split_pos.data();
   uint32_t* nch = nchunk.data();
+  fill(c, nch + S, 1, 0u);  // asynchronous: no host sync
   const BvhParams prm = p;
   const BvhPrims PP = P;
   BvhNode* on = out_nodes;
@@ -424,10 +427,10 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
 
   // Large nodes, chunk by chunk.
   {
-    Buffer<uint32_t> choff(c, S, "bvh level: chunk offsets");
+    Buffer<uint32_t> choff(c, S + 1, "bvh level: chunk offsets");
     uint32_t* off = choff.data();
-    exclusive_scan(c, "bvh/chunk_scan", nch, off, S, uint32_t(0));
-    uint64_t K = uint64_t(read_value(c, off + S - 1)) + read_value(c, nch + S - 1);
+    exclusive_scan(c, "bvh/chunk_scan", nch, off, S + 1, uint32_t(0));
+    const uint64_t K = read_value(c, off + S);
     if (K > 0) {
       Buffer<uint32_t> owner(c, K, "bvh level: chunk owners");
       uint32_t* own = owner.data();
@@ -554,11 +557,11 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
   }
 
   // Node records and the next level.
-  Buffer<uint32_t> rank(c, S, "bvh level: split ranks");
+  Buffer<uint32_t> rank(c, S + 1, "bvh level: split ranks");
   uint32_t* rk = rank.data();
   parallel_for(c, "bvh/split_flags", S, [=] BT_HD(uint64_t s) { nch[s] = sp[s] != kBvhLeafMarker ? 1u : 0u; });
-  exclusive_scan(c, "bvh/split_scan", nch, rk, S, uint32_t(0));
-  uint64_t T = uint64_t(read_value(c, rk + S - 1)) + read_value(c, nch + S - 1);
+  exclusive_scan(c, "bvh/split_scan", nch, rk, S + 1, uint32_t(0));
+  const uint64_t T = read_value(c, rk + S);
   next.size = 2 * T;
   next.depth = depth + 1;
   next.first_id = lv.first_id + S;

@@ -10,6 +10,7 @@
 // min/max) and compactions give the same result at any thread count and on either backend.
 #pragma once
 
+#include <array>
 #include <chrono>
 #include <cstdlib>
 #include <cstring>
@@ -444,6 +445,23 @@ class Buffer {
   T* p_ = nullptr;
   uint64_t n_ = 0;
 };
+
+// Several device scalars of one type, read together: one gather kernel and one copy (one host
+// sync) instead of a read_value each.
+template <class T, size_t N>
+struct ScalarPtrs {
+  const T* p[N];
+};
+template <class T, size_t N>
+std::array<T, N> read_values(Context& c, const ScalarPtrs<T, N>& where) {
+  Buffer<T> gathered(c, N, "exec: scalars read together");
+  T* g = gathered.data();
+  const ScalarPtrs<T, N> w = where;
+  parallel_for(c, "exec: gather scalars", N, [=] BT_HD(uint64_t i) { g[i] = *w.p[i]; });
+  std::array<T, N> out;
+  copy_to_host(c, out.data(), g, N * sizeof(T));
+  return out;
+}
 
 // Memory the backend gives a pool: device memory on CUDA, lazily committed host memory on
 // the CPU. bytes == 0 asks for "unbounded": all the device (or host) can give.

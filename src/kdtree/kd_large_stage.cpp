@@ -269,7 +269,8 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
   exclusive_scan(c, "kd large: scan", fs, fs, m + 1, 0u);
   exclusive_scan(c, "kd large: scan", fo, fo, m + 1, 0u);
   exclusive_scan(c, "kd large: scan", fk, fk, m + 1, 0u);
-  const uint64_t K = read_value(c, fs + m), Lout = read_value(c, fo + m), Lkept = read_value(c, fk + m);
+  const auto totals = read_values<uint32_t, 3>(c, {{fs + m, fo + m, fk + m}});
+  const uint64_t K = totals[0], Lout = totals[1], Lkept = totals[2];
   if (K > b.free_top) {
     slots_needed = K;
     return false;
@@ -308,9 +309,9 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
   exclusive_scan(c, "kd large: scan", crl, crl, nc + 1, 0u);
   exclusive_scan(c, "kd large: scan", crs, crs, nc + 1, 0u);
   exclusive_scan(c, "kd large: scan", sp, sp, k + 1, 0u);
-  const uint64_t NL = read_value(c, cl + nc), NS = read_value(c, cs + nc);
-  const uint64_t ML = read_value(c, crl + nc), MS = read_value(c, crs + nc);
-  const uint64_t nsplit = read_value(c, sp + k);
+  const auto child_totals = read_values<uint32_t, 5>(c, {{cl + nc, cs + nc, crl + nc, crs + nc, sp + k}});
+  const uint64_t NL = child_totals[0], NS = child_totals[1], ML = child_totals[2], MS = child_totals[3];
+  const uint64_t nsplit = child_totals[4];
 
   // Allocations for the commit.
   Buffer<KdTask> next_tasks(c, NL, "kd large: active nodes");
