@@ -140,7 +140,11 @@ class _Tree:
         build's pool high-water mark) and memory_limit (bytes, as asked; 0 = unbounded, and 0
         for both in method='reference' builds, which use plain host memory). The kd-tree adds
         reserved_bytes: what its pool reserved (the bound, or for an unbounded build the sized
-        first try, or all the backend can give when that did not suffice)."""
+        first try, or all the backend can give when that did not suffice). sah_cost, leaves
+        and depth are summed by the builder as it finishes nodes, in exact fixed point: the
+        same for a tree however it was scheduled (any bound, rollbacks, thread count), and
+        equal to sah_cost() up to the last bits of a float sum. Phase timers (ms): upload_ms,
+        reserve_ms, copy_out_ms (the tree into host memory) and the builders' own."""
         if self._stats is None:
             self._stats = stats_object(type(self).__name__ + "Stats", self._native.stats)
         return self._stats
