@@ -313,6 +313,25 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
   const uint64_t NL = child_totals[0], NS = child_totals[1], ML = child_totals[2], MS = child_totals[3];
   const uint64_t nsplit = child_totals[4];
 
+  // The nodes this iteration finishes: its inner nodes, depth-limit leaves and empty children.
+  // Still phase A: the reduction takes scratch from the pool.
+  const double inv_root = b.inv_root_area;
+  const KdMeasureSums finished = transform_reduce(c, "kd large: measures", k, [=] BT_HD(uint64_t j) {
+    const KdTask t = T[j];
+    const KdLargeSplit d = D[j];
+    if (d.kind == 3)
+      return KdMeasureSums::node(t.cell, t.depth, true, fk[t.ref_off + t.ref_count] - fk[t.ref_off], inv_root);
+    KdMeasureSums m = KdMeasureSums::node(t.cell, t.depth, false, 0, inv_root);
+    for (int side = 0; side < 2; ++side) {
+      const uint64_t ch = 2 * j + side;
+      if (cl[ch + 1] != cl[ch] || cs[ch + 1] != cs[ch]) continue;
+      Aabb cell = t.cell;
+      if (side == 0) cell.hi[d.axis] = d.s; else cell.lo[d.axis] = d.s;
+      m = m + KdMeasureSums::node(cell, t.depth + 1, true, 0, inv_root);
+    }
+    return m;
+  }, KdMeasureSums{}, KdMeasureAdd{});
+
   // Allocations for the commit.
   Buffer<KdTask> next_tasks(c, NL, "kd large: active nodes");
   Buffer<uint32_t> next_slots(c, ML, "kd large: active refs");
@@ -414,24 +433,6 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
       }
     }
   });
-
-  // The nodes this iteration finished: its inner nodes, depth-limit leaves and empty children.
-  const double inv_root = b.inv_root_area;
-  const KdMeasureSums finished = transform_reduce(c, "kd large: measures", k, [=] BT_HD(uint64_t j) {
-    const KdTask t = T[j];
-    const KdLargeSplit d = D[j];
-    if (d.kind == 3)
-      return KdMeasureSums::node(t.cell, t.depth, true, fk[t.ref_off + t.ref_count] - fk[t.ref_off], inv_root);
-    KdMeasureSums m = KdMeasureSums::node(t.cell, t.depth, false, 0, inv_root);
-    for (int side = 0; side < 2; ++side) {
-      const uint64_t ch = 2 * j + side;
-      if (cl[ch + 1] != cl[ch] || cs[ch + 1] != cs[ch]) continue;
-      Aabb cell = t.cell;
-      if (side == 0) cell.hi[d.axis] = d.s; else cell.lo[d.axis] = d.s;
-      m = m + KdMeasureSums::node(cell, t.depth + 1, true, 0, inv_root);
-    }
-    return m;
-  }, KdMeasureSums{}, KdMeasureAdd{});
 
   // Slots of refs that went into depth-limit leaves are free again (after the pops above).
   if (Lout) {
