@@ -118,66 +118,7 @@ BT_INLINE void bvh_chunk_bins_lanes(const Aabb* aabb, uint32_t b, uint32_t e, co
   }
 }
 
-// Whole small node in one thread. Writes the node's box and its split position
-// (kBvhLeafMarker for a leaf); partitions [b, b+c) stably through the tmp arrays.
-BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, uint32_t depth,
-                              BvhNode* out, uint32_t* split_pos) {
-  Aabb box = Aabb::empty(), cbox = Aabb::empty();
-  for (uint32_t i = b; i < b + c; ++i) {
-    box.grow(P.aabb[i]);
-    cbox.grow(bvh_centroid(P.aabb[i]));
-  }
-  out->box = box;
-  if (P.morton && bvh_use_morton(p, depth, c)) {
-    uint32_t m = bvh_morton_split(P.morton, b, b + c);
-    if (m) { *split_pos = m; return; }
-  }
-  BvhSplit best = BvhSplit::none();
-  float area = box.half_area();
-  if (c > 1) {
-    // One pass over the primitives for the three axes; only bins a primitive falls in are
-    // touched (bins <= 64: a bit each).
-    BvhBin bins[3][kBvhMaxBins];
-    uint64_t occupied[3] = {0, 0, 0};
-    float lo[3], scale[3];
-    for (int axis = 0; axis < 3; ++axis) {
-      lo[axis] = cbox.lo[axis];
-      scale[axis] = bvh_axis_scale(cbox, axis, p.bins);
-    }
-    for (uint32_t i = b; i < b + c; ++i) {
-      const Aabb a = P.aabb[i];
-      const Vec3 cen = bvh_centroid(a);
-      for (int axis = 0; axis < 3; ++axis) {
-        if (scale[axis] == 0.f) continue;
-        const uint32_t k = bvh_bin_of(cen[axis], lo[axis], scale[axis], p.bins);
-        BvhBin& bin = bins[axis][k];
-        if (!((occupied[axis] >> k) & 1u)) {
-          occupied[axis] |= 1ull << k;
-          bin.box = Aabb::empty();
-          bin.count = 0;
-        }
-        bin.box.grow(a);
-        bin.count++;
-      }
-    }
-    for (int axis = 0; axis < 3; ++axis)
-      if (scale[axis] != 0.f) bvh_sweep_axis(p, area, axis, bins[axis], occupied[axis], best);
-  }
-  if (bvh_make_leaf(p, c, best.axis >= 0, best.cost)) { *split_pos = kBvhLeafMarker; return; }
-  if (best.axis < 0) { *split_pos = b + c / 2; return; }  // all centroids equal: middle
-  float lo = cbox.lo[best.axis], scale = bvh_axis_scale(cbox, best.axis, p.bins);
-  uint32_t li = b, ri = b + best.left;
-  for (uint32_t i = b; i < b + c; ++i) {
-    bool left = bvh_bin_of(bvh_centroid(P.aabb[i])[best.axis], lo, scale, p.bins) <= best.bin;
-    uint32_t d = left ? li++ : ri++;
-    P.tmp_aabb[d] = P.aabb[i];
-    P.tmp_ids[d] = P.ids[i];
-  }
-  for (uint32_t i = b; i < b + c; ++i) { P.aabb[i] = P.tmp_aabb[i]; P.ids[i] = P.tmp_ids[i]; }
-  *split_pos = b + best.left;
-}
-
-// A box through a warp shuffle, one coordinate at a time (bvh_small_node_lanes).
+// A box through a warp shuffle, one coordinate at a time (the warp helpers below).
 template <class Shuffle>
 BT_INLINE Aabb bvh_shuffle_box(const Aabb& b, Shuffle shuffle) {
   Aabb r;
@@ -249,11 +190,11 @@ BT_INLINE void bvh_copy_back_lanes(const BvhPrims& P, uint32_t b, uint32_t e, ui
 }
 #endif
 
-// A large node's chunk [b, e) in the per-chunk passes: by the warp's lanes when `lanes` (on
-// the GPU), else by one thread (lane 0); the same result either way. (The branch lives here,
-// not in the kernels' lambdas: nvcc needs a lambda's captures equal in its host and device
-// passes.)
-BT_INLINE void bvh_chunk_bounds(const Aabb* aabb, uint32_t b, uint32_t e, Aabb& box, Aabb& cbox, bool lanes,
+// A run of primitives [b, e) (a small node, or a large node's chunk in the per-chunk passes):
+// by the warp's lanes when `lanes` (on the GPU), else by one thread (lane 0); the same result
+// either way. (The branch lives here, not in the kernels' lambdas: nvcc needs a lambda's
+// captures equal in its host and device passes.)
+BT_INLINE void bvh_range_bounds(const Aabb* aabb, uint32_t b, uint32_t e, Aabb& box, Aabb& cbox, bool lanes,
                                 uint32_t lane) {
 #if BT_WARP_CODE
   if (lanes) { bvh_bounds_lanes(aabb, b, e, box, cbox, lane); return; }
@@ -267,7 +208,7 @@ BT_INLINE void bvh_chunk_bounds(const Aabb* aabb, uint32_t b, uint32_t e, Aabb& 
     cbox.grow(bvh_centroid(aabb[i]));
   }
 }
-BT_INLINE uint32_t bvh_chunk_count_left(const Aabb* aabb, uint32_t b, uint32_t e, const BvhPartitionPlane& plane,
+BT_INLINE uint32_t bvh_range_count_left(const Aabb* aabb, uint32_t b, uint32_t e, const BvhPartitionPlane& plane,
                                         bool lanes, uint32_t lane) {
 #if BT_WARP_CODE
   if (lanes) return bvh_count_left_lanes(aabb, b, e, [&plane](const Aabb& a) { return plane.left(a); }, lane);
@@ -278,8 +219,8 @@ BT_INLINE uint32_t bvh_chunk_count_left(const Aabb* aabb, uint32_t b, uint32_t e
   for (uint32_t i = b; i < e; ++i) n += plane.left(aabb[i]) ? 1u : 0u;
   return n;
 }
-// Stable partition of the chunk into the tmp arrays: left ones from li on, right ones from ri on.
-BT_INLINE void bvh_chunk_partition(const BvhPrims& P, uint32_t b, uint32_t e, uint32_t li, uint32_t ri,
+// Stable partition of the run into the tmp arrays: left ones from li on, right ones from ri on.
+BT_INLINE void bvh_range_partition(const BvhPrims& P, uint32_t b, uint32_t e, uint32_t li, uint32_t ri,
                                    const BvhPartitionPlane& plane, bool lanes, uint32_t lane) {
 #if BT_WARP_CODE
   if (lanes) { bvh_partition_lanes(P, b, e, li, ri, [&plane](const Aabb& a) { return plane.left(a); }, lane); return; }
@@ -292,7 +233,7 @@ BT_INLINE void bvh_chunk_partition(const BvhPrims& P, uint32_t b, uint32_t e, ui
     P.tmp_ids[d] = P.ids[i];
   }
 }
-BT_INLINE void bvh_chunk_copy_back(const BvhPrims& P, uint32_t b, uint32_t e, bool lanes, uint32_t lane) {
+BT_INLINE void bvh_range_copy_back(const BvhPrims& P, uint32_t b, uint32_t e, bool lanes, uint32_t lane) {
 #if BT_WARP_CODE
   if (lanes) { bvh_copy_back_lanes(P, b, e, lane); return; }
 #endif
@@ -304,6 +245,56 @@ BT_INLINE void bvh_chunk_copy_back(const BvhPrims& P, uint32_t b, uint32_t e, bo
   }
 }
 
+// Whole small node in one thread. Writes the node's box and its split position
+// (kBvhLeafMarker for a leaf); partitions [b, b+c) stably through the tmp arrays.
+BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, uint32_t depth,
+                              BvhNode* out, uint32_t* split_pos) {
+  Aabb box, cbox;
+  bvh_range_bounds(P.aabb, b, b + c, box, cbox, false, 0);
+  out->box = box;
+  if (P.morton && bvh_use_morton(p, depth, c)) {
+    uint32_t m = bvh_morton_split(P.morton, b, b + c);
+    if (m) { *split_pos = m; return; }
+  }
+  BvhSplit best = BvhSplit::none();
+  float area = box.half_area();
+  if (c > 1) {
+    // One pass over the primitives for the three axes; only bins a primitive falls in are
+    // touched (bins <= 64: a bit each).
+    BvhBin bins[3][kBvhMaxBins];
+    uint64_t occupied[3] = {0, 0, 0};
+    float lo[3], scale[3];
+    for (int axis = 0; axis < 3; ++axis) {
+      lo[axis] = cbox.lo[axis];
+      scale[axis] = bvh_axis_scale(cbox, axis, p.bins);
+    }
+    for (uint32_t i = b; i < b + c; ++i) {
+      const Aabb a = P.aabb[i];
+      const Vec3 cen = bvh_centroid(a);
+      for (int axis = 0; axis < 3; ++axis) {
+        if (scale[axis] == 0.f) continue;
+        const uint32_t k = bvh_bin_of(cen[axis], lo[axis], scale[axis], p.bins);
+        BvhBin& bin = bins[axis][k];
+        if (!((occupied[axis] >> k) & 1u)) {
+          occupied[axis] |= 1ull << k;
+          bin.box = Aabb::empty();
+          bin.count = 0;
+        }
+        bin.box.grow(a);
+        bin.count++;
+      }
+    }
+    for (int axis = 0; axis < 3; ++axis)
+      if (scale[axis] != 0.f) bvh_sweep_axis(p, area, axis, bins[axis], occupied[axis], best);
+  }
+  if (bvh_make_leaf(p, c, best.axis >= 0, best.cost)) { *split_pos = kBvhLeafMarker; return; }
+  if (best.axis < 0) { *split_pos = b + c / 2; return; }  // all centroids equal: middle
+  const BvhPartitionPlane plane = bvh_partition_plane((uint32_t(best.axis) << 16) | best.bin, cbox, p.bins);
+  bvh_range_partition(P, b, b + c, b, b + best.left, plane, false, 0);
+  bvh_range_copy_back(P, b, b + c, false, 0);
+  *split_pos = b + best.left;
+}
+
 // bvh_small_node with the node's work spread over the 32 lanes of a warp (bins <= 32: lane j
 // owns bin j): strided bounds, per-lane bins, prefix/suffix scans of the bins by shuffles,
 // the (cost, axis, bin) minimum by lanes_argmin and a stable ballot partition. Bounds are
@@ -312,7 +303,7 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
                                     BvhNode* out, uint32_t* split_pos, uint32_t lane) {
 #if BT_WARP_CODE
   Aabb box, cbox;
-  bvh_bounds_lanes(P.aabb, b, b + c, box, cbox, lane);
+  bvh_range_bounds(P.aabb, b, b + c, box, cbox, true, lane);
   if (lane == 0) out->box = box;
   if (P.morton && bvh_use_morton(p, depth, c)) {
     uint32_t m = bvh_morton_split(P.morton, b, b + c);
@@ -363,12 +354,11 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
   if (!has_split) { if (lane == 0) *split_pos = b + c / 2; return; }  // all centroids equal: middle
   const int axis = best_index / 32;
   const uint32_t bin = uint32_t(best_index % 32);
-  const float lo = cbox.lo[axis], scale = bvh_axis_scale(cbox, axis, nb);
-  auto left = [=](const Aabb& a) { return bvh_bin_of(bvh_centroid(a)[axis], lo, scale, nb) <= bin; };
-  const uint32_t nl = bvh_count_left_lanes(P.aabb, b, b + c, left, lane);
-  bvh_partition_lanes(P, b, b + c, b, b + nl, left, lane);
+  const BvhPartitionPlane plane = bvh_partition_plane((uint32_t(axis) << 16) | bin, cbox, nb);
+  const uint32_t nl = bvh_range_count_left(P.aabb, b, b + c, plane, true, lane);
+  bvh_range_partition(P, b, b + c, b, b + nl, plane, true, lane);
   __syncwarp();
-  bvh_copy_back_lanes(P, b, b + c, lane);
+  bvh_range_copy_back(P, b, b + c, true, lane);
   if (lane == 0) *split_pos = b + nl;
 #else
   if (lane == 0) bvh_small_node(p, P, b, c, depth, out, split_pos);
@@ -448,7 +438,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
         uint32_t s = own[k];
         const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
         Aabb box, cbox;
-        bvh_chunk_bounds(PP.aabb, r.begin, r.end, box, cbox, lanes, lane);
+        bvh_range_bounds(PP.aabb, r.begin, r.end, box, cbox, lanes, lane);
         if (lane == 0) {
           cb[2 * k] = box;
           cb[2 * k + 1] = cbox;
@@ -533,7 +523,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
         }
         const BvhPartitionPlane plane = bvh_partition_plane(sab[s], cb[2 * off[s] + 1], NB);
         const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
-        const uint32_t n = bvh_chunk_count_left(PP.aabb, r.begin, r.end, plane, lanes, lane);
+        const uint32_t n = bvh_range_count_left(PP.aabb, r.begin, r.end, plane, lanes, lane);
         if (lane == 0) cl[k] = n;
       });
       exclusive_scan(c, "bvh/left_scan", cl, clo, K, uint32_t(0));
@@ -545,13 +535,13 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
         uint32_t left_before = clo[k] - clo[off[s]];
         uint32_t b = nb[s], nl = sp[s] - b;  // the left child's size: [b, b+nl) | [b+nl, end)
         uint32_t li = b + left_before, ri = b + nl + (r.begin - b - left_before);
-        bvh_chunk_partition(PP, r.begin, r.end, li, ri, plane, lanes, lane);
+        bvh_range_partition(PP, r.begin, r.end, li, ri, plane, lanes, lane);
       });
       parallel_for_lanes(c, "bvh/chunk_copy_back", K, [=] BT_HD(uint64_t k, uint32_t lane) {
         uint32_t s = own[k];
         if (sab[s] == kBvhNoPartition) return;
         const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
-        bvh_chunk_copy_back(PP, r.begin, r.end, lanes, lane);
+        bvh_range_copy_back(PP, r.begin, r.end, lanes, lane);
       });
     }
   }

@@ -126,23 +126,23 @@ TEST(WarpLanes, BvhChunkPassesEqualOneThread) {
       BvhPrims P1{a1.data(), i1.data(), nullptr, t1.data(), u1.data()};
       BvhPrims P2{a2.data(), i2.data(), nullptr, t2.data(), u2.data()};
       Aabb box1, cbox1, box2[32], cbox2[32];  // a lane's results are its own (registers)
-      bvh_chunk_bounds(a1.data(), off, off + c, box1, cbox1, false, 0);
-      run_warp([&](uint32_t lane) { bvh_chunk_bounds(a2.data(), off, off + c, box2[lane], cbox2[lane], true, lane); });
+      bvh_range_bounds(a1.data(), off, off + c, box1, cbox1, false, 0);
+      run_warp([&](uint32_t lane) { bvh_range_bounds(a2.data(), off, off + c, box2[lane], cbox2[lane], true, lane); });
       for (uint32_t l = 0; l < 32; ++l)
         EXPECT_TRUE(same_bits(&box1, &box2[l], sizeof(Aabb)) && same_bits(&cbox1, &cbox2[l], sizeof(Aabb)));
       const BvhPartitionPlane plane = bvh_partition_plane((uint32_t(c % 3) << 16) | 7u, cbox1, nb);
-      const uint32_t n1 = bvh_chunk_count_left(a1.data(), off, off + c, plane, false, 0);
+      const uint32_t n1 = bvh_range_count_left(a1.data(), off, off + c, plane, false, 0);
       uint32_t n2[32];
-      run_warp([&](uint32_t lane) { n2[lane] = bvh_chunk_count_left(a2.data(), off, off + c, plane, true, lane); });
+      run_warp([&](uint32_t lane) { n2[lane] = bvh_range_count_left(a2.data(), off, off + c, plane, true, lane); });
       for (uint32_t l = 0; l < 32; ++l) EXPECT_EQ(n1, n2[l]);
       // Left ones from the chunk's start, right ones after them.
       const uint32_t li = off, ri = off + n1;
-      bvh_chunk_partition(P1, off, off + c, li, ri, plane, false, 0);
-      run_warp([&](uint32_t lane) { bvh_chunk_partition(P2, off, off + c, li, ri, plane, true, lane); });
+      bvh_range_partition(P1, off, off + c, li, ri, plane, false, 0);
+      run_warp([&](uint32_t lane) { bvh_range_partition(P2, off, off + c, li, ri, plane, true, lane); });
       EXPECT_TRUE(same_bits(t1.data() + off, t2.data() + off, c * sizeof(Aabb)));
       EXPECT_TRUE(std::equal(u1.begin() + off, u1.begin() + off + c, u2.begin() + off));
-      bvh_chunk_copy_back(P1, off, off + c, false, 0);
-      run_warp([&](uint32_t lane) { bvh_chunk_copy_back(P2, off, off + c, true, lane); });
+      bvh_range_copy_back(P1, off, off + c, false, 0);
+      run_warp([&](uint32_t lane) { bvh_range_copy_back(P2, off, off + c, true, lane); });
       EXPECT_TRUE(same_bits(a1.data(), a2.data(), a1.size() * sizeof(Aabb)));
       EXPECT_EQ(i1, i2);
       ++cases;
