@@ -78,7 +78,7 @@ Bvh bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
   const BvhNode* nd = nodes.data();
   const BvhMeasureSums sums = transform_reduce(c, "bvh/measures", num_nodes, [=] BT_HD(uint64_t i) {
     return BvhMeasureSums::node(nd[i], inv_root);
-  }, BvhMeasureSums{}, BvhMeasureAdd{});
+  }, BvhMeasureSums{}, thrust::plus<BvhMeasureSums>());
   bvh_set_tree_stats(st, sums, num_nodes, levels, mesh.num_triangles - n, o);
   const auto t_copy = bvh_clock::now();
   resize_for_copy(t.nodes, num_nodes);

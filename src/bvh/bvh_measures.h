@@ -38,10 +38,6 @@ struct BvhMeasureSums {
   }
 };
 
-struct BvhMeasureAdd {
-  BT_HD BvhMeasureSums operator()(const BvhMeasureSums& a, const BvhMeasureSums& b) const { return a + b; }
-};
-
 // 1 / the half area of a root box, 0 when it is flat (as Bvh::sah_cost(), which is 0 then).
 inline double bvh_inv_root_area(const Aabb& root) {
   const double a = double(root.half_area());

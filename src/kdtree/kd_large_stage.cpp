@@ -330,7 +330,7 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
       m = m + KdMeasureSums::node(cell, t.depth + 1, true, 0, inv_root);
     }
     return m;
-  }, KdMeasureSums{}, KdMeasureAdd{});
+  }, KdMeasureSums{}, thrust::plus<KdMeasureSums>());
 
   // Allocations for the commit.
   Buffer<KdTask> next_tasks(c, NL, "kd large: active nodes");

@@ -46,8 +46,4 @@ struct KdMeasureSums {
   }
 };
 
-struct KdMeasureAdd {
-  BT_HD KdMeasureSums operator()(const KdMeasureSums& a, const KdMeasureSums& b) const { return a + b; }
-};
-
 }  // namespace boundtree

@@ -161,7 +161,7 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
     b.measures = b.measures + transform_reduce(c, "kd small: measures", N, [=] BT_HD(uint64_t j) {
       const KdSmallNode& nd = cur[j];
       return KdMeasureSums::node(nd.cell, nd.depth, choice[j] < 0, uint32_t(bt_popc64(nd.mask)), inv_root);
-    }, KdMeasureSums{}, KdMeasureAdd{});
+    }, KdMeasureSums{}, thrust::plus<KdMeasureSums>());
     b.node_count += 2 * nsplit;
     b.leaf_count += nleaf;
     level = std::move(next);
