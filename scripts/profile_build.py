@@ -84,6 +84,9 @@ def main():
                 walls.append(w)
                 ms.append(t.stats["build_ms"])
             st = dict(t._native.stats)
+            if st.get("tree_on_device"):
+                # A tree left on the GPU: its host arrays come on first host use, outside build_ms.
+                st["host_fetch_ms"] = t._native.fetch_host_arrays()
             tp, wp = build(tree, mesh, a.device, profile=True)
             prof = {k[3:]: v for k, v in tp._native.stats.items() if k.startswith("ms.")}
             row = {

@@ -8,6 +8,7 @@
 #include "boundtree/device.h"
 #include "boundtree/host_vector.h"
 #include "boundtree/kdtree.h"  // ProgressFn
+#include "boundtree/lazy_host.h"
 #include "boundtree/math.h"
 #include "boundtree/mesh.h"
 #include "boundtree/stats.h"
@@ -38,7 +39,7 @@ struct BvhOptions {
 };
 
 // 32 bytes. Inner: count == 0, first = left child, right child = left + 1.
-// Leaf: count > 0 primitives starting at `first` in Bvh::prim_indices.
+// Leaf: count > 0 primitives starting at `first` in Bvh::prim_indices().
 struct BvhNode {
   Aabb box;
   uint32_t first;
@@ -63,20 +64,54 @@ struct BvhTimelineEvent {
   double bytes = 0;
 };
 
-struct Bvh {
+// A BVH's host arrays.
+struct BvhArrays {
   HostVector<BvhNode> nodes;          // root at 0
   HostVector<uint32_t> prim_indices;  // triangle ids
+};
+
+struct Bvh {
   uint64_t num_triangles = 0;
   BvhOptions options;
   Stats stats;
   std::vector<BvhTimelineEvent> timeline;  // out-of-core builds only
-  // The CUDA copy the first trace made, reused by later traces while the tree lives
-  // (src/trace/resident_tree.h); empty on the CPU, for trees not traced on a GPU and for
-  // copies. Edit nodes only in a copy (or reset() this) once a tree was traced on a GPU.
+  // The tree's GPU copy: the in-core CUDA build leaves its tree there, and the first CUDA trace
+  // of any other tree makes one, reused by later traces while the tree lives
+  // (src/trace/resident_tree.h); empty on the CPU and for copies.
   TraversalCache traversal_cache;
-  BvhView host_view() const { return {nodes.data(), prim_indices.data(), uint32_t(nodes.size())}; }
+
+  // The host arrays. A tree built on a GPU fetches them from its GPU copy on first use.
+  const HostVector<BvhNode>& nodes() const { return host_.get().nodes; }
+  const HostVector<uint32_t>& prim_indices() const { return host_.get().prim_indices; }
+  // Sizes without fetching anything.
+  uint64_t num_nodes() const { return host_.pending() ? pending_nodes_ : host_.get().nodes.size(); }
+  uint64_t num_prim_indices() const { return host_.pending() ? pending_prims_ : host_.get().prim_indices.size(); }
+  bool host_arrays_pending() const { return host_.pending(); }
+  // The host arrays for writing: fetched first, and the GPU copy (stale once edited) dropped.
+  BvhArrays& edit() {
+    BvhArrays& a = host_.edit();
+    traversal_cache.reset();
+    return a;
+  }
+  // The builder on a GPU: the tree stays there (in traversal_cache); `fetch` fills the host
+  // arrays on first use.
+  void defer_host_arrays(uint64_t num_nodes, uint64_t num_prims, LazyHost<BvhArrays>::Fill fetch) {
+    pending_nodes_ = num_nodes;
+    pending_prims_ = num_prims;
+    host_.defer(std::move(fetch));
+  }
+  // Frees the GPU copy, the host arrays fetched first where they are still only there.
+  void release_device_copy() const {
+    host_.get();
+    traversal_cache.reset();
+  }
+  BvhView host_view() const { return {nodes().data(), prim_indices().data(), uint32_t(nodes().size())}; }
   std::string digest() const;
   double sah_cost() const;
+
+ private:
+  LazyHost<BvhArrays> host_;
+  uint64_t pending_nodes_ = 0, pending_prims_ = 0;
 };
 
 Bvh build_bvh(const MeshView& mesh, const BvhOptions& options);

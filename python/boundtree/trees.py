@@ -144,7 +144,10 @@ class _Tree:
         and depth are summed by the builder as it finishes nodes, in exact fixed point: the
         same for a tree however it was scheduled (any bound, rollbacks, thread count), and
         equal to sah_cost() up to the last bits of a float sum. Phase timers (ms): upload_ms,
-        reserve_ms, copy_out_ms (the tree into host memory) and the builders' own."""
+        reserve_ms, copy_out_ms (the tree into host memory; for an in-core BVH built on CUDA,
+        which stays on the GPU, its output shrunk to size there) and the builders' own. The
+        BVH adds tree_on_device: 1 where the build left the tree on the GPU (in-core on CUDA),
+        its host arrays (nodes(), prim_indices(), digest(), save()) then fetched on first use."""
         if self._stats is None:
             self._stats = stats_object(type(self).__name__ + "Stats", self._native.stats)
         return self._stats
@@ -165,7 +168,8 @@ class _Tree:
         the call are kept in ``last_trace_stats``. GPU rays (CuPy, PyTorch CUDA arrays) give
         GPU hits, and a GPU mesh is not uploaded: see boundtree.arrays. On CUDA the first trace
         uploads the tree and keeps it on the GPU for later traces (``tree_upload_bytes`` in
-        the stats is 0 then) until the tree is freed or release_device_copy() is called."""
+        the stats is 0 then) until the tree is freed or release_device_copy() is called; an
+        in-core BVH built on CUDA starts on the GPU (its first trace uploads nothing)."""
         m = mesh or self.mesh
         if m is None:
             raise Error("this tree was loaded without its mesh: pass mesh=... to trace")
@@ -174,7 +178,8 @@ class _Tree:
         return t, prim
 
     def release_device_copy(self):
-        """Frees the GPU copy that tracing keeps (the next GPU trace uploads the tree again)."""
+        """Frees the GPU copy that tracing (or a CUDA BVH build) keeps; a tree still only on the
+        GPU fetches its host arrays first. The next GPU trace uploads the tree again."""
         self._native.release_device_copy()
 
     def save(self, path):

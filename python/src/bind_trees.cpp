@@ -1,6 +1,7 @@
 // KdTree and Bvh: build, stats, digest, trace, save/load.
 #include "bindings.h"
 
+#include <chrono>
 #include <cstring>
 #include <nanobind/stl/function.h>
 
@@ -163,17 +164,18 @@ void bind_trees(nb::module_& m) {
       .def("digest", &Bvh::digest)
       .def("sah_cost", &Bvh::sah_cost)
       .def("nodes", [](const Bvh& t) {
-        std::vector<float> boxes(t.nodes.size() * 6);
-        std::vector<uint32_t> links(t.nodes.size() * 2);
-        for (size_t k = 0; k < t.nodes.size(); ++k) {
-          const BvhNode& n = t.nodes[k];
+        const HostVector<BvhNode>& nodes = t.nodes();
+        std::vector<float> boxes(nodes.size() * 6);
+        std::vector<uint32_t> links(nodes.size() * 2);
+        for (size_t k = 0; k < nodes.size(); ++k) {
+          const BvhNode& n = nodes[k];
           float* b = &boxes[6 * k];
           b[0] = n.box.lo.x; b[1] = n.box.lo.y; b[2] = n.box.lo.z;
           b[3] = n.box.hi.x; b[4] = n.box.hi.y; b[5] = n.box.hi.z;
           links[2 * k] = n.first;
           links[2 * k + 1] = n.count;
         }
-        size_t n = t.nodes.size();
+        size_t n = nodes.size();
         return nb::make_tuple(to_numpy(std::move(boxes), {n, 6}), to_numpy(std::move(links), {n, 2}));
       })
       .def("timeline", [](const Bvh& t) {
@@ -189,7 +191,10 @@ void bind_trees(nb::module_& m) {
         }
         return out;
       })
-      .def("prim_indices", [](const Bvh& t) { return to_numpy(std::vector<uint32_t>(t.prim_indices.begin(), t.prim_indices.end()), {t.prim_indices.size()}); })
+      .def("prim_indices", [](const Bvh& t) {
+        const HostVector<uint32_t>& ids = t.prim_indices();
+        return to_numpy(std::vector<uint32_t>(ids.begin(), ids.end()), {ids.size()});
+      })
       .def("trace", [](const Bvh& t, const Vertices& v, const Indices& i, const Rays& o, const Rays& d,
                        float tmin, float tmax, bool any_hit, const std::string& device,
                        std::optional<HitDistances> out_t, std::optional<HitTriangles> out_prim) {
@@ -204,7 +209,14 @@ void bind_trees(nb::module_& m) {
       }, nb::arg("vertices"), nb::arg("indices"), nb::arg("origins"), nb::arg("directions"), nb::arg("tmin"),
          nb::arg("tmax"), nb::arg("any_hit"), nb::arg("device"), nb::arg("out_t") = nb::none(),
          nb::arg("out_prim") = nb::none())
-      .def("release_device_copy", [](Bvh& t) { t.traversal_cache.reset(); })
+      .def("release_device_copy", [](Bvh& t) { t.release_device_copy(); })
+      .def("fetch_host_arrays", [](const Bvh& t) {
+        // ms to bring a tree still only on the GPU into host memory (0 where it is there).
+        nb::gil_scoped_release nogil;
+        const auto t0 = std::chrono::steady_clock::now();
+        t.nodes();
+        return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      })
       .def("save", [](const Bvh& t, const std::string& path) { save_bvh(t, path); });
 
   m.def("build_kdtree", [](const Vertices& v, const Indices& i, const nb::dict& kw) {

@@ -24,13 +24,24 @@ inline uint64_t bvh_level_bytes(uint64_t n, uint32_t bins) {
   return bvh_align256(36 * n) + 12 * 256 + chunks * (bvh_chunk_bytes(bins) + 12);
 }
 
-// Upper bound of the pool bytes of an in-core build of nt triangles (nodes of the final tree
-// included): decides out_of_core=auto.
-inline uint64_t bvh_incore_bytes(uint64_t nt, uint32_t bins) {
+// The in-core build's output, allocated beside its pool from the same bound so that the
+// finished tree can outlive the pool (on a GPU it stays there as the traversal copy): the
+// node array (2n - 1 nodes at most) and the primitive ids.
+inline uint64_t bvh_output_bytes(uint64_t nt) {
+  return nt ? bvh_align256(sizeof(BvhNode) * (2 * nt - 1)) + bvh_align256(4 * nt) : 0;
+}
+
+// Upper bound of the pool bytes of an in-core build of nt triangles, its output not included.
+inline uint64_t bvh_incore_pool_bytes(uint64_t nt, uint32_t bins) {
   uint64_t n = nt;
-  uint64_t build = bvh_align256(4 * n) + bvh_align256(24 * n) + bvh_align256(8 * n) + bvh_align256(32 * (2 * n)) +
-                   bvh_align256(24 * n) + bvh_align256(4 * n) + bvh_level_bytes(n, bins);
+  uint64_t build = bvh_align256(4 * n) + bvh_align256(24 * n) + bvh_align256(8 * n) + bvh_align256(24 * n) +
+                   bvh_align256(4 * n) + bvh_level_bytes(n, bins);
   return std::max(bvh_prepare_bytes(nt), build) + kBvhSlack;
+}
+
+// Upper bound of the bytes of an in-core build (pool and output): decides out_of_core=auto.
+inline uint64_t bvh_incore_bytes(uint64_t nt, uint32_t bins) {
+  return bvh_incore_pool_bytes(nt, bins) + bvh_output_bytes(nt);
 }
 
 // Pool bytes of phase 1 on the backend: the sorted primitives (the top of the tree is built

@@ -4,6 +4,7 @@
 // differs (the digest is canonical).
 #include <algorithm>
 #include <cstring>
+#include <memory>
 #include <vector>
 
 #include "api/backend_api.h"
@@ -12,11 +13,13 @@
 #include "bvh/bvh_host.h"
 #include "bvh/bvh_levels.h"
 #include "bvh/bvh_measures.h"
+#include "bvh/bvh_on_backend.h"
 #include "bvh/bvh_out_of_core.h"
 #include "bvh/bvh_prepare.h"
 #include "core/host_pages.h"
 #include "core/triangle.h"
 #include "trace/ray_arrays.h"
+#include "trace/resident_tree.h"
 #include "exec/exec.h"
 
 namespace boundtree {
@@ -34,8 +37,17 @@ BvhParams bvh_params(const BvhOptions& o, uint64_t nt) {
   return p;
 }
 
-Bvh bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, const BvhOptions& o,
-                     Timings* timings, Stats& st) {
+// The finished tree's arrays, allocated beside the pool from the same bound (bvh_output_bytes)
+// so that they outlive it: on CUDA they stay on the GPU as the tree's traversal copy.
+struct BvhOutput {
+  UnpooledArray<BvhNode> nodes;  // 2n - 1, the most a tree of n primitives has
+  UnpooledArray<uint32_t> ids;
+  uint64_t num_nodes = 0, num_prims = 0;
+  explicit BvhOutput(uint64_t nt) : nodes(nt ? 2 * nt - 1 : 0), ids(nt) {}
+};
+
+void bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, BvhOutput& out,
+                      const BvhOptions& o, Timings* timings, Stats& st) {
   Context c;
   c.pool = &pool;
   c.profile = o.profile;
@@ -47,13 +59,12 @@ Bvh bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
   TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
   BvhSorted s;
   bvh_prepare(c, tris, s);
-  Bvh t;
   const uint64_t n = s.n;
   if (n == 0) {
     bvh_set_tree_stats(st, BvhMeasureSums{}, 0, 0, mesh.num_triangles, o);
-    return t;
+    return;
   }
-  Buffer<BvhNode> nodes(c, 2 * n - 1, "bvh: nodes (2n-1)");
+  BvhNode* nodes = out.nodes.data();
   Buffer<Aabb> tmp_aabb(c, n, "bvh: partition scratch AABBs");
   Buffer<uint32_t> tmp_ids(c, n, "bvh: partition scratch ids");
   BvhPrims P{s.aabb.data(), s.ids.data(), s.morton.data(), tmp_aabb.data(), tmp_ids.data()};
@@ -65,28 +76,69 @@ Bvh bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
       s.morton.reset();  // the LBVH levels are done
     }
     BvhLevel next;
-    bvh_process_level(c, p, P, lv, nodes.data() + lv.first_id, next);
+    bvh_process_level(c, p, P, lv, nodes + lv.first_id, next);
     uint64_t total = next.first_id;
     lv = std::move(next);
     lv.first_id = total;
     ++levels;
   }
-  uint64_t num_nodes = lv.first_id;
+  const uint64_t num_nodes = lv.first_id;
   // The stats' sums over the node array while it is on the device; the depth is the number of
   // levels, the left-out (degenerate) triangles those bvh_prepare dropped.
-  const double inv_root = bvh_inv_root_area(read_value(c, nodes.data()).box);
-  const BvhNode* nd = nodes.data();
+  const double inv_root = bvh_inv_root_area(read_value(c, nodes).box);
+  const BvhNode* nd = nodes;
   const BvhMeasureSums sums = transform_reduce(c, "bvh/measures", num_nodes, [=] BT_HD(uint64_t i) {
     return BvhMeasureSums::node(nd[i], inv_root);
   }, BvhMeasureSums{}, thrust::plus<BvhMeasureSums>());
   bvh_set_tree_stats(st, sums, num_nodes, levels, mesh.num_triangles - n, o);
+  copy_on_device(c, out.ids.data(), s.ids.data(), n * 4);
+  c.synchronize();
+  out.num_nodes = num_nodes;
+  out.num_prims = n;
+}
+
+// The output into the tree, once the pool is gone. CUDA: the node array shrunk to the tree's
+// size (a device copy, while the pool's bytes are free again) becomes the tree's GPU copy, and
+// the host arrays are fetched from it on first use. CPU: copied into the host arrays.
+void bvh_finish_output(BvhOutput&& out, Bvh& t, uint64_t pool_bytes, Stats& st) {
   const auto t_copy = bvh_clock::now();
-  resize_for_copy(t.nodes, num_nodes);
-  resize_for_copy(t.prim_indices, n);
-  copy_to_host(c, t.nodes.data(), nodes.data(), num_nodes * sizeof(BvhNode));
-  copy_to_host(c, t.prim_indices.data(), s.ids.data(), n * 4);
+  const uint64_t nn = out.num_nodes, np = out.num_prims;
+  Context c;
+  if (nn == 0) return;
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  if (nn * sizeof(BvhNode) <= pool_bytes) {  // always, but the bound is what says so
+    UnpooledArray<BvhNode> exact(nn);
+    copy_on_device(c, exact.data(), out.nodes.data(), nn * sizeof(BvhNode));
+    c.synchronize();
+    out.nodes = std::move(exact);
+  }
+  auto copy = std::make_shared<const BvhOnBackend>(std::move(out.nodes), std::move(out.ids), nn);
+  adopt_resident_copy(t, copy);
+  int device = 0;
+  BT_CUDA_CHECK(cudaGetDevice(&device));
+  t.defer_host_arrays(nn, np, [copy, device, nn, np](BvhArrays& h) {
+    int current = 0;
+    BT_CUDA_CHECK(cudaGetDevice(&current));
+    BT_CUDA_CHECK(cudaSetDevice(device));
+    Context fc;
+    resize_for_copy(h.nodes, nn);
+    resize_for_copy(h.prim_indices, np);
+    copy_to_host(fc, h.nodes.data(), copy->view().nodes, nn * sizeof(BvhNode));
+    copy_to_host(fc, h.prim_indices.data(), copy->view().prim_indices, np * 4);
+    BT_CUDA_CHECK(cudaSetDevice(current));
+  });
+  st.set("tree_on_device", 1);
+  st.set("output_shrink_ms", bvh_ms_since(t_copy));  // the node array cut to size, on the device
+#else
+  (void)pool_bytes;
+  BvhArrays& h = t.edit();
+  resize_for_copy(h.nodes, nn);
+  resize_for_copy(h.prim_indices, np);
+  copy_to_host(c, h.nodes.data(), out.nodes.data(), nn * sizeof(BvhNode));
+  copy_to_host(c, h.prim_indices.data(), out.ids.data(), np * 4);
+  st.set("tree_on_device", 0);
   st.set("copy_out_ms", bvh_ms_since(t_copy));  // the finished tree into host memory
-  return t;
+#endif
 }
 
 }  // namespace
@@ -108,29 +160,47 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
     uint64_t all = unbounded_bytes(), need = bvh_incore_bytes(nt, p.bins) + bvh_incore_bytes(nt, p.bins) / 4 + (64ull << 20);
     reserve = need < all ? need : all;
   }
-  MemoryPool pool(reserve_backend_memory(reserve));
-  const double reserve_ms = bvh_ms_since(t0);
-  if (o.fail_allocation >= 0) pool.fail_allocation(o.fail_allocation);
-  Stats st;
-  Timings timings;
   bool ooc = o.out_of_core == OutOfCore::On ||
              (o.out_of_core == OutOfCore::Auto && o.memory_limit && bvh_incore_bytes(nt, p.bins) > o.memory_limit);
+  const auto incore_error = [&](const std::string& why) {
+    return MemoryLimitError("in-core BVH build does not fit the memory limit (" + why +
+                                "); use out_of_core='auto' or True, or a bound of at least " +
+                                format_bytes(bvh_incore_bytes(nt, p.bins)),
+                            bvh_incore_bytes(nt, p.bins));
+  };
+  if (!ooc && bvh_output_bytes(nt) >= reserve) throw incore_error("its output alone needs " + format_bytes(bvh_output_bytes(nt)));
+  Stats st;
+  Timings timings;
   Bvh t;
+  uint64_t peak = 0;
+  double reserve_ms = 0;
   if (!ooc) {
+    // The output first, then the pool from the rest of the bound; the pool goes before the
+    // output is finished, so the device never holds more than the bound.
+    BvhOutput out(nt);
+    const uint64_t pool_bytes = reserve - bvh_output_bytes(nt);
+    std::unique_ptr<MemoryPool> pool(new MemoryPool(reserve_backend_memory(pool_bytes)));
+    reserve_ms = bvh_ms_since(t0);
+    if (o.fail_allocation >= 0) pool->fail_allocation(o.fail_allocation);
     try {
-      t = bvh_build_incore(mesh, p, pool, o, &timings, st);
+      bvh_build_incore(mesh, p, *pool, out, o, &timings, st);
+      peak = pool->high_water() + bvh_output_bytes(nt);
+      pool.reset();
+      bvh_finish_output(std::move(out), t, pool_bytes, st);
     } catch (const PoolExhausted& e) {
-      if (e.injected || o.out_of_core != OutOfCore::Auto) {
-        if (e.injected) throw;
-        throw MemoryLimitError(std::string("in-core BVH build does not fit the memory limit (") + e.what() +
-                                   "); use out_of_core='auto' or True, or a bound of at least " +
-                                   format_bytes(bvh_incore_bytes(nt, p.bins)),
-                               bvh_incore_bytes(nt, p.bins));
-      }
+      if (e.injected) throw;
+      if (o.out_of_core != OutOfCore::Auto) throw incore_error(e.what());
       ooc = true;  // estimate was short: fall back (same tree)
+      st = Stats();
     }
   }
-  if (ooc) t = bvh_build_out_of_core(mesh, p, pool, o, o.profile ? &timings : nullptr, st);
+  if (ooc) {
+    MemoryPool pool(reserve_backend_memory(reserve));
+    if (reserve_ms == 0) reserve_ms = bvh_ms_since(t0);
+    if (o.fail_allocation >= 0) pool.fail_allocation(o.fail_allocation);
+    t = bvh_build_out_of_core(mesh, p, pool, o, o.profile ? &timings : nullptr, st);
+    peak = pool.high_water();
+  }
   t.num_triangles = nt;
   t.options = o;
   t.options.progress = nullptr;
@@ -142,12 +212,12 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
     bvh_fill_tree_stats(t);
     t.stats.set("measures_ms", bvh_ms_since(t_measures));  // the stats' walk of the finished tree (host cores)
   }
-  t.stats.set("peak_bytes", double(pool.high_water()));
+  t.stats.set("peak_bytes", double(peak));
   t.stats.set("memory_limit", double(o.memory_limit));
   t.stats.set("out_of_core", ooc ? 1 : 0);
   if (!ooc) t.stats.set("batches", 0);
   for (const char* k : {"bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms", "transfer_ms", "copy_out_ms", "upload_ms", "rollbacks",
-                        "phase1_chunks", "phase1_retries"})
+                        "phase1_chunks", "phase1_retries", "tree_on_device"})
     if (!t.stats.has(k)) t.stats.set(k, 0);
   t.stats.set("morton_levels", p.morton_levels);
   t.stats.set("reserve_ms", reserve_ms);

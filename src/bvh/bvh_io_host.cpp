@@ -20,7 +20,7 @@ void save_bvh(const Bvh& t, const std::string& path) {
     w.u32(t.options.bins);
     w.u32(t.options.max_leaf_size);
   };
-  tree_file::save_tree(path, tree_file::kBvhName, t.num_triangles, t.stats, t.nodes, t.prim_indices, fields);
+  tree_file::save_tree(path, tree_file::kBvhName, t.num_triangles, t.stats, t.nodes(), t.prim_indices(), fields);
 }
 
 Bvh load_bvh(const std::string& path) {
@@ -32,10 +32,11 @@ Bvh load_bvh(const std::string& path) {
     t.options.bins = r.u32("bins");
     t.options.max_leaf_size = r.u32("max_leaf_size");
   };
-  tree_file::load_tree(path, tree_file::kBvhName, names, t.num_triangles, t.stats, t.nodes, t.prim_indices, fields);
-  const uint64_t nn = t.nodes.size(), np = t.prim_indices.size();
+  BvhArrays& a = t.edit();
+  tree_file::load_tree(path, tree_file::kBvhName, names, t.num_triangles, t.stats, a.nodes, a.prim_indices, fields);
+  const uint64_t nn = a.nodes.size(), np = a.prim_indices.size();
   for (uint64_t i = 0; i < nn; ++i) {
-    const BvhNode& n = t.nodes[i];
+    const BvhNode& n = a.nodes[i];
     if (n.is_leaf()) {
       if (uint64_t(n.first) + n.count > np)
         throw Error(path + ": corrupt (leaf " + std::to_string(i) + " refers past the primitive ids)");
@@ -44,8 +45,8 @@ Bvh load_bvh(const std::string& path) {
     }
   }
   for (uint64_t k = 0; k < np; ++k)
-    if (t.prim_indices[k] >= t.num_triangles)
-      throw Error(path + ": corrupt (primitive id " + std::to_string(t.prim_indices[k]) + " out of range)");
+    if (a.prim_indices[k] >= t.num_triangles)
+      throw Error(path + ": corrupt (primitive id " + std::to_string(a.prim_indices[k]) + " out of range)");
   return t;
 }
 

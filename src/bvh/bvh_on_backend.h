@@ -1,5 +1,6 @@
 // A Bvh made traversable on the backend: nodes and primitive ids uploaded once (CUDA, outside
-// any build pool) or used in place (CPU), with the POD view kernels take by value.
+// any build pool), adopted from the in-core build's output (CUDA) or used in place (CPU), with
+// the POD view kernels take by value.
 #pragma once
 
 #include "boundtree/bvh.h"
@@ -15,17 +16,26 @@ uint32_t bvh_require_traceable_depth(const Bvh& tree);
 class BvhOnBackend {
  public:
   BvhOnBackend(Context& c, const Bvh& tree) {
-    view_.num_nodes = uint32_t(tree.nodes.size());
+    const HostVector<BvhNode>& nodes = tree.nodes();
+    const HostVector<uint32_t>& ids = tree.prim_indices();
+    view_.num_nodes = uint32_t(nodes.size());
 #if defined(BOUNDTREE_CUDA_BACKEND)
-    nodes_ = UnpooledArray<BvhNode>(c, tree.nodes.data(), tree.nodes.size());
-    prims_ = UnpooledArray<uint32_t>(c, tree.prim_indices.data(), tree.prim_indices.size());
+    nodes_ = UnpooledArray<BvhNode>(c, nodes.data(), nodes.size());
+    prims_ = UnpooledArray<uint32_t>(c, ids.data(), ids.size());
     view_.nodes = nodes_.data();
     view_.prim_indices = prims_.data();
 #else
     (void)c;
-    view_.nodes = tree.nodes.data();
-    view_.prim_indices = tree.prim_indices.data();
+    view_.nodes = nodes.data();
+    view_.prim_indices = ids.data();
 #endif
+  }
+  // Adopts a build's output on the backend (nodes[0, num_nodes), ids[0, num_prims)).
+  BvhOnBackend(UnpooledArray<BvhNode>&& nodes, UnpooledArray<uint32_t>&& ids, uint64_t num_nodes)
+      : nodes_(std::move(nodes)), prims_(std::move(ids)) {
+    view_.num_nodes = uint32_t(num_nodes);
+    view_.nodes = nodes_.data();
+    view_.prim_indices = prims_.data();
   }
   BvhOnBackend(const BvhOnBackend&) = delete;
   BvhOnBackend& operator=(const BvhOnBackend&) = delete;

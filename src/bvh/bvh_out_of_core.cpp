@@ -508,13 +508,14 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   st.set("batches", double(batches.size()));
   // Assemble: phase 1 nodes keep their ids; each batch's new nodes are appended in batch order.
   Bvh t;
-  t.nodes = std::move(ph.nodes);
+  BvhArrays& out = t.edit();
+  out.nodes = std::move(ph.nodes);
   std::vector<BvhBatchNodes> parts(batches.size());
   for (size_t i = 0; i < batches.size(); ++i)
     parts[i] = {results[i].nodes.get(), results[i].size, batches[i].j0, batches[i].j1 - batches[i].j0, batches[i].rb};
-  bvh_assemble_batches(t.nodes, ph.split_ids, parts);
-  bvh_fill_lbvh_boxes(ph, t.nodes);
-  t.prim_indices = std::move(ph.ids);
+  bvh_assemble_batches(out.nodes, ph.split_ids, parts);
+  bvh_fill_lbvh_boxes(ph, out.nodes);
+  out.prim_indices = std::move(ph.ids);
   st.set("phase2_ms", bvh_ms_since(t1));
   t.timeline = tl.take();
   if (pipelined && !multi_gpu) bvh_timeline_stats(t.timeline, st);

@@ -51,8 +51,9 @@ Bvh build_bvh_reference(const MeshView& mesh, const BvhOptions& o) {
     std::vector<uint8_t> left(n);
     std::vector<float> right_area(n);
     std::vector<uint32_t> tmp(n);
-    t.nodes.reserve(2 * size_t(n));
-    t.nodes.push_back(BvhNode{});
+    BvhArrays& out = t.edit();
+    out.nodes.reserve(2 * size_t(n));
+    out.nodes.push_back(BvhNode{});
     struct Task { uint32_t node, b, e; };
     std::vector<Task> stack{{0u, 0u, n}};
     while (!stack.empty()) {
@@ -77,7 +78,7 @@ Bvh build_bvh_reference(const MeshView& mesh, const BvhOptions& o) {
           best.offer(a, i, nl, bvh_split_cost(p, area, acc.half_area(), nl, right_area[i + 1], cnt - nl));
         }
       }
-      BvhNode& node = t.nodes[k.node];
+      BvhNode& node = out.nodes[k.node];
       node.box = nb;
       if (bvh_make_leaf(p, cnt, best.axis >= 0, best.cost)) {
         node.first = k.b;
@@ -95,16 +96,16 @@ Bvh build_bvh_reference(const MeshView& mesh, const BvhOptions& o) {
         }
         std::copy(tmp.begin() + k.b, tmp.begin() + k.e, order[a].begin() + k.b);
       }
-      uint32_t child = uint32_t(t.nodes.size());
+      uint32_t child = uint32_t(out.nodes.size());
       node.first = child;
       node.count = 0;
-      t.nodes.push_back(BvhNode{});
-      t.nodes.push_back(BvhNode{});
+      out.nodes.push_back(BvhNode{});
+      out.nodes.push_back(BvhNode{});
       stack.push_back({child + 1, m, k.e});
       stack.push_back({child, k.b, m});
     }
-    t.prim_indices.resize(n);
-    for (uint32_t i = 0; i < n; ++i) t.prim_indices[i] = ids[order[0][i]];
+    out.prim_indices.resize(n);
+    for (uint32_t i = 0; i < n; ++i) out.prim_indices[i] = ids[order[0][i]];
   }
   t.stats.backend = "reference";
   t.stats.set("triangles", double(mesh.num_triangles));

@@ -13,19 +13,28 @@ namespace boundtree {
 namespace BT_BACKEND {
 
 uint32_t bvh_require_traceable_depth(const Bvh& t) {
-  if (t.nodes.empty()) return 0;
+  if (t.host_arrays_pending()) {
+    // The in-core GPU build's own tree, still only on the GPU: its depth is the number of
+    // levels the builder ran.
+    const uint32_t levels = uint32_t(t.stats.get("depth"));
+    if (levels > uint32_t(kBvhStackSize))
+      throw Error("BVH deeper than the traversal stack (" + std::to_string(kBvhStackSize) + " levels)");
+    return levels;
+  }
+  const HostVector<BvhNode>& nodes = t.nodes();
+  if (nodes.empty()) return 0;
   uint32_t depth = 0;
   uint64_t visits = 0;  // a tree visits each node once; more means shared children (a damaged file)
   std::vector<std::pair<uint32_t, uint32_t>> st{{0u, 1u}};
   while (!st.empty()) {
     auto [id, d] = st.back();
     st.pop_back();
-    if (id >= t.nodes.size()) throw Error("BVH node " + std::to_string(id) + " out of range");
-    if (++visits > t.nodes.size()) throw Error("BVH nodes are shared between parents: not a tree");
+    if (id >= nodes.size()) throw Error("BVH node " + std::to_string(id) + " out of range");
+    if (++visits > nodes.size()) throw Error("BVH nodes are shared between parents: not a tree");
     if (d > uint32_t(kBvhStackSize))
       throw Error("BVH deeper than the traversal stack (" + std::to_string(kBvhStackSize) + " levels)");
     depth = d > depth ? d : depth;
-    if (!t.nodes[id].is_leaf()) { st.push_back({t.nodes[id].first, d + 1}); st.push_back({t.nodes[id].first + 1, d + 1}); }
+    if (!nodes[id].is_leaf()) { st.push_back({nodes[id].first, d + 1}); st.push_back({nodes[id].first + 1, d + 1}); }
   }
   return depth;
 }
@@ -43,7 +52,7 @@ Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays) {
   uint32_t depth = bvh_require_traceable_depth(tree);
   Context c;
   Hits h;
-  uint64_t tree_bytes = tree.nodes.size() * sizeof(BvhNode) + tree.prim_indices.size() * 4;
+  uint64_t tree_bytes = tree.num_nodes() * sizeof(BvhNode) + tree.num_prim_indices() * 4;
   uint64_t tree_uploaded = 0;
   auto bvh = resident_on_backend<BvhOnBackend>(c, tree, tree_bytes, "the BVH", tree_uploaded);
   RayArrays io(c, rays);

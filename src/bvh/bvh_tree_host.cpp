@@ -46,6 +46,8 @@ void bvh_box_bits(BvhHasher& h, const Aabb& b) {
 std::string Bvh::digest() const {
   // Pre-order: 'I' box | 'L' box count sorted-ids. Independent of node numbering and of the
   // order of ids inside a leaf.
+  const HostVector<BvhNode>& nodes = this->nodes();
+  const HostVector<uint32_t>& prim_indices = this->prim_indices();
   BvhHasher h;
   h.u32(uint32_t(nodes.size()));
   if (!nodes.empty()) {
@@ -76,6 +78,7 @@ std::string Bvh::digest() const {
 }
 
 double Bvh::sah_cost() const {
+  const HostVector<BvhNode>& nodes = this->nodes();
   if (nodes.empty()) return 0.0;
   double root = nodes[0].box.half_area();
   if (!(root > 0.0)) return 0.0;
@@ -125,25 +128,27 @@ struct BvhPartial {
 // On all host cores (core/parallel_tree_walk.h): one walk for the sums, the depth and the
 // triangles some leaf holds (those no leaf holds are the degenerate ones).
 void bvh_fill_tree_stats(Bvh& t) {
+  const HostVector<BvhNode>& nodes = t.nodes();
+  const HostVector<uint32_t>& prim_indices = t.prim_indices();
   std::vector<uint8_t> held(t.num_triangles, 0);
   uint8_t* hp = held.data();
-  const uint64_t nheld = held.size(), nprims = t.prim_indices.size();
-  const double inv_root = t.nodes.empty() ? 0.0 : bvh_inv_root_area(t.nodes[0].box);
+  const uint64_t nheld = held.size(), nprims = prim_indices.size();
+  const double inv_root = nodes.empty() ? 0.0 : bvh_inv_root_area(nodes[0].box);
   using Item = std::pair<uint32_t, uint32_t>;  // (node, depth), the root at depth 1
-  auto children = [&t](const Item& it, std::vector<Item>& out) {
-    const BvhNode& n = t.nodes[it.first];
+  auto children = [&nodes](const Item& it, std::vector<Item>& out) {
+    const BvhNode& n = nodes[it.first];
     if (n.is_leaf()) return false;
     out.push_back({n.first + 1, it.second + 1});
     out.push_back({n.first, it.second + 1});
     return true;
   };
   auto visit = [&](BvhPartial& p, const Item& it) {
-    const BvhNode& n = t.nodes[it.first];
+    const BvhNode& n = nodes[it.first];
     p.depth = std::max(p.depth, it.second);
     p.sums = p.sums + BvhMeasureSums::node(n, inv_root);
     if (!n.is_leaf()) return;
     for (uint64_t k = n.first; k < uint64_t(n.first) + n.count && k < nprims; ++k) {
-      const uint32_t tri = t.prim_indices[k];
+      const uint32_t tri = prim_indices[k];
       if (tri < nheld) __atomic_store_n(hp + tri, uint8_t(1), __ATOMIC_RELAXED);  // threads share held
     }
   };
@@ -152,12 +157,12 @@ void bvh_fill_tree_stats(Bvh& t) {
     total.depth = std::max(total.depth, o.depth);
   };
   const BvhPartial all =
-      t.nodes.empty() ? BvhPartial{} : walk_tree_on_host_cores<BvhPartial>(Item{0u, 1u}, children, visit, add);
+      nodes.empty() ? BvhPartial{} : walk_tree_on_host_cores<BvhPartial>(Item{0u, 1u}, children, visit, add);
   uint64_t distinct = 0;
   const int64_t nh = int64_t(nheld);
 #pragma omp parallel for reduction(+ : distinct)
   for (int64_t k = 0; k < nh; ++k) distinct += hp[k];
-  bvh_set_tree_stats(t.stats, all.sums, t.nodes.size(), all.depth, t.num_triangles - distinct, t.options);
+  bvh_set_tree_stats(t.stats, all.sums, nodes.size(), all.depth, t.num_triangles - distinct, t.options);
 }
 
 namespace {
@@ -182,30 +187,32 @@ BvhCheckReport check_bvh(const Bvh& t, const MeshView& mesh) {
     degenerate[i] = triangle_is_degenerate(a, b, c);
     if (!degenerate[i]) ++r.expected_prims;
   }
-  r.nodes = t.nodes.size();
-  if (t.nodes.empty()) {
+  const HostVector<BvhNode>& nodes = t.nodes();
+  const HostVector<uint32_t>& prim_indices = t.prim_indices();
+  r.nodes = nodes.size();
+  if (nodes.empty()) {
     if (r.expected_prims) fail("empty tree but " + std::to_string(r.expected_prims) + " non-degenerate triangles");
     return r;
   }
   std::vector<uint32_t> seen_tri(mesh.num_triangles, 0);
-  std::vector<uint8_t> seen_node(t.nodes.size(), 0);
-  std::vector<uint8_t> seen_slot(t.prim_indices.size(), 0);
+  std::vector<uint8_t> seen_node(nodes.size(), 0);
+  std::vector<uint8_t> seen_slot(prim_indices.size(), 0);
   std::vector<std::pair<uint32_t, uint32_t>> stack{{0u, 1u}};
   while (!stack.empty()) {
     auto [id, d] = stack.back();
     stack.pop_back();
-    if (id >= t.nodes.size()) { fail("node id " + std::to_string(id) + " out of range"); continue; }
+    if (id >= nodes.size()) { fail("node id " + std::to_string(id) + " out of range"); continue; }
     if (seen_node[id]++) { fail("node " + std::to_string(id) + " reached twice"); continue; }
     ++r.reached_nodes;
     r.depth = std::max<uint64_t>(r.depth, d);
-    const BvhNode& n = t.nodes[id];
+    const BvhNode& n = nodes[id];
     if (n.is_leaf()) {
       ++r.leaves;
       r.max_leaf = std::max<uint64_t>(r.max_leaf, n.count);
-      if (uint64_t(n.first) + n.count > t.prim_indices.size()) { fail("leaf " + std::to_string(id) + " range out of range"); continue; }
+      if (uint64_t(n.first) + n.count > prim_indices.size()) { fail("leaf " + std::to_string(id) + " range out of range"); continue; }
       for (uint32_t k = n.first; k < n.first + n.count; ++k) {
         if (seen_slot[k]++) fail("prim slot " + std::to_string(k) + " used by two leaves");
-        uint32_t tri = t.prim_indices[k];
+        uint32_t tri = prim_indices[k];
         if (tri >= mesh.num_triangles) { fail("leaf " + std::to_string(id) + " has triangle id out of range"); continue; }
         if (degenerate[tri]) fail("degenerate triangle " + std::to_string(tri) + " in leaf " + std::to_string(id));
         if (seen_tri[tri]++) fail("triangle " + std::to_string(tri) + " reachable more than once");
@@ -215,16 +222,16 @@ BvhCheckReport check_bvh(const Bvh& t, const MeshView& mesh) {
       }
     } else {
       for (uint32_t ch = n.first; ch <= n.first + 1; ++ch) {
-        if (ch >= t.nodes.size()) { fail("child of node " + std::to_string(id) + " out of range"); continue; }
+        if (ch >= nodes.size()) { fail("child of node " + std::to_string(id) + " out of range"); continue; }
         if (ch <= id) fail("child " + std::to_string(ch) + " of node " + std::to_string(id) + " precedes it");
-        if (!bvh_box_contains(n.box, t.nodes[ch].box))
+        if (!bvh_box_contains(n.box, nodes[ch].box))
           fail("child " + std::to_string(ch) + " box not inside parent " + std::to_string(id));
         stack.push_back({ch, d + 1});
       }
     }
   }
-  if (r.reached_nodes != t.nodes.size())
-    fail(std::to_string(t.nodes.size() - r.reached_nodes) + " nodes are unreachable");
+  if (r.reached_nodes != nodes.size())
+    fail(std::to_string(nodes.size() - r.reached_nodes) + " nodes are unreachable");
   if (r.reachable_prims != r.expected_prims)
     fail(std::to_string(r.reachable_prims) + " triangles reachable, expected " + std::to_string(r.expected_prims));
   return r;

@@ -262,7 +262,7 @@ Image render_bvh_job(const Bvh& tree, const MeshView& mesh, const RenderJob& job
   RenderScene rs(mesh);
   uint64_t uploaded = 0;
   auto on = resident_on_backend<BvhOnBackend>(
-      rs.c, tree, tree.nodes.size() * sizeof(BvhNode) + tree.prim_indices.size() * 4, "the BVH", uploaded);
+      rs.c, tree, tree.num_nodes() * sizeof(BvhNode) + tree.num_prim_indices() * 4, "the BVH", uploaded);
   return render_uploaded(rs, RenderBvhIsect{on->view(), rs.tris}, job, t0);
 }
 

@@ -2,7 +2,8 @@
 // its nodes and ids once and keeps that copy in the tree (KdTree/Bvh::traversal_cache) for as
 // long as the tree lives; later calls on the same device reuse it, so a trace of a GPU mesh
 // with GPU rays moves no data at all. The copy lives outside any build pool (a trace is not a
-// build) and is freed with the tree. The CPU backend traverses the host arrays in place.
+// build) and is freed with the tree. An in-core BVH built on CUDA starts with its copy: the
+// build's own output (adopt_resident_copy). The CPU backend traverses the host arrays in place.
 #pragma once
 
 #include <memory>
@@ -44,6 +45,21 @@ std::shared_ptr<const OnBackend> resident_on_backend(Context& c, const Tree& tre
   (void)tree_bytes;
   (void)what;
   return std::make_shared<const OnBackend>(c, tree);
+#endif
+}
+
+// A build that leaves its tree on the GPU: `copy` becomes the tree's traversal copy on the
+// current device, as if its first trace had uploaded it.
+template <class OnBackend, class Tree>
+void adopt_resident_copy(const Tree& tree, std::shared_ptr<const OnBackend> copy) {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  auto entry = std::make_shared<ResidentCopy>();
+  BT_CUDA_CHECK(cudaGetDevice(&entry->device));
+  entry->copy = std::move(copy);
+  tree.traversal_cache.store(std::move(entry));
+#else
+  (void)tree;
+  (void)copy;
 #endif
 }
 

@@ -97,21 +97,22 @@ TEST(Bvh, TreeDeeperThanTraversalStackIsRefused) {
   Mesh m = bvh_test_soup(depth + 1, 3);
   Bvh t;
   t.num_triangles = depth + 1;
+  BvhArrays& a = t.edit();
   for (uint32_t j = 0; j < depth; ++j) {  // inner 2j: children 2j+1 (a leaf) and 2j+2
     BvhNode inner{}, leaf{};
     inner.box = leaf.box = Aabb{{-5.f, -5.f, -5.f}, {15.f, 15.f, 15.f}};
     inner.first = 2 * j + 1;
     leaf.first = j;
     leaf.count = 1;
-    t.nodes.push_back(inner);
-    t.nodes.push_back(leaf);
+    a.nodes.push_back(inner);
+    a.nodes.push_back(leaf);
   }
   BvhNode last{};
-  last.box = t.nodes[0].box;
+  last.box = a.nodes[0].box;
   last.first = depth;
   last.count = 1;
-  t.nodes.push_back(last);
-  for (uint32_t i = 0; i <= depth; ++i) t.prim_indices.push_back(i);
+  a.nodes.push_back(last);
+  for (uint32_t i = 0; i <= depth; ++i) a.prim_indices.push_back(i);
   std::vector<float> o, d;
   bvh_test_rays(4, 1, o, d);
   RayBatch rb{o.data(), d.data(), 4, 0.f, INFINITY, false};
@@ -135,12 +136,12 @@ TEST(Bvh, EmptyAndSingle) {
   BvhOptions o;
   o.device = Device::CPU;
   Bvh t = build_bvh(e.view(), o);
-  EXPECT_EQ(t.nodes.size(), 0u);
+  EXPECT_EQ(t.nodes().size(), 0u);
   Mesh one;
   one.vertices = {0, 0, 0, 1, 0, 0, 0, 1, 0};
   one.indices = {0, 1, 2};
   Bvh s = build_bvh(one.view(), o);
-  EXPECT_EQ(s.nodes.size(), 1u);
+  EXPECT_EQ(s.nodes().size(), 1u);
   EXPECT_TRUE(check_bvh(s, one.view()).ok);
 }
 

@@ -54,7 +54,7 @@ def test_every_row_has_numbers(smoke):
                 failures.append(f"{name}: {r['error']}")
                 continue
             empty = [k for k in keys if r.get(k) is None and not (name == "table2" and k in ("memory_limit", "slowdown"))
-                     and not (name == "targets" and (k == "peak_bytes" or (k in ("host_ms", "device_value") and r.get("unit") == "Mrays/s"))) and not (k in ("paper", "same_tree"))]
+                     and not (name == "targets" and (k == "peak_bytes" or (k in ("host_ms", "device_value", "fetch_ms") and r.get("unit") == "Mrays/s"))) and not (k in ("paper", "same_tree"))]
             if empty:
                 failures.append(f"{name}: row {r.get('scene', r.get('measure', r.get('frame')))} has no {empty}")
     assert not failures, "\n".join(failures)

@@ -150,7 +150,11 @@ def test_trees_stay_on_the_gpu_between_traces(build):
     org, d = random_rays(m, 20_000, seed=14)
     o, dd = cupy.asarray(org), cupy.asarray(d)
     t1, p1 = tree.trace(o, dd, device="cuda")
-    assert tree.last_trace_stats["tree_upload_bytes"] > 0
+    # The in-core BVH stays on the GPU after its build: its first trace uploads nothing.
+    resident = build is bt.build_bvh
+    if resident:
+        assert tree.stats.tree_on_device == 1
+    assert (tree.last_trace_stats["tree_upload_bytes"] == 0) == resident
     t2, p2 = tree.trace(o, dd, device="cuda")
     assert tree.last_trace_stats["tree_upload_bytes"] == 0
     assert tree.last_trace_stats["scene_upload_bytes"] == 0
@@ -161,6 +165,39 @@ def test_trees_stay_on_the_gpu_between_traces(build):
     # The CPU backend traverses the host arrays: nothing is uploaded there.
     tree.trace(org, d, device="cpu")
     assert tree.last_trace_stats["tree_upload_bytes"] == 0
+
+
+def test_in_core_bvh_stays_on_the_gpu_and_fetches_its_host_arrays_on_first_use():
+    """The in-core CUDA build leaves its tree on the GPU (its own output, within the bound) and
+    fetches the host arrays only when asked: the same arrays as the CPU build's, and after the
+    build the device holds the tree's bytes, not the pool's."""
+    m = bt.scene("terrain", 600_000, seed=6)
+    cpu = bt.build_bvh(m, device="cpu")
+    cupy.get_default_memory_pool().free_all_blocks()
+    free0 = cupy.cuda.runtime.memGetInfo()[0]
+    bound = int(cpu.stats.peak_bytes * 1.05)
+    lows = []
+    g = bt.build_bvh(m, device="cuda", memory_limit=bound, out_of_core=False,
+                     progress=lambda phase, f: lows.append(cupy.cuda.runtime.memGetInfo()[0]))
+    assert g.stats.tree_on_device == 1 and g.stats.out_of_core == 0
+    assert g.stats.peak_bytes <= bound
+    held = free0 - cupy.cuda.runtime.memGetInfo()[0]
+    tree_bytes = g.stats.nodes * 32 + (m.num_triangles - g.stats.degenerate) * 4
+    assert held <= tree_bytes + m.num_triangles * 4 + (8 << 20), (held, tree_bytes)
+    if lows:
+        assert free0 - min(lows) <= bound + m.vertices.nbytes + m.indices.nbytes + (64 << 20)
+    org, d = random_rays(m, 20_000, seed=16)
+    t, p = g.trace(org, d, device="cuda")
+    assert g.last_trace_stats["tree_upload_bytes"] == 0
+    boxes, links = g.nodes()  # the first host access fetches the arrays
+    cboxes, clinks = cpu.nodes()
+    assert np.array_equal(boxes, cboxes) and np.array_equal(links, clinks)
+    assert np.array_equal(g.prim_indices(), cpu.prim_indices())
+    assert g.digest() == cpu.digest()
+    tc, pc = cpu.trace(org, d, device="cpu")
+    assert np.array_equal(p, pc)
+    g.release_device_copy()
+    assert g.digest() == cpu.digest()  # the host arrays outlive the GPU copy
 
 
 def test_trace_falls_back_to_the_cpu_when_the_tree_does_not_fit_the_gpu():

@@ -11,11 +11,11 @@ COLUMNS = [
     ("measure", "measure", "str"), ("scene", "scene", "str"), ("triangles", "tris", "int"),
     ("value", "value", "f1"), ("unit", "unit", "str"), ("target", "target", "f1"), ("verdict", "pass?", "str"),
     ("build_ms", "ms", "ms"), ("host_ms", "host ms", "ms"), ("device_value", "w/o host", "f1"),
-    ("peak_bytes", "Mpeak MB", "mb"),
+    ("fetch_ms", "fetch ms", "ms"), ("peak_bytes", "Mpeak MB", "mb"),
 ]
 
 PHASES = ("reserve_ms", "setup_ms", "large_stage_ms", "small_stage_ms", "phase1_ms", "phase2_ms", "transfer_ms",
-          "upload_ms", "copy_out_ms", "measures_ms")
+          "upload_ms", "copy_out_ms", "output_shrink_ms", "measures_ms")
 # The parts of build_ms that are not the build on the device: reserving the pool, the mesh's
 # upload, the tree's download, the stats' walk on the host. "w/o host" is the rate without them
 # (what a mesh already on the GPU and a tree left there would see); the target is judged on
@@ -59,6 +59,8 @@ def run(cfg, device, budget):
             row["host_ms"] = host
             if b["build_ms"] > host:
                 row["device_value"] = mtri_per_s(mesh.num_triangles, b["build_ms"] - host)
+            # A BVH left on the GPU brings its host arrays on first host use, outside build_ms.
+            row["fetch_ms"] = tree._native.fetch_host_arrays() if stat(tree, "tree_on_device") else 0.0
             row["verdict"] = verdict(row["value"], target)
             del tree
         except Exception as e:  # noqa: BLE001
@@ -87,5 +89,7 @@ def run(cfg, device, budget):
     sec.notes.append("ms column: build time for builds, trace time for traces; rays: "
                      f"{cfg['width']}x{cfg['height']} primary")
     sec.notes.append("host ms: the last build's pool reservation, mesh upload, tree download and stats walk; "
-                     "w/o host: Mtri/s of build ms minus host ms (the verdict is on build ms)")
+                     "w/o host: Mtri/s of build ms minus host ms (the verdict is on build ms); fetch ms: "
+                     "an in-core CUDA BVH stays on the GPU (tree_on_device), and its host arrays come "
+                     "on first host use, this long, outside build ms")
     return sec
