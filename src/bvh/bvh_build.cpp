@@ -207,11 +207,6 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   t.stats = st;
   t.stats.backend = backend_label();
   t.stats.set("triangles", double(nt));
-  if (ooc) {
-    const auto t_measures = bvh_clock::now();
-    bvh_fill_tree_stats(t);
-    t.stats.set("measures_ms", bvh_ms_since(t_measures));  // the stats' walk of the finished tree (host cores)
-  }
   t.stats.set("peak_bytes", double(peak));
   t.stats.set("memory_limit", double(o.memory_limit));
   t.stats.set("out_of_core", ooc ? 1 : 0);

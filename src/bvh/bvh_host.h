@@ -15,7 +15,7 @@ struct BvhMeasureSums;
 // depth (levels; a single leaf = 1), sah_cost.
 void bvh_set_tree_stats(Stats& st, const BvhMeasureSums& m, uint64_t nodes, uint32_t depth, uint64_t degenerate,
                         const BvhOptions& o);
-// The same from the host arrays, by a walk on all host cores (for trees not built in core).
+// The same from the host arrays, by a walk on all host cores (the reference builder's trees).
 void bvh_fill_tree_stats(Bvh& tree);
 
 struct BvhCheckReport {

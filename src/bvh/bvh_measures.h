@@ -38,6 +38,18 @@ struct BvhMeasureSums {
   }
 };
 
+// The sums and the depth (the deepest node's, the root at 1): what the stats need of a tree.
+struct BvhTreeMeasures {
+  BvhMeasureSums sums;
+  uint32_t depth = 0;
+  BT_HD BvhTreeMeasures operator+(const BvhTreeMeasures& o) const {
+    BvhTreeMeasures r;
+    r.sums = sums + o.sums;
+    r.depth = depth > o.depth ? depth : o.depth;
+    return r;
+  }
+};
+
 // 1 / the half area of a root box, 0 when it is flat (as Bvh::sah_cost(), which is 0 then).
 inline double bvh_inv_root_area(const Aabb& root) {
   const double a = double(root.half_area());

@@ -7,6 +7,7 @@
 #include <future>
 #include <memory>
 #include <mutex>
+#include <utility>
 #include <vector>
 #if defined(BOUNDTREE_CUDA_BACKEND)
 #include <atomic>
@@ -17,6 +18,7 @@
 #include "api/backend_api.h"
 #include "boundtree/errors.h"
 #include "bvh/bvh_budget.h"
+#include "bvh/bvh_host.h"
 #include "bvh/bvh_levels.h"
 #include "bvh/bvh_out_of_core.h"
 #include "bvh/bvh_prepare.h"
@@ -40,6 +42,7 @@ struct BvhBatchResult {
   // zeroing 64 bytes per primitive costs about as much as the copy.
   std::unique_ptr<BvhNode[]> nodes;
   uint64_t size = 0;
+  BvhTreeMeasures measures;  // the batch's share of the stats
   BvhNode* resize(uint64_t n) {
     nodes.reset(new BvhNode[n]);
     host_prefault(nodes.get(), n * sizeof(BvhNode));
@@ -56,10 +59,34 @@ struct BvhWorker {
   bool profile;
 };
 
+// The stats' measures of a finished batch on the device: each node's depth from its splitting
+// node's (ph.split_depth), pushed down level by level (`levels`: each level's first local id and
+// size), then one reduction of the sums and the deepest node with the tree's unit area.
+BvhTreeMeasures bvh_batch_measures(Context& c, const BvhPhase1& ph, const BvhBatch& bt, const BvhNode* nodes,
+                                   uint64_t num, const std::vector<std::pair<uint64_t, uint64_t>>& levels) {
+  Buffer<uint32_t> depth(c, num, "bvh batch: node depths");
+  uint32_t* dp = depth.data();
+  copy_to_device(c, dp, ph.split_depth.data() + bt.j0, (bt.j1 - bt.j0) * 4);
+  for (const auto& [first, size] : levels)
+    parallel_for(c, "bvh/batch_depths", size, [=] BT_HD(uint64_t i) {
+      const BvhNode& n = nodes[first + i];
+      if (!n.is_leaf()) dp[n.first] = dp[n.first + 1] = dp[first + i] + 1;
+    });
+  const double inv_root = bvh_inv_root_area(ph.root_box);
+  return transform_reduce(c, "bvh/batch_measures", num, [=] BT_HD(uint64_t i) {
+    BvhTreeMeasures m;
+    m.sums = BvhMeasureSums::node(nodes[i], inv_root);
+    m.depth = dp[i];
+    return m;
+  }, BvhTreeMeasures{}, thrust::plus<BvhTreeMeasures>());
+}
+
 // Builds the subtrees of batch `bt` whose AABBs and ids are already in `aabb`/`ids` (device);
-// `nodes` holds k + 2R nodes. Returns the number of nodes written (local ids).
+// `nodes` holds k + 2R nodes. Returns the number of nodes written (local ids); `measures` gets
+// the batch's share of the stats.
 uint64_t bvh_build_batch_levels(Context& c, const BvhParams& p, const BvhPhase1& ph, const BvhBatch& bt, Aabb* aabb,
-                                uint32_t* ids, Aabb* tmp_aabb, uint32_t* tmp_ids, BvhNode* nodes) {
+                                uint32_t* ids, Aabb* tmp_aabb, uint32_t* tmp_ids, BvhNode* nodes,
+                                BvhTreeMeasures& measures) {
   const uint64_t k = bt.j1 - bt.j0;
   BvhLevel lv;
   lv.begin = Buffer<uint32_t>(c, k, "bvh level: node begins");
@@ -72,13 +99,16 @@ uint64_t bvh_build_batch_levels(Context& c, const BvhParams& p, const BvhPhase1&
   lv.depth = p.morton_levels;  // below the LBVH levels (phase 2 has no Morton codes)
   lv.first_id = 0;
   BvhPrims P{aabb, ids, nullptr, tmp_aabb, tmp_ids};
+  std::vector<std::pair<uint64_t, uint64_t>> levels;
   while (lv.size) {
+    levels.push_back({lv.first_id, lv.size});
     BvhLevel next;
     bvh_process_level(c, p, P, lv, nodes + lv.first_id, next);
     uint64_t total = next.first_id;
     lv = std::move(next);
     lv.first_id = total;
   }
+  measures = bvh_batch_measures(c, ph, bt, nodes, lv.first_id, levels);
   return lv.first_id;
 }
 
@@ -99,7 +129,7 @@ void bvh_run_batch(BvhWorker& w, const BvhParams& p, BvhPhase1& ph, const BvhBat
   st.add("bytes_to_device", double(R * (sizeof(Aabb) + 4) + 8 * k));
   st.add("transfer_ms", bvh_ms_since(t0));
   uint64_t num = bvh_build_batch_levels(c, p, ph, bt, aabb.data(), ids.data(), tmp_aabb.data(), tmp_ids.data(),
-                                        nodes.data());
+                                        nodes.data(), res.measures);
   auto t1 = bvh_clock::now();
   copy_to_host(c, res.resize(num), nodes.data(), num * sizeof(BvhNode));
   copy_to_host(c, ph.ids.data() + bt.rb, ids.data(), R * 4);
@@ -243,12 +273,12 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     return transfers.submit([&, i, host_nodes, num] { copy_out(far, i, planned[i], host_nodes, num); });
   };
   // Builds batch b from slot i & 1 into that slot's nodes; 0 when the pool ran out.
-  auto build = [&](size_t i, const BvhBatch& b) -> uint64_t {
+  auto build = [&](size_t i, const BvhBatch& b, BvhTreeMeasures& measures) -> uint64_t {
     double t = tl.now_ms();
     uint64_t num = 0;
     try {
       num = bvh_build_batch_levels(c, p, ph, b, slot[i & 1].aabb.data(), slot[i & 1].ids.data(), tmp_aabb.data(),
-                                   tmp_ids.data(), slot[i & 1].nodes.data());
+                                   tmp_ids.data(), slot[i & 1].nodes.data(), measures);
     } catch (const PoolExhausted& e) {
       // Kernels launched before the failed allocation may still write this slot: let them
       // finish before the slot is refilled from another stream.
@@ -269,7 +299,7 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     // queued before this upload), awaited so that a failed copy is rethrown here.
     if (i >= 2 && downloaded[i - 2].valid()) downloaded[i - 2].get();
     BvhBatchResult res;
-    if (uint64_t num = build(i, planned[i])) {
+    if (uint64_t num = build(i, planned[i], res.measures)) {
       BvhNode* host_nodes = res.resize(num);
       batches.push_back(planned[i]);
       results.push_back(std::move(res));  // the buffer stays where it is
@@ -284,13 +314,13 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
         BvhBatch b = work.front();
         work.erase(work.begin());
         copy_in(near, i, b);
-        const uint64_t num = build(i, b);
+        BvhBatchResult part;
+        const uint64_t num = build(i, b, part.measures);
         if (!num) {  // throws when b is one splitting node
           st.add("rollbacks", 1);
           bvh_push_halves(ph, b, work);
           continue;
         }
-        BvhBatchResult part;
         copy_out(near, i, b, part.resize(num), num);
         batches.push_back(b);
         results.push_back(std::move(part));
@@ -466,6 +496,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   tl.add("phase1", -1, 0.0, ph.bytes_to_host);
   st.add("bytes_to_host", ph.bytes_to_host);
   st.set("scene_upload_bytes", ph.scene_upload_bytes);
+  bvh_phase1_depths(ph);
   st.set("phase1_ms", bvh_ms_since(t0));
   st.set("splitting_nodes", double(ph.split_begin.size()));
   st.set("phase1_chunks", double(ph.phase1_chunks));
@@ -509,6 +540,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   // Assemble: phase 1 nodes keep their ids; each batch's new nodes are appended in batch order.
   Bvh t;
   BvhArrays& out = t.edit();
+  const uint64_t top_nodes = ph.nodes.size();
   out.nodes = std::move(ph.nodes);
   std::vector<BvhBatchNodes> parts(batches.size());
   for (size_t i = 0; i < batches.size(); ++i)
@@ -516,6 +548,12 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   bvh_assemble_batches(out.nodes, ph.split_ids, parts);
   bvh_fill_lbvh_boxes(ph, out.nodes);
   out.prim_indices = std::move(ph.ids);
+  // The stats: the batches' shares, summed on the device, and the top's (no walk of the tree).
+  const auto t_measures = bvh_clock::now();
+  BvhTreeMeasures m = bvh_phase1_measures(ph, top_nodes, out.nodes, bvh_inv_root_area(ph.root_box));
+  for (const BvhBatchResult& r : results) m = m + r.measures;
+  bvh_set_tree_stats(st, m.sums, out.nodes.size(), m.depth, mesh.num_triangles - ph.n, o);
+  st.set("measures_ms", bvh_ms_since(t_measures));
   st.set("phase2_ms", bvh_ms_since(t1));
   t.timeline = tl.take();
   if (pipelined && !multi_gpu) bvh_timeline_stats(t.timeline, st);

@@ -7,6 +7,7 @@
 #include "boundtree/bvh.h"
 #include "boundtree/config.h"
 #include "bvh/bvh_common.h"
+#include "bvh/bvh_measures.h"
 #include "memory/pool.h"
 
 namespace boundtree {
@@ -24,6 +25,9 @@ struct BvhPhase1 {
   uint64_t n = 0;
   std::vector<uint32_t> split_ids, split_begin, split_count;
   std::vector<uint32_t> lbvh_inner;
+  Aabb root_box = Aabb::empty();    // every primitive's: the SAH stats' unit area
+  std::vector<uint32_t> split_depth;  // of each splitting node (the root at 1), bvh_phase1_depths
+  uint32_t top_leaf_depth = 0;        // the deepest leaf phase 1 made itself
   uint32_t phase1_chunks = 0;      // chunks of the chunked phase 1 (0: the primitives at once)
   uint64_t host_scratch_bytes = 0;  // host memory of the SAH levels phase 1 ran on the host
   double bytes_to_host = 0;
@@ -37,6 +41,15 @@ inline void bvh_fill_lbvh_boxes(const BvhPhase1& ph, HostVector<BvhNode>& nodes)
     nd.box = merge(nodes[nd.first].box, nodes[nd.first + 1].box);
   }
 }
+
+// The phase 1 top's depths, by a walk of its nodes that stops at the splitting nodes:
+// ph.split_depth and ph.top_leaf_depth (src/bvh/bvh_out_of_core_host.cpp).
+void bvh_phase1_depths(BvhPhase1& ph);
+// The stats' measures of the `top_nodes` phase 1 nodes that are not splitting nodes (their
+// boxes filled), in the finished tree `nodes` (ids as phase 1 gave them), with the top's
+// deepest leaf.
+BvhTreeMeasures bvh_phase1_measures(const BvhPhase1& ph, uint64_t top_nodes, const HostVector<BvhNode>& nodes,
+                                    double inv_root);
 
 // Host halves of the chunked phase 1 (src/bvh/bvh_out_of_core_host.cpp), parallel over the host's
 // cores: merges runs [run_begin[k], run_begin[k+1]) each sorted by (code, id) into one sorted

@@ -88,6 +88,38 @@ void bvh_gather_boxes(const HostVector<Aabb>& tri_boxes, const HostVector<uint32
   for (int64_t i = 0; i < n; ++i) boxes[size_t(i)] = tri_boxes[ids[size_t(i)]];
 }
 
+void bvh_phase1_depths(BvhPhase1& ph) {
+  std::vector<uint32_t> split_index(ph.nodes.size(), UINT32_MAX);
+  for (size_t j = 0; j < ph.split_ids.size(); ++j) split_index[ph.split_ids[j]] = uint32_t(j);
+  ph.split_depth.assign(ph.split_ids.size(), 0);
+  ph.top_leaf_depth = 0;
+  if (ph.nodes.empty()) return;
+  std::vector<std::pair<uint32_t, uint32_t>> stack{{0u, 1u}};  // (node, depth)
+  while (!stack.empty()) {
+    const auto [id, d] = stack.back();
+    stack.pop_back();
+    if (split_index[id] != UINT32_MAX) {
+      ph.split_depth[split_index[id]] = d;
+    } else if (ph.nodes[id].is_leaf()) {
+      ph.top_leaf_depth = std::max(ph.top_leaf_depth, d);
+    } else {
+      stack.push_back({ph.nodes[id].first, d + 1});
+      stack.push_back({ph.nodes[id].first + 1, d + 1});
+    }
+  }
+}
+
+BvhTreeMeasures bvh_phase1_measures(const BvhPhase1& ph, uint64_t top_nodes, const HostVector<BvhNode>& nodes,
+                                    double inv_root) {
+  std::vector<uint8_t> is_split(top_nodes, 0);
+  for (uint32_t id : ph.split_ids) is_split[id] = 1;
+  BvhTreeMeasures m;
+  m.depth = ph.top_leaf_depth;
+  for (uint64_t i = 0; i < top_nodes; ++i)
+    if (!is_split[i]) m.sums = m.sums + BvhMeasureSums::node(nodes[i], inv_root);
+  return m;
+}
+
 void bvh_assemble_batches(HostVector<BvhNode>& tree, const std::vector<uint32_t>& split_ids,
                           const std::vector<BvhBatchNodes>& parts) {
   // Batch i's nodes k.. go to [base_i, base_i + size - k) after the phase 1 nodes.

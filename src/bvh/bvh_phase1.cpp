@@ -44,6 +44,7 @@ BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
     bvh_prepare(c, tris, s);
     r.n = s.n;
     if (r.n == 0) return r;
+    r.root_box = reduce(c, "bvh/bounds", s.aabb.data(), r.n, Aabb::empty(), AabbMerge());
     resize_for_copy(r.aabb, r.n);
     resize_for_copy(r.ids, r.n);
     copy_to_host(c, r.aabb.data(), s.aabb.data(), r.n * sizeof(Aabb));

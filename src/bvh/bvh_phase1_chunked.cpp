@@ -109,6 +109,7 @@ BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPoo
           },
           Aabb::empty(), AabbMerge());
       cbounds.grow(cb);
+      r.root_box.grow(reduce(c, "bvh/chunk_bounds", b, m, Aabb::empty(), AabbMerge()));  // degenerate: empty
       copy_to_host(c, tri_box.data() + t0, b, m * sizeof(Aabb));
       r.bytes_to_host += double(m * sizeof(Aabb));
       ++r.phase1_chunks;

@@ -16,6 +16,17 @@ def soup(n, seed=0, spread=10.0, size=0.3):
     return bt.Mesh(v, np.arange(3 * n, dtype=np.uint32).reshape(-1, 3), name="soup")
 
 
+TREE_STATS = ("sah_cost", "leaves", "references", "depth", "degenerate", "nodes")
+
+
+def assert_same_stats(a, b):
+    """Equal stats of equal trees: in core they are summed on the device over the node array,
+    out of core per batch on the device and over phase 1's top on the host, in exact fixed
+    point, so every schedule gives the same bits."""
+    for k in TREE_STATS:
+        assert a.stats[k] == b.stats[k], (k, a.stats[k], b.stats[k])
+
+
 def grid(n_side, z=0.0):
     """A flat (all coplanar) grid of 2*n_side^2 triangles at height z."""
     xs = np.linspace(0, 1, n_side + 1, dtype=np.float32)
@@ -80,10 +91,7 @@ def test_out_of_core_equals_in_core_and_oracle(soup20k, any_hit):
     assert b.stats.out_of_core == 1 and b.stats.batches > 1
     assert b.stats.peak_bytes <= 3 * 2**20
     assert a.digest() == b.digest()
-    # In core the stats are summed over the nodes on the device, out of core by a host walk:
-    # exact sums of the same nodes, so equal.
-    for k in ("sah_cost", "leaves", "references", "depth", "degenerate", "nodes"):
-        assert a.stats[k] == b.stats[k], k
+    assert_same_stats(a, b)
     check(b, soup20k)
     o, d = random_rays(soup20k, 300, seed=5)
     assert_hits_equal(b, soup20k, o, d, any_hit=any_hit)
@@ -107,6 +115,7 @@ def test_out_of_core_oversized_node_split_on_host(limit):
     assert b.stats.phase1_on_host == 0 and b.stats.splitting_nodes > 8  # SAH levels below the LBVH's 8
     assert b.stats.peak_bytes <= bt.parse_memory(limit)
     assert a.digest() == b.digest()
+    assert_same_stats(a, b)
 
 
 def test_out_of_core_host_levels_profiled_apart(soup20k):
@@ -128,6 +137,7 @@ def test_out_of_core_phase1_top_paths(soup20k, morton_levels, limit):
     b = bt.build_bvh(soup20k, device="cpu", morton_levels=morton_levels, memory_limit=limit, out_of_core=True)
     assert b.stats.out_of_core == 1 and b.stats.batches > 1
     assert a.digest() == b.digest()
+    assert_same_stats(a, b)
     assert b.stats.splitting_nodes >= 2
     if morton_levels == 3:
         assert b.stats.splitting_nodes == 8  # the LBVH levels' nodes, nothing split on the host
@@ -148,6 +158,7 @@ def test_out_of_core_chunked_phase1_same_tree(limit, chunks):
     assert b.stats.phase1_on_host == 0 and b.stats.phase1_chunks == chunks
     assert b.stats.peak_bytes <= bt.parse_memory(limit)
     assert a.digest() == b.digest()
+    assert_same_stats(a, b)
     assert b.stats.degenerate == a.stats.degenerate > 0
 
 
@@ -160,6 +171,7 @@ def test_out_of_core_chunked_phase1_retry_halves_chunk():
     assert b.stats.phase1_retries >= 1 and b.stats.phase1_chunks >= 2
     assert b.stats.peak_bytes <= 4 * 2**20
     assert a.digest() == b.digest()
+    assert_same_stats(a, b)
 
 
 def test_out_of_core_lbvh_boxes_with_signed_zeros():
@@ -183,8 +195,10 @@ def test_out_of_core_lbvh_boxes_with_signed_zeros():
 
 def test_workers_identical(soup20k):
     kw = dict(device="cpu", memory_limit="3MB", out_of_core=True, splitting_nodes=128)
-    digests = {bt.build_bvh(soup20k, workers=w, **kw).digest() for w in (1, 2, 3)}
-    assert len(digests) == 1
+    trees = [bt.build_bvh(soup20k, workers=w, **kw) for w in (1, 2, 3)]
+    assert len({t.digest() for t in trees}) == 1
+    for t in trees[1:]:
+        assert_same_stats(trees[0], t)
 
 
 def test_overlapped_transfers_same_tree_and_timeline(soup20k):
@@ -193,6 +207,7 @@ def test_overlapped_transfers_same_tree_and_timeline(soup20k):
     ov = bt.build_bvh(soup20k, **kw)
     assert (ov.stats.overlap_transfers, serial.stats.overlap_transfers) == (1, 0)
     assert ov.digest() == serial.digest()
+    assert_same_stats(ov, serial)
     assert ov.stats.peak_bytes <= 3 * 2**20
     ev = ov.timeline()
     builds = [e for e in ev if e["what"] == "build"]
@@ -226,6 +241,7 @@ def test_phase2_rollback_same_tree():
                          phase2_max_prims=max_prims)
         assert t.stats.peak_bytes <= 3 * 2**20, max_prims
         assert t.digest() == base.digest(), max_prims
+        assert_same_stats(base, t)
         if t.stats.rollbacks:
             seen.add(t.stats.overlap_transfers)
     assert seen == {0, 1}, "rollbacks were not exercised in both schedules"

@@ -77,12 +77,14 @@ def test_bvh_workers_stat_phase1_on_host():
     # small that phase 1 runs on the host and only the batches use the pool.
     m = soup(20000, seed=2)
     kw = dict(device="cpu", memory_limit="2MB", out_of_core=True, splitting_nodes=64)
-    ref = bt.build_bvh(m, device="cpu").digest()
+    ref = bt.build_bvh(m, device="cpu")
     for w in (2, 3):
         t = bt.build_bvh(m, workers=w, **kw)
         assert t.stats.out_of_core == 1 and t.stats.phase1_on_host == 1 and t.stats.batches > 1
         assert t.stats.workers == w and t.stats.peak_bytes <= 2 * 2**20
-        assert t.digest() == ref
+        assert t.digest() == ref.digest()
+        for k in ("sah_cost", "leaves", "references", "depth", "degenerate", "nodes"):
+            assert t.stats[k] == ref.stats[k], k  # phase 1's root box from the host pass
 
 
 @pytest.mark.parametrize("w", [0, -1])

@@ -17,9 +17,9 @@ COLUMNS = [
 PHASES = ("reserve_ms", "setup_ms", "large_stage_ms", "small_stage_ms", "phase1_ms", "phase2_ms", "transfer_ms",
           "upload_ms", "copy_out_ms", "output_shrink_ms", "measures_ms")
 # The parts of build_ms that are not the build on the device: reserving the pool, the mesh's
-# upload, the tree's download, the stats' walk on the host. "w/o host" is the rate without them
-# (what a mesh already on the GPU and a tree left there would see); the target is judged on
-# build_ms.
+# upload, the tree's download (a tree that leaves the GPU), the out-of-core BVH's host sums.
+# "w/o host" is the rate without them (what a mesh already on the GPU would see); the target is
+# judged on build_ms.
 HOST_PHASES = ("reserve_ms", "upload_ms", "copy_out_ms", "measures_ms")
 
 
@@ -88,7 +88,7 @@ def run(cfg, device, budget):
             row["verdict"] = "FAIL" if device == "cuda" else "n/a"
     sec.notes.append("ms column: build time for builds, trace time for traces; rays: "
                      f"{cfg['width']}x{cfg['height']} primary")
-    sec.notes.append("host ms: the last build's pool reservation, mesh upload, tree download and stats walk; "
+    sec.notes.append("host ms: the last build's pool reservation, mesh upload, tree download and host stats; "
                      "w/o host: Mtri/s of build ms minus host ms (the verdict is on build ms); fetch ms: "
                      "an in-core CUDA BVH stays on the GPU (tree_on_device), and its host arrays come "
                      "on first host use, this long, outside build ms")
