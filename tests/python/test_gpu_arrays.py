@@ -175,7 +175,7 @@ def test_in_core_bvh_stays_on_the_gpu_and_fetches_its_host_arrays_on_first_use()
     cpu = bt.build_bvh(m, device="cpu")
     cupy.get_default_memory_pool().free_all_blocks()
     free0 = cupy.cuda.runtime.memGetInfo()[0]
-    bound = int(cpu.stats.peak_bytes * 1.05)
+    bound = int(cpu.stats.peak_bytes * 1.25)  # CUB scratch differs from the CPU backend's
     lows = []
     g = bt.build_bvh(m, device="cuda", memory_limit=bound, out_of_core=False,
                      progress=lambda phase, f: lows.append(cupy.cuda.runtime.memGetInfo()[0]))
