@@ -2,6 +2,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <vector>
 
 #include "boundtree/bvh.h"
@@ -34,6 +35,23 @@ struct Hits {
   std::vector<int32_t> prim;
   Stats stats;  // backend, rays, ms (tree traces add trace_ms, mrays_per_s and the bytes moved: src/trace/ray_arrays.h)
 };
+
+// A tree's GPU copy (the one its CUDA traces use), for the caller's own kernels: `num_nodes`
+// nodes of `node_bytes` each (KdNode or BvhNode) and `num_indices` triangle ids (the kd-tree's
+// leaf_indices, the BVH's prim_indices) on CUDA device `device`. `keep` holds the copy alive
+// after the tree is gone. Read-only: traces of the tree read the same memory.
+struct TreeDeviceArrays {
+  int device = -1;
+  const void* nodes = nullptr;
+  uint64_t num_nodes = 0, node_bytes = 0;
+  const uint32_t* indices = nullptr;
+  uint64_t num_indices = 0;
+  std::shared_ptr<const void> keep;
+};
+// Uploads the tree once where it has no GPU copy yet (an in-core BVH built on CUDA has one).
+// Throws Error without a CUDA device.
+TreeDeviceArrays kdtree_device_arrays(const KdTree& tree);
+TreeDeviceArrays bvh_device_arrays(const Bvh& tree);
 
 Hits trace_bruteforce(const MeshView& mesh, const RayBatch& rays, Device device);
 Hits trace_kdtree(const KdTree& tree, const MeshView& mesh, const RayBatch& rays, Device device);

@@ -8,7 +8,7 @@
 
 from .errors import BackendError, Error, InvalidMeshError, MemoryLimitError
 from .mesh import Mesh, load_mesh, resolve_scene, scene, scene_names
-from .trees import Bvh, KdTree, build_bvh, build_kdtree, load_tree, parse_memory, trace_bruteforce
+from .trees import Bvh, GpuArrayView, KdTree, build_bvh, build_kdtree, load_tree, parse_memory, trace_bruteforce
 from .render import render
 from .png import write_png
 from .animate import animate
@@ -36,7 +36,7 @@ def cuda_compiled() -> bool:
 __all__ = [
     "Error", "InvalidMeshError", "MemoryLimitError", "BackendError",
     "Mesh", "load_mesh", "scene", "scene_names", "resolve_scene",
-    "build_kdtree", "build_bvh", "load_tree", "KdTree", "Bvh", "trace_bruteforce",
+    "build_kdtree", "build_bvh", "load_tree", "KdTree", "Bvh", "GpuArrayView", "trace_bruteforce",
     "parse_memory", "backends", "cuda_compiled",
     "render", "write_png", "animate", "demo",
 ]

@@ -125,6 +125,28 @@ def trace_bruteforce(mesh: Mesh, origins, directions, tmin=0.0, tmax=math.inf, d
     return t, prim
 
 
+class GpuArrayView:
+    """A zero-copy, read-only view of GPU memory a tree's GPU copy owns, exposed through
+    ``__cuda_array_interface__`` (version 3): ``cupy.asarray(view)``,
+    ``torch.as_tensor(view, device="cuda")`` and ``numba.cuda.as_cuda_array(view)`` read it in
+    place. The view (and arrays made from it) keeps the memory alive; do not write to it,
+    traces of the tree read the same memory."""
+
+    def __init__(self, ptr, shape, typestr, strides, device, keep):
+        self.device = device
+        self._keep = keep
+        self.__cuda_array_interface__ = {"shape": tuple(shape), "typestr": typestr, "data": (int(ptr), False),
+                                         "strides": tuple(strides), "version": 3, "stream": None}
+
+    @property
+    def shape(self):
+        return self.__cuda_array_interface__["shape"]
+
+    def __repr__(self):
+        cai = self.__cuda_array_interface__
+        return f"GpuArrayView(shape={cai['shape']}, typestr={cai['typestr']!r}, device={self.device})"
+
+
 class _Tree:
     _kind = "tree"
 
@@ -182,6 +204,10 @@ class _Tree:
         GPU fetches its host arrays first. The next GPU trace uploads the tree again."""
         self._native.release_device_copy()
 
+    def _device_views(self):
+        """(device, node pointer, nodes, node bytes, index pointer, indices, keep-alive)."""
+        return self._native.device_arrays()
+
     def save(self, path):
         """Writes the tree (without its mesh) to ``path``; read it back with load_tree."""
         self._native.save(os.fspath(path))
@@ -209,6 +235,15 @@ class KdTree(_Tree):
         """The root cell as ((lo x, y, z), (hi x, y, z)), world units."""
         return self._native.bounds()
 
+    def device_arrays(self):
+        """The tree's GPU copy for your own CUDA kernels, zero-copy: (nodes (nodes, 2) uint32 as
+        nodes(), leaf_indices (n,) uint32), as GpuArrayView objects (cupy.asarray(v),
+        torch.as_tensor(v, device="cuda")). Uploads the tree once if it has no GPU copy yet (as
+        its first CUDA trace would). Raises boundtree.Error without a CUDA device."""
+        dev, nodes, nn, nbytes, idx, ni, keep = self._device_views()
+        return (GpuArrayView(nodes, (nn, 2), "<u4", (nbytes, 4), dev, keep),
+                GpuArrayView(idx, (ni,), "<u4", (4,), dev, keep))
+
 
 class Bvh(_Tree):
     """A binary BVH."""
@@ -222,6 +257,18 @@ class Bvh(_Tree):
     def prim_indices(self):
         """Triangle ids (uint32) that leaves index into."""
         return self._native.prim_indices()
+
+    def device_arrays(self):
+        """The tree's GPU copy for your own CUDA kernels, zero-copy: (boxes (nodes, 6) float32,
+        links (nodes, 2) uint32, prim_indices (n,) uint32) as nodes() and prim_indices() lay them
+        out, as GpuArrayView objects (cupy.asarray(v), torch.as_tensor(v, device="cuda")); each
+        node is 32 bytes (boxes and links are strided views of the same nodes). An in-core BVH
+        built on CUDA is already there (nothing is copied); another tree is uploaded once, as
+        its first CUDA trace would. Raises boundtree.Error without a CUDA device."""
+        dev, nodes, nn, nbytes, idx, ni, keep = self._device_views()
+        return (GpuArrayView(nodes, (nn, 6), "<f4", (nbytes, 4), dev, keep),
+                GpuArrayView(nodes + 24, (nn, 2), "<u4", (nbytes, 4), dev, keep),
+                GpuArrayView(idx, (ni,), "<u4", (4,), dev, keep))
 
     def timeline(self):
         """Spans of an out-of-core build (empty for in-core and loaded trees), as dicts with

@@ -123,9 +123,20 @@ BvhOptions bvh_options(const nb::dict& kw) {
   return o;
 }
 
+// Holds a tree's GPU copy alive for the Python views of it (boundtree.trees.Bvh.device_arrays).
+struct DeviceMemory {
+  std::shared_ptr<const void> keep;
+};
+
+nb::tuple device_arrays_tuple(TreeDeviceArrays&& a) {
+  return nb::make_tuple(a.device, uintptr_t(a.nodes), a.num_nodes, a.node_bytes, uintptr_t(a.indices), a.num_indices,
+                        DeviceMemory{std::move(a.keep)});
+}
+
 }  // namespace
 
 void bind_trees(nb::module_& m) {
+  nb::class_<DeviceMemory>(m, "_DeviceMemory");
   nb::class_<KdTree>(m, "KdTree")
       .def_prop_ro("stats", [](const KdTree& t) { return stats_to_dict(t.stats); })
       .def_ro("num_triangles", &KdTree::num_triangles)
@@ -156,6 +167,14 @@ void bind_trees(nb::module_& m) {
          nb::arg("tmax"), nb::arg("any_hit"), nb::arg("device"), nb::arg("out_t") = nb::none(),
          nb::arg("out_prim") = nb::none())
       .def("release_device_copy", [](KdTree& t) { t.traversal_cache.reset(); })
+      .def("device_arrays", [](const KdTree& t) {
+        TreeDeviceArrays a;
+        {
+          nb::gil_scoped_release nogil;
+          a = kdtree_device_arrays(t);
+        }
+        return device_arrays_tuple(std::move(a));
+      })
       .def("save", [](const KdTree& t, const std::string& path) { save_kdtree(t, path); });
 
   nb::class_<Bvh>(m, "Bvh")
@@ -210,6 +229,14 @@ void bind_trees(nb::module_& m) {
          nb::arg("tmax"), nb::arg("any_hit"), nb::arg("device"), nb::arg("out_t") = nb::none(),
          nb::arg("out_prim") = nb::none())
       .def("release_device_copy", [](Bvh& t) { t.release_device_copy(); })
+      .def("device_arrays", [](const Bvh& t) {
+        TreeDeviceArrays a;
+        {
+          nb::gil_scoped_release nogil;
+          a = bvh_device_arrays(t);
+        }
+        return device_arrays_tuple(std::move(a));
+      })
       .def("fetch_host_arrays", [](const Bvh& t) {
         // ms to bring a tree still only on the GPU into host memory (0 where it is there).
         nb::gil_scoped_release nogil;

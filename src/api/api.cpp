@@ -215,6 +215,25 @@ Hits trace_kdtree(const KdTree& tree, const MeshView& mesh, const RayBatch& rays
                     [&] { return cpu::trace_kdtree(tree, mesh, rays); });
 }
 
+namespace {
+void require_cuda_for_device_arrays() {
+#if defined(BOUNDTREE_HAS_CUDA)
+  if (cuda::device_present()) return;
+#endif
+  throw Error("a tree's GPU arrays need a CUDA device (none is present, or this build has no CUDA backend)");
+}
+}  // namespace
+
+TreeDeviceArrays kdtree_device_arrays(const KdTree& tree) {
+  require_cuda_for_device_arrays();
+  return BT_DISPATCH(Device::CUDA, kdtree_device_arrays(tree));
+}
+
+TreeDeviceArrays bvh_device_arrays(const Bvh& tree) {
+  require_cuda_for_device_arrays();
+  return BT_DISPATCH(Device::CUDA, bvh_device_arrays(tree));
+}
+
 Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays, Device device) {
   check_rays(rays);
   check_tree_matches_mesh(tree.num_triangles, mesh);

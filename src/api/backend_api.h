@@ -20,6 +20,8 @@ namespace boundtree {
   Image render_kdtree_job(const KdTree& tree, const MeshView& mesh, const RenderJob& job);           \
   Image render_bvh_job(const Bvh& tree, const MeshView& mesh, const RenderJob& job);                 \
   MeshReport validate_mesh_on_backend(const MeshView& mesh);                                         \
+  TreeDeviceArrays kdtree_device_arrays(const KdTree& tree);                                         \
+  TreeDeviceArrays bvh_device_arrays(const Bvh& tree);                                               \
   bool device_present();
 
 namespace cpu {

@@ -67,5 +67,20 @@ Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays) {
   return h;
 }
 
+TreeDeviceArrays bvh_device_arrays(const Bvh& tree) {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  bvh_require_traceable_depth(tree);
+  Context c;
+  uint64_t uploaded = 0;
+  auto copy = resident_on_backend<BvhOnBackend>(
+      c, tree, tree.num_nodes() * sizeof(BvhNode) + tree.num_prim_indices() * 4, "the BVH", uploaded);
+  const BvhView& v = copy->view();
+  return tree_device_arrays(copy, v.nodes, v.num_nodes, sizeof(BvhNode), v.prim_indices, tree.num_prim_indices());
+#else
+  (void)tree;
+  throw Error("a tree's GPU arrays need the CUDA backend");
+#endif
+}
+
 }  // namespace BT_BACKEND
 }  // namespace boundtree

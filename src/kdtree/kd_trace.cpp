@@ -2,6 +2,7 @@
 #include <chrono>
 
 #include "api/backend_api.h"
+#include "boundtree/errors.h"
 #include "kdtree/kd_on_backend.h"
 #include "kdtree/kd_traverse.h"
 #include "trace/resident_tree.h"
@@ -33,6 +34,21 @@ Hits trace_kdtree(const KdTree& tree, const MeshView& mesh, const RayBatch& rays
   h.stats.set("tree_upload_bytes", double(tree_uploaded));
   h.stats.set("scene_upload_bytes", double(scene.uploaded_bytes()));
   return h;
+}
+
+TreeDeviceArrays kdtree_device_arrays(const KdTree& tree) {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  Context c;
+  uint64_t uploaded = 0;
+  auto copy = resident_on_backend<KdTreeOnBackend>(
+      c, tree, tree.nodes.size() * sizeof(KdNode) + tree.leaf_indices.size() * sizeof(uint32_t), "the kd-tree",
+      uploaded);
+  const KdTreeView& v = copy->view();
+  return tree_device_arrays(copy, v.nodes, v.num_nodes, sizeof(KdNode), v.leaf_indices, tree.leaf_indices.size());
+#else
+  (void)tree;
+  throw Error("a tree's GPU arrays need the CUDA backend");
+#endif
 }
 
 }  // namespace BT_BACKEND

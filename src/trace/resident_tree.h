@@ -8,6 +8,7 @@
 
 #include <memory>
 
+#include "boundtree/trace.h"
 #include "exec/exec.h"
 #include "trace/device_room.h"
 
@@ -46,6 +47,23 @@ std::shared_ptr<const OnBackend> resident_on_backend(Context& c, const Tree& tre
   (void)what;
   return std::make_shared<const OnBackend>(c, tree);
 #endif
+}
+
+// A tree's GPU copy as TreeDeviceArrays (boundtree/trace.h), for the caller's kernels.
+template <class OnBackend>
+TreeDeviceArrays tree_device_arrays(std::shared_ptr<const OnBackend> copy, const void* nodes, uint64_t num_nodes,
+                                    uint64_t node_bytes, const uint32_t* indices, uint64_t num_indices) {
+  TreeDeviceArrays a;
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  BT_CUDA_CHECK(cudaGetDevice(&a.device));
+#endif
+  a.nodes = nodes;
+  a.num_nodes = num_nodes;
+  a.node_bytes = node_bytes;
+  a.indices = indices;
+  a.num_indices = num_indices;
+  a.keep = std::move(copy);
+  return a;
 }
 
 // A build that leaves its tree on the GPU: `copy` becomes the tree's traversal copy on the

@@ -361,6 +361,16 @@ def test_save_load_roundtrip(tmp_path, soup20k):
     assert u.sah_cost() == pytest.approx(t.sah_cost())
 
 
+def test_device_arrays_need_cuda(soup20k):
+    if "cuda" in devices():
+        pytest.skip("a CUDA device is present: test_gpu_arrays.py covers device_arrays()")
+    t = bt.build_bvh(soup20k, device="cpu")
+    with pytest.raises(bt.Error, match="need a CUDA device"):
+        t.device_arrays()
+    with pytest.raises(bt.Error, match="need a CUDA device"):
+        bt.build_kdtree(soup20k, device="cpu").device_arrays()
+
+
 def test_bad_options(soup20k):
     with pytest.raises(bt.Error):
         bt.build_bvh(soup20k, device="cpu", bins=100)

@@ -225,3 +225,32 @@ def test_trace_falls_back_to_the_cpu_when_the_tree_does_not_fit_the_gpu():
     finally:
         del hog
         pool.free_all_blocks()
+
+
+@pytest.mark.parametrize("build", [bt.build_kdtree, bt.build_bvh])
+def test_device_arrays_are_the_gpu_copy_zero_copy(build):
+    """device_arrays() hands out the tree's GPU copy (the one its traces use) as
+    __cuda_array_interface__ views: CuPy and PyTorch read them in place, their contents are
+    the host arrays, and they outlive the tree and release_device_copy()."""
+    m = bt.scene("terrain", 200_000, seed=7)
+    tree = build(m, device="cuda")
+    views = tree.device_arrays()
+    host = (tree.nodes(), tree.leaf_indices()) if build is bt.build_kdtree else (*tree.nodes(), tree.prim_indices())
+    assert len(views) == len(host)
+    for v, h in zip(views, host):
+        g = cupy.asarray(v)
+        assert g.data.ptr == v.__cuda_array_interface__["data"][0]  # a view, not a copy
+        assert g.shape == h.shape and np.array_equal(cupy.asnumpy(g), h)
+    org, d = random_rays(m, 5_000, seed=17)
+    tree.trace(org, d, device="cuda")
+    assert tree.last_trace_stats["tree_upload_bytes"] == 0  # the same copy
+    first = cupy.asarray(views[0])
+    tree.release_device_copy()
+    del tree
+    assert np.array_equal(cupy.asnumpy(first), host[0])  # the views keep the memory alive
+    try:
+        import torch
+    except ImportError:
+        return
+    t = torch.as_tensor(views[-1], device="cuda")  # uint32: read back through int32 bits
+    assert t.is_cuda and np.array_equal(t.cpu().view(torch.int32).numpy().view(np.uint32), host[-1])
