@@ -117,15 +117,16 @@ void bvh_finish_output(BvhOutput&& out, Bvh& t, uint64_t pool_bytes, Stats& st) 
   int device = 0;
   BT_CUDA_CHECK(cudaGetDevice(&device));
   t.defer_host_arrays(nn, np, [copy, device, nn, np](BvhArrays& h) {
-    int current = 0;
-    BT_CUDA_CHECK(cudaGetDevice(&current));
-    BT_CUDA_CHECK(cudaSetDevice(device));
+    struct OnDevice {  // the fetch may run on any thread, current on any device
+      int previous = 0;
+      explicit OnDevice(int d) { BT_CUDA_CHECK(cudaGetDevice(&previous)); BT_CUDA_CHECK(cudaSetDevice(d)); }
+      ~OnDevice() { cudaSetDevice(previous); }
+    } on_device(device);
     Context fc;
     resize_for_copy(h.nodes, nn);
     resize_for_copy(h.prim_indices, np);
     copy_to_host(fc, h.nodes.data(), copy->view().nodes, nn * sizeof(BvhNode));
     copy_to_host(fc, h.prim_indices.data(), copy->view().prim_indices, np * 4);
-    BT_CUDA_CHECK(cudaSetDevice(current));
   });
   st.set("tree_on_device", 1);
   st.set("output_shrink_ms", bvh_ms_since(t_copy));  // the node array cut to size, on the device
