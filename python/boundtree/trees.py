@@ -267,7 +267,7 @@ class Bvh(_Tree):
         its first CUDA trace would. Raises boundtree.Error without a CUDA device."""
         dev, nodes, nn, nbytes, idx, ni, keep = self._device_views()
         return (GpuArrayView(nodes, (nn, 6), "<f4", (nbytes, 4), dev, keep),
-                GpuArrayView(nodes + 24, (nn, 2), "<u4", (nbytes, 4), dev, keep),
+                GpuArrayView(nodes + 24 if nn else 0, (nn, 2), "<u4", (nbytes, 4), dev, keep),
                 GpuArrayView(idx, (ni,), "<u4", (4,), dev, keep))
 
     def timeline(self):

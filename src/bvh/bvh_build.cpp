@@ -107,10 +107,14 @@ void bvh_finish_output(BvhOutput&& out, Bvh& t, uint64_t pool_bytes, Stats& st) 
   if (nn == 0) return;
 #if defined(BOUNDTREE_CUDA_BACKEND)
   if (nn * sizeof(BvhNode) <= pool_bytes) {  // always, but the bound is what says so
-    UnpooledArray<BvhNode> exact(nn);
-    copy_on_device(c, exact.data(), out.nodes.data(), nn * sizeof(BvhNode));
-    c.synchronize();
-    out.nodes = std::move(exact);
+    try {
+      UnpooledArray<BvhNode> exact(nn);
+      copy_on_device(c, exact.data(), out.nodes.data(), nn * sizeof(BvhNode));
+      c.synchronize();
+      out.nodes = std::move(exact);
+    } catch (const MemoryLimitError&) {
+      // Another user took the pool's bytes meanwhile: the tree keeps its 2n - 1 node array.
+    }
   }
   auto copy = std::make_shared<const BvhOnBackend>(std::move(out.nodes), std::move(out.ids), nn);
   adopt_resident_copy(t, copy);
@@ -169,25 +173,36 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
                                 format_bytes(bvh_incore_bytes(nt, p.bins)),
                             bvh_incore_bytes(nt, p.bins));
   };
-  if (!ooc && bvh_output_bytes(nt) >= reserve) throw incore_error("its output alone needs " + format_bytes(bvh_output_bytes(nt)));
+  if (!ooc && nt && bvh_output_bytes(nt) >= reserve) {
+    if (o.out_of_core != OutOfCore::Auto) throw incore_error("its output alone needs " + format_bytes(bvh_output_bytes(nt)));
+    ooc = true;
+  }
   Stats st;
   Timings timings;
   Bvh t;
   uint64_t peak = 0;
   double reserve_ms = 0;
+  // In core: the output first, then the pool from the rest of the bound; the pool goes before
+  // the output is finished, so the device never holds more than the bound.
+  std::unique_ptr<BvhOutput> out;
   if (!ooc) {
-    // The output first, then the pool from the rest of the bound; the pool goes before the
-    // output is finished, so the device never holds more than the bound.
-    BvhOutput out(nt);
+    try {
+      out.reset(new BvhOutput(nt));
+    } catch (const MemoryLimitError&) {  // the device cannot hold it beside what it holds already
+      if (o.out_of_core != OutOfCore::Auto) throw;
+      ooc = true;
+    }
+  }
+  if (!ooc) {
     const uint64_t pool_bytes = reserve - bvh_output_bytes(nt);
     std::unique_ptr<MemoryPool> pool(new MemoryPool(reserve_backend_memory(pool_bytes)));
     reserve_ms = bvh_ms_since(t0);
     if (o.fail_allocation >= 0) pool->fail_allocation(o.fail_allocation);
     try {
-      bvh_build_incore(mesh, p, *pool, out, o, &timings, st);
+      bvh_build_incore(mesh, p, *pool, *out, o, &timings, st);
       peak = pool->high_water() + bvh_output_bytes(nt);
       pool.reset();
-      bvh_finish_output(std::move(out), t, pool_bytes, st);
+      bvh_finish_output(std::move(*out), t, pool_bytes, st);
     } catch (const PoolExhausted& e) {
       if (e.injected) throw;
       if (o.out_of_core != OutOfCore::Auto) throw incore_error(e.what());

@@ -67,11 +67,13 @@ BvhTreeMeasures bvh_batch_measures(Context& c, const BvhPhase1& ph, const BvhBat
   Buffer<uint32_t> depth(c, num, "bvh batch: node depths");
   uint32_t* dp = depth.data();
   copy_to_device(c, dp, ph.split_depth.data() + bt.j0, (bt.j1 - bt.j0) * 4);
-  for (const auto& [first, size] : levels)
-    parallel_for(c, "bvh/batch_depths", size, [=] BT_HD(uint64_t i) {
+  for (const auto& level : levels) {
+    const uint64_t first = level.first;  // a plain copy: lambdas may not capture structured bindings (C++17)
+    parallel_for(c, "bvh/batch_depths", level.second, [=] BT_HD(uint64_t i) {
       const BvhNode& n = nodes[first + i];
       if (!n.is_leaf()) dp[n.first] = dp[n.first + 1] = dp[first + i] + 1;
     });
+  }
   const double inv_root = bvh_inv_root_area(ph.root_box);
   return transform_reduce(c, "bvh/batch_measures", num, [=] BT_HD(uint64_t i) {
     BvhTreeMeasures m;

@@ -69,7 +69,6 @@ Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays) {
 
 TreeDeviceArrays bvh_device_arrays(const Bvh& tree) {
 #if defined(BOUNDTREE_CUDA_BACKEND)
-  bvh_require_traceable_depth(tree);
   Context c;
   uint64_t uploaded = 0;
   auto copy = resident_on_backend<BvhOnBackend>(
