@@ -91,6 +91,7 @@ struct Bvh {
   BvhArrays& edit() {
     BvhArrays& a = host_.edit();
     traversal_cache.reset();
+    built_depth_ = 0;
     return a;
   }
   // The builder on a GPU: the tree stays there (in traversal_cache); `fetch` fills the host
@@ -112,6 +113,12 @@ struct Bvh {
  private:
   LazyHost<BvhArrays> host_;
   uint64_t pending_nodes_ = 0, pending_prims_ = 0;
+  uint32_t built_depth_ = 0;  // the builder's exact depth (0: unknown, e.g. loaded or edited)
+
+ public:
+  // The depth a builder counted, so traces need not walk the tree to check it (0: unknown).
+  uint32_t built_depth() const { return built_depth_; }
+  void set_built_depth(uint32_t depth) { built_depth_ = depth; }
 };
 
 Bvh build_bvh(const MeshView& mesh, const BvhOptions& options);

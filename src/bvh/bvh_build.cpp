@@ -223,6 +223,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   t.stats = st;
   t.stats.backend = backend_label();
   t.stats.set("triangles", double(nt));
+  t.set_built_depth(uint32_t(t.stats.get("depth")));
   t.stats.set("peak_bytes", double(peak));
   t.stats.set("memory_limit", double(o.memory_limit));
   t.stats.set("out_of_core", ooc ? 1 : 0);

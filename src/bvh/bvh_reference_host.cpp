@@ -110,6 +110,7 @@ Bvh build_bvh_reference(const MeshView& mesh, const BvhOptions& o) {
   t.stats.backend = "reference";
   t.stats.set("triangles", double(mesh.num_triangles));
   bvh_fill_tree_stats(t);
+  t.set_built_depth(uint32_t(t.stats.get("depth")));
   t.stats.set("peak_bytes", 0.0);    // host vectors, no pool: the reference is unbounded
   t.stats.set("memory_limit", 0.0);  // 0 = unbounded, as in BvhOptions
   t.stats.set("build_ms", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());

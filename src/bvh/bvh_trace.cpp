@@ -13,13 +13,12 @@ namespace boundtree {
 namespace BT_BACKEND {
 
 uint32_t bvh_require_traceable_depth(const Bvh& t) {
-  if (t.host_arrays_pending()) {
-    // The in-core GPU build's own tree, still only on the GPU: its depth is the number of
-    // levels the builder ran.
-    const uint32_t levels = uint32_t(t.stats.get("depth"));
-    if (levels > uint32_t(kBvhStackSize))
+  if (t.built_depth()) {
+    // A builder's own tree (not loaded, not edited): its depth is what the builder counted, so
+    // no walk of the host tree (which a tree still only on the GPU does not have).
+    if (t.built_depth() > uint32_t(kBvhStackSize))
       throw Error("BVH deeper than the traversal stack (" + std::to_string(kBvhStackSize) + " levels)");
-    return levels;
+    return t.built_depth();
   }
   const HostVector<BvhNode>& nodes = t.nodes();
   if (nodes.empty()) return 0;

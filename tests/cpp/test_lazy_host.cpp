@@ -82,3 +82,13 @@ TEST(LazyHost, BvhSizesWithoutFetchingAndEditFetchesFirst) {
   EXPECT_EQ(copy.nodes().size(), 3u);
   EXPECT_EQ(fetches, 1);
 }
+
+TEST(LazyHost, BuiltDepthSurvivesCopiesAndIsForgottenOnEdit) {
+  Bvh t;
+  t.set_built_depth(7);
+  Bvh copy = t;
+  EXPECT_EQ(copy.built_depth(), 7u);
+  copy.edit();  // an edited tree is checked by a walk again
+  EXPECT_EQ(copy.built_depth(), 0u);
+  EXPECT_EQ(t.built_depth(), 7u);
+}
