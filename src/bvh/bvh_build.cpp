@@ -207,6 +207,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
       if (e.injected) throw;
       if (o.out_of_core != OutOfCore::Auto) throw incore_error(e.what());
       ooc = true;  // estimate was short: fall back (same tree)
+      out.reset();  // its bytes are the out-of-core pool's now
       st = Stats();
     }
   }
