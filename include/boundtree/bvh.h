@@ -106,19 +106,16 @@ struct Bvh {
     host_.get();
     traversal_cache.reset();
   }
-  BvhView host_view() const { return {nodes().data(), prim_indices().data(), uint32_t(nodes().size())}; }
+  // The depth a builder counted, so traces need not walk the tree to check it (0: unknown).
+  uint32_t built_depth() const { return built_depth_; }
+  void set_built_depth(uint32_t depth) { built_depth_ = depth; }
   std::string digest() const;
   double sah_cost() const;
 
  private:
   LazyHost<BvhArrays> host_;
   uint64_t pending_nodes_ = 0, pending_prims_ = 0;
-  uint32_t built_depth_ = 0;  // the builder's exact depth (0: unknown, e.g. loaded or edited)
-
- public:
-  // The depth a builder counted, so traces need not walk the tree to check it (0: unknown).
-  uint32_t built_depth() const { return built_depth_; }
-  void set_built_depth(uint32_t depth) { built_depth_ = depth; }
+  uint32_t built_depth_ = 0;  // 0: unknown (a loaded or edited tree)
 };
 
 Bvh build_bvh(const MeshView& mesh, const BvhOptions& options);

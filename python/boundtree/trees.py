@@ -166,8 +166,8 @@ class _Tree:
         and depth are summed by the builder as it finishes nodes, in exact fixed point: the
         same for a tree however it was scheduled (any bound, rollbacks, thread count), and
         equal to sah_cost() up to the last bits of a float sum. Phase timers (ms): upload_ms,
-        reserve_ms, copy_out_ms (the tree into host memory; for an in-core BVH built on CUDA,
-        which stays on the GPU, its output shrunk to size there) and the builders' own. The
+        reserve_ms, copy_out_ms (the tree into host memory), output_shrink_ms (an in-core BVH
+        built on CUDA: its node array cut to size on the GPU, where it stays) and the builders' own. The
         BVH adds tree_on_device: 1 where the build left the tree on the GPU (in-core on CUDA),
         its host arrays (nodes(), prim_indices(), digest(), save()) then fetched on first use."""
         if self._stats is None:
@@ -204,10 +204,6 @@ class _Tree:
         GPU fetches its host arrays first. The next GPU trace uploads the tree again."""
         self._native.release_device_copy()
 
-    def _device_views(self):
-        """(device, node pointer, nodes, node bytes, index pointer, indices, keep-alive)."""
-        return self._native.device_arrays()
-
     def save(self, path):
         """Writes the tree (without its mesh) to ``path``; read it back with load_tree."""
         self._native.save(os.fspath(path))
@@ -240,7 +236,7 @@ class KdTree(_Tree):
         nodes(), leaf_indices (n,) uint32), as GpuArrayView objects (cupy.asarray(v),
         torch.as_tensor(v, device="cuda")). Uploads the tree once if it has no GPU copy yet (as
         its first CUDA trace would). Raises boundtree.Error without a CUDA device."""
-        dev, nodes, nn, nbytes, idx, ni, keep = self._device_views()
+        dev, nodes, nn, nbytes, idx, ni, keep = self._native.device_arrays()
         return (GpuArrayView(nodes, (nn, 2), "<u4", (nbytes, 4), dev, keep),
                 GpuArrayView(idx, (ni,), "<u4", (4,), dev, keep))
 
@@ -265,7 +261,7 @@ class Bvh(_Tree):
         node is 32 bytes (boxes and links are strided views of the same nodes). An in-core BVH
         built on CUDA is already there (nothing is copied); another tree is uploaded once, as
         its first CUDA trace would. Raises boundtree.Error without a CUDA device."""
-        dev, nodes, nn, nbytes, idx, ni, keep = self._device_views()
+        dev, nodes, nn, nbytes, idx, ni, keep = self._native.device_arrays()
         return (GpuArrayView(nodes, (nn, 6), "<f4", (nbytes, 4), dev, keep),
                 GpuArrayView(nodes + 24 if nn else 0, (nn, 2), "<u4", (nbytes, 4), dev, keep),
                 GpuArrayView(idx, (ni,), "<u4", (4,), dev, keep))

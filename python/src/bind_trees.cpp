@@ -128,7 +128,15 @@ struct DeviceMemory {
   std::shared_ptr<const void> keep;
 };
 
-nb::tuple device_arrays_tuple(TreeDeviceArrays&& a) {
+// (device, node pointer, nodes, node bytes, index pointer, indices, keep-alive) of a tree's GPU
+// copy, made (an upload, where there is none yet) without the GIL.
+template <class Tree>
+nb::tuple device_arrays_tuple(const Tree& t, TreeDeviceArrays (*get)(const Tree&)) {
+  TreeDeviceArrays a;
+  {
+    nb::gil_scoped_release nogil;
+    a = get(t);
+  }
   return nb::make_tuple(a.device, uintptr_t(a.nodes), a.num_nodes, a.node_bytes, uintptr_t(a.indices), a.num_indices,
                         DeviceMemory{std::move(a.keep)});
 }
@@ -167,14 +175,7 @@ void bind_trees(nb::module_& m) {
          nb::arg("tmax"), nb::arg("any_hit"), nb::arg("device"), nb::arg("out_t") = nb::none(),
          nb::arg("out_prim") = nb::none())
       .def("release_device_copy", [](KdTree& t) { t.traversal_cache.reset(); })
-      .def("device_arrays", [](const KdTree& t) {
-        TreeDeviceArrays a;
-        {
-          nb::gil_scoped_release nogil;
-          a = kdtree_device_arrays(t);
-        }
-        return device_arrays_tuple(std::move(a));
-      })
+      .def("device_arrays", [](const KdTree& t) { return device_arrays_tuple(t, &kdtree_device_arrays); })
       .def("save", [](const KdTree& t, const std::string& path) { save_kdtree(t, path); });
 
   nb::class_<Bvh>(m, "Bvh")
@@ -229,14 +230,7 @@ void bind_trees(nb::module_& m) {
          nb::arg("tmax"), nb::arg("any_hit"), nb::arg("device"), nb::arg("out_t") = nb::none(),
          nb::arg("out_prim") = nb::none())
       .def("release_device_copy", [](Bvh& t) { t.release_device_copy(); })
-      .def("device_arrays", [](const Bvh& t) {
-        TreeDeviceArrays a;
-        {
-          nb::gil_scoped_release nogil;
-          a = bvh_device_arrays(t);
-        }
-        return device_arrays_tuple(std::move(a));
-      })
+      .def("device_arrays", [](const Bvh& t) { return device_arrays_tuple(t, &bvh_device_arrays); })
       .def("fetch_host_arrays", [](const Bvh& t) {
         // ms to bring a tree still only on the GPU into host memory (0 where it is there).
         nb::gil_scoped_release nogil;

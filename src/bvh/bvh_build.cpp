@@ -97,6 +97,15 @@ void bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool
   out.num_prims = n;
 }
 
+// Host arrays of nn nodes and np ids, copied from the backend.
+void bvh_copy_to_host_arrays(Context& c, BvhArrays& h, const BvhNode* nodes, const uint32_t* ids, uint64_t nn,
+                             uint64_t np) {
+  resize_for_copy(h.nodes, nn);
+  resize_for_copy(h.prim_indices, np);
+  copy_to_host(c, h.nodes.data(), nodes, nn * sizeof(BvhNode));
+  copy_to_host(c, h.prim_indices.data(), ids, np * 4);
+}
+
 // The output into the tree, once the pool is gone. CUDA: the node array shrunk to the tree's
 // size (a device copy, while the pool's bytes are free again) becomes the tree's GPU copy, and
 // the host arrays are fetched from it on first use. CPU: copied into the host arrays.
@@ -127,20 +136,13 @@ void bvh_finish_output(BvhOutput&& out, Bvh& t, uint64_t pool_bytes, Stats& st) 
       ~OnDevice() { cudaSetDevice(previous); }
     } on_device(device);
     Context fc;
-    resize_for_copy(h.nodes, nn);
-    resize_for_copy(h.prim_indices, np);
-    copy_to_host(fc, h.nodes.data(), copy->view().nodes, nn * sizeof(BvhNode));
-    copy_to_host(fc, h.prim_indices.data(), copy->view().prim_indices, np * 4);
+    bvh_copy_to_host_arrays(fc, h, copy->view().nodes, copy->view().prim_indices, nn, np);
   });
   st.set("tree_on_device", 1);
   st.set("output_shrink_ms", bvh_ms_since(t_copy));  // the node array cut to size, on the device
 #else
   (void)pool_bytes;
-  BvhArrays& h = t.edit();
-  resize_for_copy(h.nodes, nn);
-  resize_for_copy(h.prim_indices, np);
-  copy_to_host(c, h.nodes.data(), out.nodes.data(), nn * sizeof(BvhNode));
-  copy_to_host(c, h.prim_indices.data(), out.ids.data(), np * 4);
+  bvh_copy_to_host_arrays(c, t.edit(), out.nodes.data(), out.ids.data(), nn, np);
   st.set("tree_on_device", 0);
   st.set("copy_out_ms", bvh_ms_since(t_copy));  // the finished tree into host memory
 #endif
