@@ -34,6 +34,9 @@ struct BvhOptions {
   uint64_t phase2_max_prims = 0;   // testing: phase 2 batch size instead of the estimate's
   uint64_t phase1_chunk_tris = 0;  // testing: first chunk of a chunked phase 1 instead of the estimate's
   int64_t fail_allocation = -1;
+  // testing: the k-th allocation of the in-core pool fails as a short estimate would, so
+  // out_of_core=Auto falls back to out of core (Off: MemoryLimitError)
+  int64_t fail_incore_allocation = -1;
   bool profile = false;
   ProgressFn progress;
 };

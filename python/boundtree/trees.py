@@ -343,7 +343,9 @@ def build_bvh(mesh: Mesh, memory_limit=None, device="auto", out_of_core="auto", 
     phase 2 copies the next batch in and the last one out while a batch builds, in two input
     slots and two node buffers, so batches are about 40% smaller; same tree; with one worker
     and where such a batch still holds 4096 primitives, stats.overlap_transfers says whether it
-    ran), profile, progress. For tests: fail_allocation, phase2_max_prims, phase1_chunk_tris.
+    ran), profile, progress. For tests: fail_allocation, fail_incore_allocation (the
+    k-th in-core pool allocation fails as a short estimate would: 'auto' falls back to out of
+    core), phase2_max_prims, phase1_chunk_tris.
     """
     mesh.validate()
     kw = dict(options)

@@ -114,6 +114,7 @@ BvhOptions bvh_options(const nb::dict& kw) {
     else if (key == "phase2_max_prims") o.phase2_max_prims = nb::cast<uint64_t>(v);
     else if (key == "phase1_chunk_tris") o.phase1_chunk_tris = nb::cast<uint64_t>(v);
     else if (key == "fail_allocation") o.fail_allocation = nb::cast<int64_t>(v);
+    else if (key == "fail_incore_allocation") o.fail_incore_allocation = nb::cast<int64_t>(v);
     else if (key == "profile") o.profile = nb::cast<bool>(v);
     else if (key == "progress") o.progress = progress_from(v);
     else unknown_option("BVH", key);

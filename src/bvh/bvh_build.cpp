@@ -184,6 +184,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   Bvh t;
   uint64_t peak = 0;
   double reserve_ms = 0;
+  bool fell_back = false;  // an in-core build was tried and could not finish: out of core instead
   // In core: the output first, then the pool from the rest of the bound; the pool goes before
   // the output is finished, so the device never holds more than the bound.
   std::unique_ptr<BvhOutput> out;
@@ -192,7 +193,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
       out.reset(new BvhOutput(nt));
     } catch (const MemoryLimitError&) {  // the device cannot hold it beside what it holds already
       if (o.out_of_core != OutOfCore::Auto) throw;
-      ooc = true;
+      ooc = fell_back = true;
     }
   }
   if (!ooc) {
@@ -200,15 +201,16 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
     std::unique_ptr<MemoryPool> pool(new MemoryPool(reserve_backend_memory(pool_bytes)));
     reserve_ms = bvh_ms_since(t0);
     if (o.fail_allocation >= 0) pool->fail_allocation(o.fail_allocation);
+    if (o.fail_incore_allocation >= 0) pool->fail_allocation(o.fail_incore_allocation);
     try {
       bvh_build_incore(mesh, p, *pool, *out, o, &timings, st);
       peak = pool->high_water() + bvh_output_bytes(nt);
       pool.reset();
       bvh_finish_output(std::move(*out), t, pool_bytes, st);
     } catch (const PoolExhausted& e) {
-      if (e.injected) throw;
+      if (e.injected && o.fail_incore_allocation < 0) throw;
       if (o.out_of_core != OutOfCore::Auto) throw incore_error(e.what());
-      ooc = true;  // estimate was short: fall back (same tree)
+      ooc = fell_back = true;  // estimate was short: fall back (same tree)
       out.reset();  // its bytes are the out-of-core pool's now
       st = Stats();
     }
@@ -230,6 +232,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   t.stats.set("peak_bytes", double(peak));
   t.stats.set("memory_limit", double(o.memory_limit));
   t.stats.set("out_of_core", ooc ? 1 : 0);
+  t.stats.set("incore_fallback", fell_back ? 1 : 0);
   if (!ooc) t.stats.set("batches", 0);
   for (const char* k : {"bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms", "transfer_ms", "copy_out_ms", "upload_ms", "rollbacks",
                         "phase1_chunks", "phase1_retries", "tree_on_device"})

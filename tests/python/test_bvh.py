@@ -290,6 +290,31 @@ def test_fault_injection_typed_error(ooc):
     assert failures > 0
 
 
+def _in_core_bound(m, **kw):
+    """The bound an in-core build needs (the error of a forced in-core build names it)."""
+    with pytest.raises(bt.MemoryLimitError) as e:
+        bt.build_bvh(m, memory_limit="64KB", out_of_core=False, **kw)
+    return e.value.required_bytes
+
+
+@pytest.mark.parametrize("k", [0, 4, 12])
+def test_in_core_shortfall_falls_back_to_out_of_core(k):
+    """An in-core build that runs out of its pool (an estimate found short, injected here) is
+    redone out of core under the same bound with out_of_core='auto': the same tree, the bound
+    kept, and the stats say it happened; forced in core it is a MemoryLimitError."""
+    m = soup(20000, seed=5)
+    ref = bt.build_bvh(m, device="cpu", out_of_core=False)
+    bound = _in_core_bound(m, device="cpu")
+    plain = bt.build_bvh(m, device="cpu", memory_limit=bound)
+    assert plain.stats.out_of_core == 0 and plain.stats.incore_fallback == 0
+    t = bt.build_bvh(m, device="cpu", memory_limit=bound, fail_incore_allocation=k)
+    assert t.stats.out_of_core == 1 and t.stats.incore_fallback == 1
+    assert t.stats.peak_bytes <= bound
+    assert t.digest() == ref.digest()
+    with pytest.raises(bt.MemoryLimitError, match="in-core BVH build does not fit"):
+        bt.build_bvh(m, device="cpu", memory_limit=bound, out_of_core=False, fail_incore_allocation=k)
+
+
 def test_reference_quality_and_invariants(soup20k):
     r = bt.build_bvh(soup20k, method="reference")
     g = bt.build_bvh(soup20k, device="cpu")

@@ -189,6 +189,26 @@ def test_bvh_out_of_core_chunked_phase1_on_gpu():
         assert free0 - min(lows) <= bound + m.vertices.nbytes + (64 << 20)
 
 
+@pytest.mark.parametrize("k", [2, 9])
+def test_bvh_in_core_shortfall_falls_back_on_gpu_within_the_bound(k):
+    """An in-core build that runs out of its pool (injected) falls back to out of core: its
+    output and pool are freed before the out-of-core pool is reserved, so the device's own
+    free-memory readings stay within the bound; the tree is the in-core CPU tree."""
+    m = bt.scene("terrain", 1_000_000, seed=7)
+    cpu = bt.build_bvh(m, device="cpu", out_of_core=False)
+    with pytest.raises(bt.MemoryLimitError) as e:
+        bt.build_bvh(m, device="cuda", memory_limit="64KB", out_of_core=False)
+    bound = e.value.required_bytes
+    free0 = _device_free_bytes()
+    lows, progress = _free_memory_lows()
+    t = bt.build_bvh(m, device="cuda", memory_limit=bound, fail_incore_allocation=k, progress=progress)
+    assert t.stats.out_of_core == 1 and t.stats.incore_fallback == 1
+    assert t.stats.peak_bytes <= bound
+    assert t.digest() == cpu.digest()
+    if free0 is not None and lows:
+        assert free0 - min(lows) <= bound + m.vertices.nbytes + m.indices.nbytes + (64 << 20)
+
+
 def test_bvh_out_of_core_overlap_on_gpu():
     """Transfers beside builds: same tree as the serial schedule, copies hidden behind builds,
     and the device's own free-memory reading agrees with the bound."""
