@@ -50,6 +50,11 @@ struct Aabb {
   Vec3 lo, hi;
   BT_INLINE static Aabb empty() { return {{FLT_MAX, FLT_MAX, FLT_MAX}, {-FLT_MAX, -FLT_MAX, -FLT_MAX}}; }
   BT_INLINE bool is_empty() const { return lo.x > hi.x || lo.y > hi.y || lo.z > hi.z; }
+  // b nonempty and inside this closed box
+  BT_INLINE bool contains(const Aabb& b) const {
+    return !b.is_empty() && b.lo.x >= lo.x && b.lo.y >= lo.y && b.lo.z >= lo.z && b.hi.x <= hi.x && b.hi.y <= hi.y &&
+           b.hi.z <= hi.z;
+  }
   BT_INLINE void grow(Vec3 p) { lo = vmin(lo, p); hi = vmax(hi, p); }
   BT_INLINE void grow(const Aabb& b) { lo = vmin(lo, b.lo); hi = vmax(hi, b.hi); }
   BT_INLINE Vec3 extent() const { return hi - lo; }

@@ -26,7 +26,8 @@ struct KdCandEnds {
 struct KdSmallNode {
   Aabb cell;
   uint64_t mask;
-  uint32_t root, depth, node, pad;
+  uint32_t root, depth, node;
+  uint32_t parent_cand;  // the parent's split: its candidate index (in the root's list) + 1; 0 at a small root
 };
 
 // This lane's best candidate of node `nd` (index into the root's candidates, -1: none beats
@@ -70,30 +71,47 @@ BT_INLINE void kd_small_node_sah(const KdSmallNode& nd, const uint64_t* coff, co
 }
 
 // The bits of `mask` whose ref's triangle touches `cell` (core/tri_box_overlap.h): bit i is
-// ref refs[i]. With `lanes` (the GPU's warp) lane l tests bits l and l + 32 and a ballot
-// gathers them, in every lane; else one thread tests them all (lane 0).
+// ref refs[i]; only the bits of `test` are tested, the others of `mask` are known to touch.
+// With `lanes` (the GPU's warp) lane l tests bits l and l + 32 and a ballot gathers them, in
+// every lane; else one thread tests them all (lane 0).
 BT_INLINE uint64_t kd_refs_touching_cell(const TriangleArrays& tris, const KdSlotView& slots, const uint32_t* refs,
-                                         uint64_t mask, const Aabb& cell, bool lanes, uint32_t lane) {
+                                         uint64_t mask, uint64_t test, const Aabb& cell, bool lanes, uint32_t lane) {
   auto touches = [&](int i) {
+    const KdRef r = slots[refs[i]];
+    // A ref box inside the closed cell holds the ref's (nonempty) clipped polygon, part of the
+    // triangle: it touches the cell, and the mesh is not read.
+    if (cell.contains(r.box)) return true;
     Vec3 v0, v1, v2;
-    tris.get(slots[refs[i]].tri, v0, v1, v2);
+    tris.get(r.tri, v0, v1, v2);
     return tri_touches_cell(v0, v1, v2, cell);
   };
+  test &= mask;
+  const uint64_t known = mask & ~test;
 #if BT_WARP_CODE
   if (lanes) {
-    const bool lo = ((mask >> lane) & 1u) && touches(int(lane));
-    const bool hi = ((mask >> (lane + 32)) & 1u) && touches(int(lane + 32));
-    return uint64_t(__ballot_sync(0xffffffffu, lo)) | (uint64_t(__ballot_sync(0xffffffffu, hi)) << 32);
+    const bool lo = ((test >> lane) & 1u) && touches(int(lane));
+    const bool hi = ((test >> (lane + 32)) & 1u) && touches(int(lane + 32));
+    return known | uint64_t(__ballot_sync(0xffffffffu, lo)) | (uint64_t(__ballot_sync(0xffffffffu, hi)) << 32);
   }
 #endif
   (void)lanes;
   (void)lane;
-  uint64_t kept = 0;
-  for (uint64_t rest = mask; rest; rest &= rest - 1) {
+  uint64_t kept = known;
+  for (uint64_t rest = test; rest; rest &= rest - 1) {
     const int i = bt_ctz64(rest);
     if (touches(i)) kept |= 1ull << i;
   }
   return kept;
+}
+
+// The refs of small node `nd` whose triangle may miss its cell, so its exact filter tests them:
+// at a small root all; below, only the refs on both sides of the parent's plane. A ref that was
+// kept by the parent and lies (by its box) on one side only has its clipped polygon, which
+// holds the triangle's part in the parent's cell, on this side: it touches this cell as well.
+BT_INLINE uint64_t kd_refs_to_test(const KdSmallNode& nd, const uint64_t* coff, const KdCandMask* cmask) {
+  if (nd.parent_cand == 0) return ~0ull;
+  const KdCandMask m = cmask[coff[nd.root] + (nd.parent_cand - 1)];
+  return m.left & m.right;
 }
 
 }  // namespace BT_BACKEND

@@ -92,7 +92,8 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
       parallel_for_lanes(c, "kd small: exact refs", N, [=] BT_HD(uint64_t j, uint32_t lane) {
         KdSmallNode& nd = cur[j];
         const uint32_t* node_refs = refs + (roots[nd.root].ref_off - rbase);
-        const uint64_t kept = kd_refs_touching_cell(tris, slots, node_refs, nd.mask, nd.cell, lanes, lane);
+        const uint64_t test = kd_refs_to_test(nd, coff, cmask);
+        const uint64_t kept = kd_refs_touching_cell(tris, slots, node_refs, nd.mask, test, nd.cell, lanes, lane);
         if (lane == 0) nd.mask = kept;
       });
     }
@@ -152,6 +153,7 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
       l.mask = nd.mask & cm.left;
       r.mask = nd.mask & cm.right;
       l.depth = r.depth = nd.depth + 1;
+      l.parent_cand = r.parent_cand = uint32_t(q) + 1;
       l.node = uint32_t(left);
       r.node = uint32_t(left + 1);
       nx[2 * split_rank] = l;
@@ -279,7 +281,7 @@ void kd_small_group(KdBuild& b, uint64_t r0, uint64_t R, uint64_t p0, uint64_t M
       nd.root = uint32_t(r);
       nd.depth = t.depth;
       nd.node = t.node;
-      nd.pad = 0;
+      nd.parent_cand = 0;
       L0[r] = nd;
     });
   }

@@ -170,6 +170,12 @@ TEST(WarpLanes, KdExactRefsEqualOneThread) {
   for (uint32_t i = 0; i < nt; ++i) {
     slot_store[i].tri = (i * 37) % nt;  // refs name triangles in another order
     refs[i] = (i * 11 + 5) % nt;        // and slots in yet another
+    Aabb box = Aabb::empty();           // the unclipped ref's box: its triangle's
+    for (int k = 0; k < 3; ++k) {
+      const float* v = &verts[3 * idx[3 * slot_store[i].tri + k]];
+      box.grow(Vec3{v[0], v[1], v[2]});
+    }
+    slot_store[i].box = box;
   }
   KdSlotView slots{};
   slots.chunk[0] = slot_store.data();
@@ -181,11 +187,20 @@ TEST(WarpLanes, KdExactRefsEqualOneThread) {
     const float a = u(rng) * 0.8f, b = u(rng) * 0.8f, c = u(rng) * 0.8f;
     cell.lo = {a, b, c};
     cell.hi = {a + 1.f + u(rng) * 0.3f, b + 1.f + u(rng) * 0.3f, c + 1.f + u(rng) * 0.3f};
-    const uint64_t one = kd_refs_touching_cell(tris, slots, refs.data(), mask, cell, false, 0);
+    // Every ref tested, or a random part (the rest of the mask is kept untested).
+    const uint64_t test = trial % 3 == 0 ? ~0ull : rng();
+    const uint64_t one = kd_refs_touching_cell(tris, slots, refs.data(), mask, test, cell, false, 0);
     uint64_t warp[32];
-    run_warp([&](uint32_t lane) { warp[lane] = kd_refs_touching_cell(tris, slots, refs.data(), mask, cell, true, lane); });
+    run_warp([&](uint32_t lane) { warp[lane] = kd_refs_touching_cell(tris, slots, refs.data(), mask, test, cell, true, lane); });
     for (int l = 0; l < 32; ++l) EXPECT_EQ(warp[l], one) << "trial " << trial << " lane " << l;
     EXPECT_EQ(one & ~mask, 0u);
+    EXPECT_EQ(one & mask & ~test, mask & ~test);
+    for (uint32_t i = 0; i < nt; ++i) {  // each tested bit is the predicate's answer
+      if (!((mask & test) >> i & 1u)) continue;
+      Vec3 v0, v1, v2;
+      tris.get(slot_store[refs[i]].tri, v0, v1, v2);
+      EXPECT_EQ(bool(one >> i & 1u), tri_touches_cell(v0, v1, v2, cell)) << "trial " << trial << " ref " << i;
+    }
     kept_some += one != 0;
     dropped_some += one != mask;
   }
