@@ -95,6 +95,18 @@ target_include_directories(boundtree_cpu SYSTEM PUBLIC ${BOUNDTREE_CCCL_INCLUDE}
 set(BOUNDTREE_OMP_DEFS THRUST_DEVICE_SYSTEM=THRUST_DEVICE_SYSTEM_OMP THRUST_HOST_SYSTEM=THRUST_HOST_SYSTEM_CPP)
 target_compile_definitions(boundtree_cpu PRIVATE ${BOUNDTREE_OMP_DEFS})
 target_compile_options(boundtree_cpu PRIVATE ${BOUNDTREE_CXX_FLAGS})
+# The CPU backend's small-node SAH is popcount-bound: x86-64-v2 (POPCNT, SSE4.2: every x86-64
+# CPU since 2009) makes a count one instruction instead of a SWAR sequence (kd "small: SAH"
+# 21-26% faster on the 2-core development VM). It has no FMA, so the trees stay the CUDA
+# backend's bit for bit. -DBOUNDTREE_CPU_ARCH= (empty) builds for any x86-64.
+set(BOUNDTREE_CPU_ARCH "x86-64-v2" CACHE STRING "-march level of the CPU backend on x86-64 (empty: the compiler's default)")
+if(BOUNDTREE_CPU_ARCH AND CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
+  include(CheckCXXCompilerFlag)
+  check_cxx_compiler_flag(-march=${BOUNDTREE_CPU_ARCH} BOUNDTREE_CPU_ARCH_SUPPORTED)
+  if(BOUNDTREE_CPU_ARCH_SUPPORTED)
+    target_compile_options(boundtree_cpu PRIVATE -march=${BOUNDTREE_CPU_ARCH})
+  endif()
+endif()
 target_link_libraries(boundtree_cpu PUBLIC OpenMP::OpenMP_CXX)
 
 # CUDA backend: the same files, one generated .cu per module directory.
