@@ -79,7 +79,9 @@ BT_INLINE uint64_t kd_refs_touching_cell(const TriangleArrays& tris, const KdSlo
   auto touches = [&](int i) {
     const KdRef r = slots[refs[i]];
     // A ref box inside the closed cell holds the ref's (nonempty) clipped polygon, part of the
-    // triangle: it touches the cell, and the mesh is not read.
+    // triangle: it touches the cell, and the mesh is not read. This settles a small root's refs
+    // (clipped to its cell); below it only straddlers of the parent's plane are tested, and
+    // their boxes cross the cell's side at that plane.
     if (cell.contains(r.box)) return true;
     Vec3 v0, v1, v2;
     tris.get(r.tri, v0, v1, v2);

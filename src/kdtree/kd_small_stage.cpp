@@ -17,7 +17,8 @@
 // cell (core/tri_box_overlap.h) before its SAH, so its choice, its children and a leaf's refs
 // count only triangles in the cell; decided per node, so the tree is the same in any schedule.
 // Below a small root only the refs that straddle the parent's plane can have left the cell, so
-// only those are tested (kd_refs_to_test), and a ref box inside the cell needs no mesh read.
+// only those are tested (kd_refs_to_test); at a small root a ref box inside the cell needs no
+// mesh read.
 #include <algorithm>
 #include <vector>
 

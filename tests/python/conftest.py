@@ -43,6 +43,16 @@ def random_rays(mesh, n, seed=0):
     return org.astype(np.float32), d.astype(np.float32)
 
 
+def bvh_in_core_bound(mesh, **options):
+    """The bound an in-core BVH build of `mesh` needs: the MemoryLimitError of a forced in-core
+    build under a tiny bound names it."""
+    import boundtree
+
+    with pytest.raises(boundtree.MemoryLimitError) as e:
+        boundtree.build_bvh(mesh, memory_limit="64KB", out_of_core=False, **options)
+    return e.value.required_bytes
+
+
 @pytest.fixture(scope="session")
 def scenes_dir():
     return SCENES_DIR

@@ -6,7 +6,7 @@ import pytest
 
 import boundtree as bt
 from boundtree import _core
-from conftest import devices, random_rays, shared_scenes, SCENES_DIR
+from conftest import bvh_in_core_bound, devices, random_rays, shared_scenes, SCENES_DIR
 
 
 def soup(n, seed=0, spread=10.0, size=0.3):
@@ -290,13 +290,6 @@ def test_fault_injection_typed_error(ooc):
     assert failures > 0
 
 
-def _in_core_bound(m, **kw):
-    """The bound an in-core build needs (the error of a forced in-core build names it)."""
-    with pytest.raises(bt.MemoryLimitError) as e:
-        bt.build_bvh(m, memory_limit="64KB", out_of_core=False, **kw)
-    return e.value.required_bytes
-
-
 @pytest.mark.parametrize("k", [0, 4, 12])
 def test_in_core_shortfall_falls_back_to_out_of_core(k):
     """An in-core build that runs out of its pool (an estimate found short, injected here) is
@@ -304,7 +297,7 @@ def test_in_core_shortfall_falls_back_to_out_of_core(k):
     kept, and the stats say it happened; forced in core it is a MemoryLimitError."""
     m = soup(20000, seed=5)
     ref = bt.build_bvh(m, device="cpu", out_of_core=False)
-    bound = _in_core_bound(m, device="cpu")
+    bound = bvh_in_core_bound(m, device="cpu")
     plain = bt.build_bvh(m, device="cpu", memory_limit=bound)
     assert plain.stats.out_of_core == 0 and plain.stats.incore_fallback == 0
     t = bt.build_bvh(m, device="cpu", memory_limit=bound, fail_incore_allocation=k)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import boundtree as bt
-from conftest import SCENES_DIR, devices, random_rays, shared_scenes
+from conftest import SCENES_DIR, bvh_in_core_bound, devices, random_rays, shared_scenes
 
 pytestmark = pytest.mark.skipif("cuda" not in devices(), reason="no CUDA device")
 
@@ -196,9 +196,7 @@ def test_bvh_in_core_shortfall_falls_back_on_gpu_within_the_bound(k):
     free-memory readings stay within the bound; the tree is the in-core CPU tree."""
     m = bt.scene("terrain", 1_000_000, seed=7)
     cpu = bt.build_bvh(m, device="cpu", out_of_core=False)
-    with pytest.raises(bt.MemoryLimitError) as e:
-        bt.build_bvh(m, device="cuda", memory_limit="64KB", out_of_core=False)
-    bound = e.value.required_bytes
+    bound = bvh_in_core_bound(m, device="cuda")
     free0 = _device_free_bytes()
     lows, progress = _free_memory_lows()
     t = bt.build_bvh(m, device="cuda", memory_limit=bound, fail_incore_allocation=k, progress=progress)
