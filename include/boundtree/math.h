@@ -24,20 +24,23 @@ BT_INLINE Vec3 cross(Vec3 a, Vec3 b) {
 }
 // fminf/fmaxf, result for result: the host's libm answers (a < b ? a : b), or the operand that
 // is not NaN, which is written out here because under -fno-fast-math g++ turns every fminf
-// into a call into libm (boxes grow through six of them); this compiles to minss/maxss. The
-// GPU keeps its own instructions.
+// into a call into libm (boxes grow through six of them). Written as a min/max followed by a
+// NaN select, it compiles to minss/maxss and a cmov: no branch (as `a < b || b != b` was,
+// which mispredicts on every other box of a random scene). The GPU keeps its own instructions.
 BT_INLINE float bt_fminf(float a, float b) {
 #if defined(__CUDA_ARCH__)
   return fminf(a, b);
 #else
-  return (a < b || b != b) ? a : b;
+  const float m = a < b ? a : b;
+  return b != b ? a : m;
 #endif
 }
 BT_INLINE float bt_fmaxf(float a, float b) {
 #if defined(__CUDA_ARCH__)
   return fmaxf(a, b);
 #else
-  return (a > b || b != b) ? a : b;
+  const float m = a > b ? a : b;
+  return b != b ? a : m;
 #endif
 }
 BT_INLINE Vec3 vmin(Vec3 a, Vec3 b) { return {bt_fminf(a.x, b.x), bt_fminf(a.y, b.y), bt_fminf(a.z, b.z)}; }
