@@ -391,7 +391,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
   BvhNode* on = out_nodes;
 
   // Small nodes: a warp each on the GPU (bins <= 32), one thread each otherwise.
-  if (warp_kernels() && p.bins <= 32) {
+  if (warp_kernels(c) && p.bins <= 32) {
     parallel_for_lanes(c, "bvh/small_nodes", S, [=] BT_HD(uint64_t s, uint32_t lane) {
       uint32_t cnt = nc[s];
       if (cnt <= kBvhChunk) {
@@ -433,7 +433,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       Aabb* cb = chbox.data();
       // On the GPU a warp takes each chunk in the per-chunk passes below (coalesced reads, 32
       // times the threads); the one-thread twins do the same work in the same order.
-      const bool lanes = warp_kernels();
+      const bool lanes = warp_kernels(c);
       parallel_for_lanes(c, "bvh/chunk_bounds", K, [=] BT_HD(uint64_t k, uint32_t lane) {
         uint32_t s = own[k];
         const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
@@ -464,7 +464,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       Buffer<BvhBin> chbins(c, K * 3 * NB, "bvh level: chunk bins");
       BvhBin* bins = chbins.data();
       // A warp per chunk on the GPU (bins in registers rather than a thread's local memory).
-      if (warp_kernels() && NB <= 32) {
+      if (warp_kernels(c) && NB <= 32) {
         parallel_for_lanes(c, "bvh/chunk_bins", K, [=] BT_HD(uint64_t k, uint32_t lane) {
           const uint32_t s = own[k];
           if (sp[s] != kBvhPending) return;

@@ -29,21 +29,24 @@ bool pageable(const void* host) {
   return a.type == cudaMemoryTypeUnregistered;
 }
 
+// The process's staging of each device and its lock (plain statics, shared by every kind of
+// copy: one staging per device). Never freed: at exit the CUDA runtime may be gone before
+// static destructors run.
+constexpr int kMaxStagingDevices = 64;
+std::mutex staging_guard[kMaxStagingDevices];
+StagedCopier* staging[kMaxStagingDevices] = {};
+
 // Runs `copy` on the current device's staging, after c's work; false (nothing copied) when the
 // staging is switched off, busy on another thread or cannot be pinned. One staging per device
-// for the process's lifetime (pinning 16 MB costs about as much as copying it), never freed:
-// at exit the CUDA runtime may be gone before static destructors run.
+// for the process's lifetime (pinning 16 MB costs about as much as copying it).
 template <class Copy>
 bool with_staging(Context& c, Copy copy) {
   const char* e = std::getenv("BOUNDTREE_STAGED_COPIES");
   if (e && e[0] == '0') return false;
   int device = 0;
   BT_CUDA_CHECK(cudaGetDevice(&device));
-  constexpr int kMaxDevices = 64;
-  static std::mutex guard[kMaxDevices];
-  static StagedCopier* staging[kMaxDevices] = {};
-  if (device < 0 || device >= kMaxDevices) return false;
-  std::unique_lock<std::mutex> lock(guard[device], std::try_to_lock);
+  if (device < 0 || device >= kMaxStagingDevices) return false;
+  std::unique_lock<std::mutex> lock(staging_guard[device], std::try_to_lock);
   if (!lock.owns_lock()) return false;
   if (!staging[device]) staging[device] = new StagedCopier();
   if (!staging[device]->pinned()) return false;

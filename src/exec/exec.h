@@ -68,10 +68,27 @@ inline const char* backend_label() {
 #endif
 }
 
+// Whether the GPU runs its warp-cooperative kernels (the default) or their one-thread twins,
+// which the CPU backend always runs: BOUNDTREE_WARP_KERNELS=0 selects the twins, so that one
+// GPU run can compare both (same trees, their speeds). Read once per Context (a build's), so
+// that a body told it has lanes is always launched with them even if a test switches the
+// variable while another thread builds.
+inline bool warp_kernels_setting() {
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  const char* e = std::getenv("BOUNDTREE_WARP_KERNELS");
+  return !(e && e[0] == '0');
+#elif defined(BOUNDTREE_WARP_EMULATION)
+  return true;
+#else
+  return false;
+#endif
+}
+
 struct Context {
   MemoryPool* pool = nullptr;
   Timings* timings = nullptr;
   bool profile = false;
+  bool warp_kernels = warp_kernels_setting();
 #if defined(BOUNDTREE_CUDA_BACKEND)
   cudaStream_t stream = 0;
 #endif
@@ -145,28 +162,17 @@ constexpr uint32_t kLanes = 32;  // tests: an item's lanes are 32 host threads (
 constexpr uint32_t kLanes = 1;
 #endif
 
-// Whether the GPU runs its warp-cooperative kernels (the default) or their one-thread twins,
-// which the CPU backend always runs: BOUNDTREE_WARP_KERNELS=0 selects the twins, so that one
-// GPU run can compare both (same trees, their speeds). Read at every call: a test may switch.
-inline bool warp_kernels() {
-#if defined(BOUNDTREE_CUDA_BACKEND)
-  const char* e = std::getenv("BOUNDTREE_WARP_KERNELS");
-  return !(e && e[0] == '0');
-#elif defined(BOUNDTREE_WARP_EMULATION)
-  return true;
-#else
-  return false;
-#endif
-}
-// Lanes per item of parallel_for_lanes right now (kLanes, or 1 with the one-thread twins).
-inline uint32_t item_lanes() { return warp_kernels() ? kLanes : 1u; }
+// Whether this context's kernels are warp-cooperative (Context::warp_kernels): kLanes lanes per
+// item of parallel_for_lanes, or 1 with the one-thread twins.
+inline bool warp_kernels(const Context& c) { return c.warp_kernels; }
+inline uint32_t item_lanes(const Context& c) { return c.warp_kernels ? kLanes : 1u; }
 
 template <class F>
 void parallel_for_lanes(Context& c, const char* label, uint64_t n, F body) {
   if (n == 0) return;
   ScopedLabel l(c, label);
 #if defined(BOUNDTREE_CUDA_BACKEND)
-  if (warp_kernels()) {
+  if (c.warp_kernels) {
     constexpr uint32_t block = 128;
     const uint64_t blocks = (n * kLanes + block - 1) / block;
     bt_lanes_kernel<<<unsigned(blocks), block, 0, c.stream>>>(n, body);

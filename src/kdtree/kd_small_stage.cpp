@@ -39,7 +39,7 @@ void kd_count_small_candidates(KdBuild& b, uint64_t first, uint64_t R, uint32_t*
   const KdSlotView slots = b.slots;
   const KdTask* roots = b.pend_roots.data() + first;
   const uint32_t* prefs = b.pend_refs.data();
-  if (warp_kernels()) {
+  if (warp_kernels(b.ctx)) {
     // A warp per root: faces compared across lanes instead of insertion sorts in local memory.
     parallel_for_lanes(b.ctx, "kd small: count candidates", R, [=] BT_HD(uint64_t r, uint32_t lane) {
       const KdTask t = roots[r];
@@ -91,7 +91,7 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
     if (exact) {
       // On the GPU a warp per node, a lane per two refs: a node's tests (up to 64, each
       // reading its triangle from the mesh) run side by side instead of in one thread.
-      const bool lanes = warp_kernels();
+      const bool lanes = warp_kernels(c);
       parallel_for_lanes(c, "kd small: exact refs", N, [=] BT_HD(uint64_t j, uint32_t lane) {
         KdSmallNode& nd = cur[j];
         const uint32_t* node_refs = refs + (roots[nd.root].ref_off - rbase);
@@ -103,7 +103,7 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
     // One item per node; on the GPU its candidates are spread over a warp's lanes (the
     // candidate arrays of a root are read coalesced) and the lanes agree on the lowest
     // (cost, index), the choice one thread makes scanning all of them in order.
-    const uint32_t lanes = item_lanes();
+    const uint32_t lanes = item_lanes(c);
     parallel_for_lanes(c, "kd small: SAH", N + 1, [=] BT_HD(uint64_t j, uint32_t lane) {
       if (j == N) {
         if (lane == 0) pre[N] = 0;
@@ -214,7 +214,7 @@ void kd_small_group(KdBuild& b, uint64_t r0, uint64_t R, uint64_t p0, uint64_t M
   // Per root and axis a sorted, duplicate-free list (<= 128 positions per axis), written at the
   // root's offset (exactly its queued count): a warp per root on the GPU, else one thread's
   // insertions.
-  if (warp_kernels()) {
+  if (warp_kernels(c)) {
     parallel_for_lanes(c, "kd small: sort candidates", R, [=] BT_HD(uint64_t r, uint32_t lane) {
       const KdTask t = roots[r];
       const Aabb* rb = rbox + (t.ref_off - rbase);
