@@ -33,14 +33,27 @@ struct KdTask {
 // Clipped-triangle slots: a static chunk of factor*n slots, plus chunks grown from the pool's
 // dynamic region when it is not enough. Slot ids are global; chunks are few.
 constexpr int kKdMaxSlotChunks = 24;
+
+// A grown chunk: its slots and the id of its first.
+struct KdSlotChunk {
+  KdRef* refs;
+  uint64_t base;
+};
+
+// What kernels capture to reach a slot. The grown chunks' table lives in device memory (a
+// pool buffer), not in the view: a kernel argument indexed at run time is copied into every
+// thread's local memory (some 300 bytes a thread for a table of 24 chunks, in every kernel that
+// touches a slot), and most slots are in the static chunk anyway.
 struct KdSlotView {
-  KdRef* chunk[kKdMaxSlotChunks];
-  uint32_t base[kKdMaxSlotChunks];
-  int nchunks;
+  KdRef* first = nullptr;              // the static chunk: slots [0, first_end)
+  const KdSlotChunk* grown = nullptr;  // grown chunks, in order of their first ids
+  uint32_t first_end = 0;
+  uint32_t grown_count = 0;
   BT_INLINE KdRef& operator[](uint32_t id) const {
-    int c = nchunks - 1;
-    while (c > 0 && id < base[c]) --c;
-    return chunk[c][id - base[c]];
+    if (id < first_end) return first[id];
+    uint32_t c = grown_count - 1;
+    while (c > 0 && id < grown[c].base) --c;
+    return grown[c].refs[id - grown[c].base];
   }
 };
 
@@ -71,15 +84,18 @@ constexpr uint32_t kKdBoxPiece = 2048;
 #endif
 
 // Appends the distinct candidate positions of axis `a` strictly inside (clo, chi) of the ref
-// boxes `boxes[0..count)` to the ascending, duplicate-free list cs[start..n) and returns the new n
+// boxes box(0..count) to the ascending, duplicate-free list cs[start..n) and returns the new n
 // (at most start + 2 * count). -0 is canonicalised to +0. The resulting set does not depend on
 // the insertion order or the backend; the count kernel and the small stage share this code, so
-// the count known at queue time is exactly what the stage stores.
-BT_INLINE uint32_t kd_axis_candidates(const Aabb* boxes, uint32_t count, int a, float clo, float chi, float* cs,
-                                      uint32_t start) {
+// the count known at queue time is exactly what the stage stores. Boxes are read where they
+// are (not copied: a GPU thread's copy of 64 boxes would be 1.5 KB of local memory).
+template <class Boxes>
+BT_INLINE uint32_t kd_axis_candidates_of(const Boxes& box, uint32_t count, int a, float clo, float chi, float* cs,
+                                         uint32_t start) {
   uint32_t n = start;
   for (uint32_t i = 0; i < 2 * count; ++i) {
-    float s = (i & 1) ? boxes[i / 2].hi[a] : boxes[i / 2].lo[a];
+    const Aabb b = box(i / 2);
+    float s = (i & 1) ? b.hi[a] : b.lo[a];
     if (!(clo < s && s < chi)) continue;
     if (s == 0.f) s = 0.f;  // -0 -> +0
     uint32_t lo = start, hi = n;  // first position >= s
@@ -93,6 +109,11 @@ BT_INLINE uint32_t kd_axis_candidates(const Aabb* boxes, uint32_t count, int a, 
     ++n;
   }
   return n;
+}
+
+BT_INLINE uint32_t kd_axis_candidates(const Aabb* boxes, uint32_t count, int a, float clo, float chi, float* cs,
+                                      uint32_t start) {
+  return kd_axis_candidates_of([boxes](uint32_t k) { return boxes[k]; }, count, a, clo, chi, cs, start);
 }
 
 // kd_axis_candidates spread over the 32 lanes of a warp: the same list (without BT_WARP_CODE,
@@ -136,13 +157,11 @@ BT_INLINE uint32_t kd_axis_candidates_lanes(const Boxes& box, uint32_t count, in
     }
   return start + total;
 #else
-  // One thread (lane 0 of a one-lane item): kd_axis_candidates on a copy of the boxes.
+  // One thread (lane 0 of a one-lane item): kd_axis_candidates.
   (void)lane;
   const uint32_t n = count < kKdSmallMaxRefs ? count : kKdSmallMaxRefs;
-  Aabb bx[kKdSmallMaxRefs];
   float list[2 * kKdSmallMaxRefs];
-  for (uint32_t k = 0; k < n; ++k) bx[k] = box(k);
-  const uint32_t kept = kd_axis_candidates(bx, n, a, clo, chi, list, 0);
+  const uint32_t kept = kd_axis_candidates_of(box, n, a, clo, chi, list, 0);
   if (write)
     for (uint32_t k = 0; k < kept; ++k) cs[start + k] = list[k];
   return start + kept;
@@ -165,6 +184,7 @@ struct KdBuild {
 
   // Clipped-triangle slots and free stack.
   std::vector<Buffer<KdRef>> slot_chunks;
+  Buffer<KdSlotChunk> slot_table;  // the grown chunks (KdSlotView::grown)
   KdSlotView slots{};
   uint64_t slot_capacity = 0;
   Buffer<uint32_t> free_stack;

@@ -99,10 +99,8 @@ void kd_grow_slots(KdBuild& b, uint64_t needed) {
   uint64_t top = b.free_top, first = b.slot_capacity;
   parallel_for(c, "kd slots: push grown", add, [=] BT_HD(uint64_t i) { st[top + i] = uint32_t(first + i); });
   c.synchronize();
-  int ci = b.slots.nchunks;
-  b.slots.chunk[ci] = chunk.data();
-  b.slots.base[ci] = uint32_t(first);
-  b.slots.nchunks = ci + 1;
+  write_value(c, b.slot_table.data() + b.slots.grown_count, KdSlotChunk{chunk.data(), first});
+  b.slots.grown_count++;
   b.slot_chunks.push_back(std::move(chunk));
   b.free_stack = std::move(stack);
   b.free_top += add;
@@ -376,9 +374,10 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
     uint64_t cap = std::max<uint64_t>(uint64_t(std::ceil(f * double(nv))), nv + 1);
     if (cap > 0xFFFFFFF0ull) throw Error("kd-tree: scene too large for 32-bit slot ids");
     b.slot_chunks.emplace_back(ctx, cap, "kd clipped slots (static)");
-    b.slots.chunk[0] = b.slot_chunks[0].data();
-    b.slots.base[0] = 0;
-    b.slots.nchunks = 1;
+    b.slot_table = Buffer<KdSlotChunk>(ctx, kKdMaxSlotChunks - 1, "kd grown slot table");
+    b.slots.first = b.slot_chunks[0].data();
+    b.slots.first_end = uint32_t(cap);
+    b.slots.grown = b.slot_table.data();
     b.slot_capacity = cap;
     b.free_stack = Buffer<uint32_t>(ctx, cap, "kd free-slot stack");
     b.node_table = Buffer<KdNode*>(ctx, 64, "kd node block table");

@@ -55,11 +55,10 @@ void kd_count_small_candidates(KdBuild& b, uint64_t first, uint64_t R, uint32_t*
   parallel_for(b.ctx, "kd small: count candidates", R, [=] BT_HD(uint64_t r) {
     KdTask t = roots[r];
     float cs[2 * kKdSmallMaxRefs];
-    Aabb bx[kKdSmallMaxRefs];
     const uint32_t n = t.ref_count < kKdSmallMaxRefs ? t.ref_count : kKdSmallMaxRefs;
-    for (uint32_t i = 0; i < n; ++i) bx[i] = slots[prefs[t.ref_off + i]].box;
+    auto box = [&](uint32_t k) { return slots[prefs[t.ref_off + k]].box; };
     uint32_t total = 0;
-    for (int a = 0; a < 3; ++a) total += kd_axis_candidates(bx, n, a, t.cell.lo[a], t.cell.hi[a], cs, 0);
+    for (int a = 0; a < 3; ++a) total += kd_axis_candidates_of(box, n, a, t.cell.lo[a], t.cell.hi[a], cs, 0);
     out[r] = total;
   });
 }

@@ -177,9 +177,13 @@ TEST(WarpLanes, KdExactRefsEqualOneThread) {
     }
     slot_store[i].box = box;
   }
+  // The upper half of the slots as a grown chunk, as a build that ran out of static slots sees them.
+  const KdSlotChunk grown{slot_store.data() + nt / 2, nt / 2};
   KdSlotView slots{};
-  slots.chunk[0] = slot_store.data();
-  slots.nchunks = 1;
+  slots.first = slot_store.data();
+  slots.first_end = nt / 2;
+  slots.grown = &grown;
+  slots.grown_count = 1;
   int kept_some = 0, dropped_some = 0;
   for (int trial = 0; trial < 100; ++trial) {
     const uint64_t mask = trial == 0 ? 0 : (trial == 1 ? ~0ull : rng());
