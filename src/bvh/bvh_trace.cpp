@@ -39,10 +39,11 @@ uint32_t bvh_require_traceable_depth(const Bvh& t) {
 }
 
 // Named (not in an anonymous namespace): it is a template argument of a kernel launch.
+template <int StackSize>
 struct BvhTraceIsect {
   BvhView view;
   BT_INLINE void operator()(const TriangleArrays& tris, const Ray& r, bool any_hit, float& t, int32_t& prim) const {
-    bvh_intersect(view, tris, r, any_hit, t, prim);
+    bvh_intersect<StackSize>(view, tris, r, any_hit, t, prim);
   }
 };
 
@@ -57,7 +58,10 @@ Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays) {
   RayArrays io(c, rays);
   SceneArrays scene(c, mesh);
   TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
-  h = trace_rays(c, "bvh_trace", tris, io, rays, BvhTraceIsect{bvh->view()});
+  if (depth <= uint32_t(kBvhShortStackSize))
+    h = trace_rays(c, "bvh_trace", tris, io, rays, BvhTraceIsect<kBvhShortStackSize>{bvh->view()});
+  else
+    h = trace_rays(c, "bvh_trace", tris, io, rays, BvhTraceIsect<kBvhStackSize>{bvh->view()});
   h.stats.set("ms", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   h.stats.set("tree_bytes", double(tree_bytes));
   h.stats.set("tree_upload_bytes", double(tree_uploaded));

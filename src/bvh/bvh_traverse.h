@@ -13,6 +13,11 @@
 namespace boundtree {
 
 constexpr int kBvhStackSize = 128;  // trees deeper than this are refused by trace_bvh
+// A thread's traversal stack is local memory, which the driver reserves for every thread the
+// GPU can hold (some 270k on an H100): 128 entries (1 KB) with the other locals exceed the
+// context's default 1 KB a thread, and the driver would grow that reservation outside any
+// pool. Trees no deeper than this (nearly all) are traced with the short stack.
+constexpr int kBvhShortStackSize = 64;
 
 struct BvhRaySlab {
   Vec3 org, inv;
@@ -48,6 +53,8 @@ struct BvhRaySlab {
   }
 };
 
+// StackSize: at least the tree's depth (trace_bvh and render pick it from the depth).
+template <int StackSize = kBvhStackSize>
 BT_INLINE bool bvh_intersect(const BvhView& tree, const TriangleArrays& tris, const Ray& ray, bool any_hit, float& t,
                              int32_t& prim) {
   t = INFINITY;
@@ -57,8 +64,8 @@ BT_INLINE bool bvh_intersect(const BvhView& tree, const TriangleArrays& tris, co
   BvhRaySlab slab = BvhRaySlab::make(ray);
   float tn;
   if (!slab.hit(tree.nodes[0].box, ray.tmin, ray.tmax, tn)) return false;
-  uint32_t stack[kBvhStackSize];
-  float stack_t[kBvhStackSize];
+  uint32_t stack[StackSize];
+  float stack_t[StackSize];
   int sp = 0;
   uint32_t node = 0;
   float best_t = INFINITY;

@@ -50,13 +50,14 @@ struct RenderKdIsect {
   }
 };
 
+template <int StackSize>  // as trace_bvh picks it: kBvhShortStackSize for trees no deeper
 struct RenderBvhIsect {
   BvhView tree;
   TriangleArrays tris;
   BT_INLINE bool operator()(const Ray& r, bool any_hit, float& t, int32_t& prim) const {
     t = INFINITY;
     prim = -1;
-    bool hit = bvh_intersect(tree, tris, r, any_hit, t, prim);
+    bool hit = bvh_intersect<StackSize>(tree, tris, r, any_hit, t, prim);
     if (!hit) { t = INFINITY; prim = -1; }
     return hit;
   }
@@ -258,12 +259,14 @@ Image render_kdtree_job(const KdTree& tree, const MeshView& mesh, const RenderJo
 
 Image render_bvh_job(const Bvh& tree, const MeshView& mesh, const RenderJob& job) {
   auto t0 = std::chrono::steady_clock::now();
-  bvh_require_traceable_depth(tree);
+  const uint32_t depth = bvh_require_traceable_depth(tree);
   RenderScene rs(mesh);
   uint64_t uploaded = 0;
   auto on = resident_on_backend<BvhOnBackend>(
       rs.c, tree, tree.num_nodes() * sizeof(BvhNode) + tree.num_prim_indices() * 4, "the BVH", uploaded);
-  return render_uploaded(rs, RenderBvhIsect{on->view(), rs.tris}, job, t0);
+  if (depth <= uint32_t(kBvhShortStackSize))
+    return render_uploaded(rs, RenderBvhIsect<kBvhShortStackSize>{on->view(), rs.tris}, job, t0);
+  return render_uploaded(rs, RenderBvhIsect<kBvhStackSize>{on->view(), rs.tris}, job, t0);
 }
 
 }  // namespace BT_BACKEND

@@ -10,6 +10,7 @@
 #include "boundtree/render.h"
 #include "boundtree/trace.h"
 #include "bvh/bvh_host.h"
+#include "bvh/bvh_traverse.h"
 
 using namespace boundtree;
 
@@ -90,29 +91,51 @@ TEST(Bvh, OutOfCoreEqualsInCore) {
   EXPECT_EQ(build_bvh(m.view(), o).digest(), a.digest());
 }
 
+// A chain `depth` inner nodes deep: inner node j has triangle j's leaf and inner node j + 1 as
+// children (the last inner node's second child is the leaf of triangle `depth`). Every box is
+// the same, so a traversal visits every node; with `inner_first` the inner child comes first and
+// is visited first, so every leaf waits on the stack: the stack grows to `depth` entries.
+Bvh bvh_chain_tree(uint32_t depth, bool inner_first) {
+  Bvh t;
+  t.num_triangles = depth + 1;
+  BvhArrays& a = t.edit();
+  const Aabb box{{-5.f, -5.f, -5.f}, {15.f, 15.f, 15.f}};
+  a.nodes.assign(2 * depth + 1, BvhNode{});
+  uint32_t id = 0;  // inner node j's id
+  for (uint32_t j = 0; j < depth; ++j) {
+    const uint32_t first = 2 * j + 1;
+    const uint32_t next = inner_first ? first : first + 1, leaf = inner_first ? first + 1 : first;
+    a.nodes[id].box = box;
+    a.nodes[id].first = first;
+    a.nodes[leaf].box = box;
+    a.nodes[leaf].first = j;
+    a.nodes[leaf].count = 1;
+    id = next;
+  }
+  a.nodes[id].box = box;
+  a.nodes[id].first = depth;
+  a.nodes[id].count = 1;
+  for (uint32_t i = 0; i <= depth; ++i) a.prim_indices.push_back(i);
+  return t;
+}
+
+// A tree deeper than the short traversal stack is traced with the long one: the same hits as
+// the brute force, closest and any.
+TEST(Bvh, TreeDeeperThanShortStackTracesExactly) {
+  const uint32_t depth = 100;
+  static_assert(100 > kBvhShortStackSize && 100 < kBvhStackSize, "between the two stacks");
+  Mesh m = bvh_test_soup(depth + 1, 5);
+  Bvh t = bvh_chain_tree(depth, true);
+  bvh_expect_oracle(t, m, false);
+  bvh_expect_oracle(t, m, true);
+}
+
 // A tree deeper than the traversal stack (as a corrupt or foreign saved tree could be) is
 // refused by trace and render alike, before any kernel could overrun the stack.
 TEST(Bvh, TreeDeeperThanTraversalStackIsRefused) {
   const uint32_t depth = 200;
   Mesh m = bvh_test_soup(depth + 1, 3);
-  Bvh t;
-  t.num_triangles = depth + 1;
-  BvhArrays& a = t.edit();
-  for (uint32_t j = 0; j < depth; ++j) {  // inner 2j: children 2j+1 (a leaf) and 2j+2
-    BvhNode inner{}, leaf{};
-    inner.box = leaf.box = Aabb{{-5.f, -5.f, -5.f}, {15.f, 15.f, 15.f}};
-    inner.first = 2 * j + 1;
-    leaf.first = j;
-    leaf.count = 1;
-    a.nodes.push_back(inner);
-    a.nodes.push_back(leaf);
-  }
-  BvhNode last{};
-  last.box = a.nodes[0].box;
-  last.first = depth;
-  last.count = 1;
-  a.nodes.push_back(last);
-  for (uint32_t i = 0; i <= depth; ++i) a.prim_indices.push_back(i);
+  Bvh t = bvh_chain_tree(depth, false);
   std::vector<float> o, d;
   bvh_test_rays(4, 1, o, d);
   RayBatch rb{o.data(), d.data(), 4, 0.f, INFINITY, false};
