@@ -6,6 +6,7 @@ set(BOUNDTREE_CUDA AUTO CACHE STRING "Build the CUDA backend: AUTO (if nvcc is f
 set_property(CACHE BOUNDTREE_CUDA PROPERTY STRINGS AUTO ON OFF)
 option(BOUNDTREE_TESTS "Build the C++ tests (GoogleTest)" ON)
 option(BOUNDTREE_PYTHON "Build the Python module (nanobind)" OFF)
+option(BOUNDTREE_PTXAS_REPORT "Print each CUDA kernel's registers and local frame (-Xptxas -v; scripts/kernel_frames.py reads the build log)" OFF)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -129,6 +130,9 @@ if(BOUNDTREE_HAS_CUDA)
   target_compile_definitions(boundtree_cuda PRIVATE BOUNDTREE_CUDA_BACKEND=1)
   target_compile_options(boundtree_cuda PRIVATE
     $<$<COMPILE_LANGUAGE:CUDA>:--extended-lambda --expt-relaxed-constexpr --fmad=false -Xcompiler=-ffp-contract=off>)
+  if(BOUNDTREE_PTXAS_REPORT)
+    target_compile_options(boundtree_cuda PRIVATE $<$<COMPILE_LANGUAGE:CUDA>:-Xptxas=-v>)
+  endif()
   set_target_properties(boundtree_cuda PROPERTIES CUDA_SEPARABLE_COMPILATION OFF CUDA_RESOLVE_DEVICE_SYMBOLS OFF)
   target_link_libraries(boundtree_cuda PUBLIC CUDA::cudart_static)
 endif()

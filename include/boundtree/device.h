@@ -1,6 +1,7 @@
 // Backend selection.
 #pragma once
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -26,6 +27,12 @@ Device resolve_device(Device d);
 bool cuda_backend_compiled();
 bool cuda_device_available();
 int cuda_device_count();  // visible CUDA devices; 0 without the backend
+// The per-thread stack the CUDA driver reserves local memory for, on every thread the current
+// device can hold (cudaLimitStackSize, 1 KB by default): the driver grows it, for the rest of
+// the process and outside any pool, at the first launch of a kernel whose local frame is larger.
+// The library's kernels stay within the default (the GPU tests read this after builds and
+// traces); 0 without the backend or a device.
+uint64_t cuda_thread_stack_bytes();
 const char* device_name(Device d);
 
 }  // namespace boundtree

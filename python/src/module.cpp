@@ -48,6 +48,7 @@ NB_MODULE(_core, m) {
 
   m.def("cuda_backend_compiled", &cuda_backend_compiled);
   m.def("cuda_device_available", &cuda_device_available);
+  m.def("cuda_thread_stack_bytes", &cuda_thread_stack_bytes);
   m.def("parse_bytes", &parse_bytes);
   m.def("format_bytes", &format_bytes);
 

@@ -42,6 +42,17 @@ int cuda_device_count() {
 #endif
 }
 
+uint64_t cuda_thread_stack_bytes() {
+#if defined(BOUNDTREE_HAS_CUDA)
+  if (!cuda_device_available()) return 0;
+  size_t bytes = 0;
+  if (cudaDeviceGetLimit(&bytes, cudaLimitStackSize) != cudaSuccess) { cudaGetLastError(); return 0; }
+  return bytes;
+#else
+  return 0;
+#endif
+}
+
 namespace {
 
 [[noreturn]] void bad_device(const std::string& name, const std::string& why) {

@@ -224,6 +224,50 @@ def test_bvh_out_of_core_overlap_on_gpu():
     assert {"phase1", "upload", "build", "download nodes", "download ids"} <= kinds
 
 
+_DEFAULT_PATHS_SCRIPT = r"""
+import numpy as np
+import boundtree as bt
+core = bt._core
+before = core.cuda_thread_stack_bytes()
+m = bt.scene("instances", 300_000, seed=3)
+rng = np.random.default_rng(1)
+lo, hi = m.bounds
+org = (lo + (hi - lo) * rng.random((20_000, 3))).astype(np.float32)
+d = rng.standard_normal((20_000, 3)).astype(np.float32)
+kd = bt.build_kdtree(m, device="cuda")
+try:
+    bounded = bt.build_kdtree(m, device="cuda", memory_limit=int(kd.stats.peak_bytes * 0.8))
+except bt.MemoryLimitError as e:
+    bounded = bt.build_kdtree(m, device="cuda", memory_limit=e.required_bytes)
+bvh = bt.build_bvh(m, device="cuda")
+ooc = bt.build_bvh(m, device="cuda", memory_limit=8 << 20, out_of_core=True)
+for tree in (kd, bounded, bvh, ooc):
+    tree.trace(org, d, device="cuda")
+    tree.trace(org, d, device="cuda", any_hit=True)
+    bt.render(tree, m, width=64, height=64, device="cuda", ao_samples=2)
+bt.trace_bruteforce(m, org[:1000], d[:1000], device="cuda")
+print("STACK", before, core.cuda_thread_stack_bytes())
+"""
+
+
+def test_default_paths_keep_the_driver_stack():
+    """A kernel whose local frame exceeds the per-thread stack makes the driver grow its
+    local-memory reservation for every resident thread, outside the pool, for the rest of the
+    process (some 270k threads on an H100: each extra KB is 270 MB). Builds (kd-tree unbounded
+    and bounded, BVH in core and out of core), traces and renders with default options must
+    leave it as it was. A fresh process: other tests (the one-thread twins) may have grown it."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _DEFAULT_PATHS_SCRIPT], capture_output=True, text=True,
+                         env=os.environ.copy(), timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    line = [x for x in out.stdout.splitlines() if x.startswith("STACK")][-1]
+    before, after = (int(v) for v in line.split()[1:])
+    assert before > 0
+    assert after == before, f"the driver's per-thread stack grew from {before} to {after} bytes"
+
+
 @pytest.mark.parametrize("name", ["c3d_igea.ply", "of_motorBike.obj"])
 def test_warp_kernels_and_their_one_thread_twins_agree(name, monkeypatch):
     """BOUNDTREE_WARP_KERNELS=0 runs the one-thread twins of the GPU's warp kernels (kd
