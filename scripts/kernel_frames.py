@@ -25,7 +25,7 @@ KNOWN = [
     (r"BvhTraceIsect<128>|RenderBvhIsect<128>",
      "trees deeper than 64 levels only: the 128-entry traversal stack"),
     (r"bvh_process_level\(.*\{lambda\(unsigned long\)#1\}",
-     "the BVH small-node twin (bins > 32, or BOUNDTREE_WARP_KERNELS=0): 3 x bins bins a thread"),
+     "the BVH small-node twin (BOUNDTREE_WARP_KERNELS=0 only): 3 x 64 bins a thread"),
 ]
 
 

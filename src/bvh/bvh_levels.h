@@ -295,10 +295,29 @@ BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b,
   *split_pos = b + best.left;
 }
 
-// bvh_small_node with the node's work spread over the 32 lanes of a warp (bins <= 32: lane j
-// owns bin j): strided bounds, per-lane bins, prefix/suffix scans of the bins by shuffles,
+// bvh_small_node with the node's work spread over the 32 lanes of a warp (lane j owns bins j
+// and 32 + j): strided bounds, per-lane bins, prefix/suffix scans of the bins by shuffles,
 // the (cost, axis, bin) minimum by lanes_argmin and a stable ballot partition. Bounds are
 // exact min/max and counts integers, so every choice equals the one-thread version's.
+// Inclusive scans of a bin (box, count) over the lanes: `left` gets lanes 0..lane, `right`
+// lanes lane..31.
+BT_INLINE void bvh_bin_scans_lanes(const Aabb& box, uint32_t cnt, Aabb& left, uint32_t& lc, Aabb& right, uint32_t& rc,
+                                   uint32_t lane) {
+#if BT_WARP_CODE
+  left = right = box;
+  lc = rc = cnt;
+  for (unsigned d = 1; d < 32; d <<= 1) {
+    Aabb ol = bvh_shuffle_box(left, [d](float v) { return __shfl_up_sync(0xffffffffu, v, d); });
+    Aabb orr = bvh_shuffle_box(right, [d](float v) { return __shfl_down_sync(0xffffffffu, v, d); });
+    uint32_t olc = __shfl_up_sync(0xffffffffu, lc, d), orc = __shfl_down_sync(0xffffffffu, rc, d);
+    if (lane >= d) { left.grow(ol); lc += olc; }
+    if (lane + d < 32) { right.grow(orr); rc += orc; }
+  }
+#else
+  (void)box; (void)cnt; (void)left; (void)lc; (void)right; (void)rc; (void)lane;
+#endif
+}
+
 BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, uint32_t depth,
                                     BvhNode* out, uint32_t* split_pos, uint32_t lane) {
 #if BT_WARP_CODE
@@ -311,31 +330,35 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
   }
   const float area = box.half_area();
   const uint32_t nb = p.bins;
+  const bool two = nb > 32;  // the same in every lane
   float best_cost = INFINITY;
-  int32_t best_index = -1;  // axis * 32 + bin
+  int32_t best_index = -1;  // axis * kBvhMaxBins + bin
   if (c > 1) {
     for (int axis = 0; axis < 3; ++axis) {
       const float scale = bvh_axis_scale(cbox, axis, nb);
       if (scale == 0.f) continue;
       const float lo = cbox.lo[axis];
-      Aabb mine = Aabb::empty();
-      uint32_t cnt = 0;
+      Aabb mine = Aabb::empty(), mine2 = Aabb::empty();  // bins lane and 32 + lane
+      uint32_t cnt = 0, cnt2 = 0;
       for (uint32_t i = b; i < b + c; ++i) {
         const Aabb a = P.aabb[i];
-        if (bvh_bin_of(bvh_centroid(a)[axis], lo, scale, nb) == lane) { mine.grow(a); ++cnt; }
+        const uint32_t k = bvh_bin_of(bvh_centroid(a)[axis], lo, scale, nb);
+        if (k == lane) { mine.grow(a); ++cnt; }
+        else if (k == lane + 32) { mine2.grow(a); ++cnt2; }
       }
-      Aabb left = mine, right = mine;
-      uint32_t lc = cnt, rc = cnt;
-      for (unsigned d = 1; d < 32; d <<= 1) {
-        Aabb ol = bvh_shuffle_box(left, [d](float v) { return __shfl_up_sync(0xffffffffu, v, d); });
-        Aabb orr = bvh_shuffle_box(right, [d](float v) { return __shfl_down_sync(0xffffffffu, v, d); });
-        uint32_t olc = __shfl_up_sync(0xffffffffu, lc, d), orc = __shfl_down_sync(0xffffffffu, rc, d);
-        if (lane >= d) { left.grow(ol); lc += olc; }
-        if (lane + d < 32) { right.grow(orr); rc += orc; }
-      }
-      // Split after bin `lane`: left = bins 0..lane, right = bins lane+1..nb-1.
+      Aabb left, right, left2 = Aabb::empty(), right2 = Aabb::empty();
+      uint32_t lc, rc, lc2 = 0, rc2 = 0;
+      bvh_bin_scans_lanes(mine, cnt, left, lc, right, rc, lane);
+      if (two) bvh_bin_scans_lanes(mine2, cnt2, left2, lc2, right2, rc2, lane);
+      // Split after bin `lane`: left = bins 0..lane, right = bins lane+1..nb-1 (the upper half's
+      // bins all right of it: right2 of lane 0 holds them all).
       Aabb r1 = bvh_shuffle_box(right, [](float v) { return __shfl_down_sync(0xffffffffu, v, 1); });
       uint32_t rc1 = __shfl_down_sync(0xffffffffu, rc, 1);
+      if (lane == 31) { r1 = Aabb::empty(); rc1 = 0; }
+      const Aabb upper = bvh_shuffle_box(right2, [](float v) { return __shfl_sync(0xffffffffu, v, 0); });
+      const uint32_t upper_count = __shfl_sync(0xffffffffu, rc2, 0);
+      r1.grow(upper);
+      rc1 += upper_count;
       // No split here: (inf, kNone), so that a real split of infinite cost still wins, as
       // BvhSplit::offer takes one when nothing better exists; NaN is never offered.
       constexpr int32_t kNone = 1 << 30;
@@ -343,7 +366,22 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
       int32_t index = kNone;
       if (lane + 1 < nb && lc != 0 && rc1 != 0) {
         float sc = bvh_split_cost(p, area, left.half_area(), lc, r1.half_area(), rc1);
-        if (sc == sc) { cost = sc; index = axis * 32 + int32_t(lane); }
+        if (sc == sc) { cost = sc; index = axis * int32_t(kBvhMaxBins) + int32_t(lane); }
+      }
+      if (two) {
+        // Split after bin 32 + lane: left = the lower half and bins 32..32+lane.
+        const Aabb lower = bvh_shuffle_box(left, [](float v) { return __shfl_sync(0xffffffffu, v, 31); });
+        const uint32_t lower_count = __shfl_sync(0xffffffffu, lc, 31);
+        Aabb l2 = left2;
+        l2.grow(lower);
+        const uint32_t l2c = lc2 + lower_count;
+        Aabb r2 = bvh_shuffle_box(right2, [](float v) { return __shfl_down_sync(0xffffffffu, v, 1); });
+        uint32_t r2c = __shfl_down_sync(0xffffffffu, rc2, 1);
+        if (lane == 31) { r2 = Aabb::empty(); r2c = 0; }
+        if (lane + 33 < nb && l2c != 0 && r2c != 0) {
+          float sc = bvh_split_cost(p, area, l2.half_area(), l2c, r2.half_area(), r2c);
+          if (sc == sc && sc < cost) { cost = sc; index = axis * int32_t(kBvhMaxBins) + int32_t(lane + 32); }
+        }
       }
       lanes_argmin(cost, index);
       if (index != kNone && (cost < best_cost || best_index < 0)) { best_cost = cost; best_index = index; }
@@ -352,8 +390,8 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
   const bool has_split = best_index >= 0;
   if (bvh_make_leaf(p, c, has_split, best_cost)) { if (lane == 0) *split_pos = kBvhLeafMarker; return; }
   if (!has_split) { if (lane == 0) *split_pos = b + c / 2; return; }  // all centroids equal: middle
-  const int axis = best_index / 32;
-  const uint32_t bin = uint32_t(best_index % 32);
+  const int axis = best_index / int32_t(kBvhMaxBins);
+  const uint32_t bin = uint32_t(best_index % int32_t(kBvhMaxBins));
   const BvhPartitionPlane plane = bvh_partition_plane((uint32_t(axis) << 16) | bin, cbox, nb);
   const uint32_t nl = bvh_range_count_left(P.aabb, b, b + c, plane, true, lane);
   bvh_range_partition(P, b, b + c, b, b + nl, plane, true, lane);
@@ -390,8 +428,8 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
   const BvhPrims PP = P;
   BvhNode* on = out_nodes;
 
-  // Small nodes: a warp each on the GPU (bins <= 32), one thread each otherwise.
-  if (warp_kernels(c) && p.bins <= 32) {
+  // Small nodes: a warp each on the GPU, one thread each otherwise.
+  if (warp_kernels(c)) {
     parallel_for_lanes(c, "bvh/small_nodes", S, [=] BT_HD(uint64_t s, uint32_t lane) {
       uint32_t cnt = nc[s];
       if (cnt <= kBvhChunk) {

@@ -50,6 +50,10 @@ TEST(WarpBackend, BvhsEqualCpuBvhs) {
     Bvh c = warp_emulation::build_bvh(s.view(), ooc);
     EXPECT_EQ(c.stats.get("out_of_core"), 1) << kind;
     EXPECT_EQ(a.digest(), c.digest()) << kind;
+    BvhOptions wide = o;  // above 32 bins a lane owns two of a small node's bins
+    wide.bins = 64;
+    Mesh w = make(kind, 150, 3);
+    EXPECT_EQ(cpu::build_bvh(w.view(), wide).digest(), warp_emulation::build_bvh(w.view(), wide).digest()) << kind;
   }
 }
 

@@ -97,6 +97,15 @@ def test_bvh_cuda_equals_cpu_and_bruteforce(scene):
     _assert_traces_match_bruteforce(g, m, 100_000, 8, f"{scene} BVH")
 
 
+@pytest.mark.parametrize("bins", [8, 48, 64])
+def test_bvh_bins_cuda_equals_cpu(bins):
+    """Other bin counts than the default 32: above 32 a warp's lane owns two bins of a small node."""
+    m = bt.scene("instances", 300_000, seed=6)
+    g = bt.build_bvh(m, device="cuda", bins=bins)
+    c = bt.build_bvh(m, device="cpu", bins=bins)
+    assert g.digest() == c.digest(), f"bins={bins}: CUDA BVH differs from CPU BVH"
+
+
 def _sweep_bounds_on_gpu(m, fracs, label, **options):
     """Builds `m` (with kd-tree `options`) under each fraction of its unbounded peak (or, below
     the minimum, under the bound the error names): the unbounded tree, peak_bytes <= bound, and
@@ -245,6 +254,7 @@ for tree in (kd, bounded, bvh, ooc):
     tree.trace(org, d, device="cuda")
     tree.trace(org, d, device="cuda", any_hit=True)
     bt.render(tree, m, width=64, height=64, device="cuda", ao_samples=2)
+bt.build_bvh(m, device="cuda", bins=64)
 bt.trace_bruteforce(m, org[:1000], d[:1000], device="cuda")
 print("STACK", before, core.cuda_thread_stack_bytes())
 """
