@@ -128,6 +128,19 @@ BT_INLINE void polygon_vertices(const Vec3 tv[3], const Aabb& box, ClipPolygon& 
     poly.v[i] = canonical_vertex(tv, box, poly.label[i], poly.label[i + 1 == poly.n ? 0 : i + 1]);
 }
 
+// The AABB of the float polygon with these labels (code order) in `box`, its vertices computed
+// one at a time: clip_ref keeps no vertex array (a GPU thread's arrays are local memory).
+BT_INLINE Aabb label_polygon_bounds(const Vec3 tv[3], const Aabb& box, const uint8_t* label, int n) {
+  Aabb b = Aabb::empty();
+  for (int i = 0; i < n; ++i) {
+    const Vec3 p = canonical_vertex(tv, box, label[i], label[i + 1 == n ? 0 : i + 1]);
+    b.lo.x = p.x < b.lo.x ? p.x : b.lo.x; b.hi.x = p.x > b.hi.x ? p.x : b.hi.x;
+    b.lo.y = p.y < b.lo.y ? p.y : b.lo.y; b.hi.y = p.y > b.hi.y ? p.y : b.hi.y;
+    b.lo.z = p.z < b.lo.z ? p.z : b.lo.z; b.hi.z = p.z > b.hi.z ? p.z : b.hi.z;
+  }
+  return b;
+}
+
 BT_INLINE Aabb polygon_bounds(const ClipPolygon& poly) {
   Aabb b = Aabb::empty();
   for (int i = 0; i < poly.n; ++i) {
@@ -151,17 +164,13 @@ BT_INLINE void decode_polygon(const Vec3 tv[3], const Aabb& box, uint32_t code, 
   polygon_vertices(tv, box, poly);
 }
 
-// Sutherland–Hodgman over the label cycle: keeps the part with p_k <= s (keep_low) or
-// p_k >= s. `in` has its vertices; `box` is the box the output is clipped to (the input's box
-// with the new face at s). Output labels are rotated to code order and vertices computed.
-BT_INLINE void clip_polygon_half(const Vec3 tv[3], const ClipPolygon& in, int axis, float s, bool keep_low,
-                                 const Aabb& box, ClipPolygon& out) {
-  int n = in.n;
+// Sutherland–Hodgman over the label cycle: the labels (code order, returned count) of the part
+// of the polygon with labels `in` and axis coordinates `coord` (vertex i at the end of edge i)
+// with p_k <= s (keep_low) or p_k >= s.
+BT_INLINE int clip_labels_half(const uint8_t* in, const float* coord, int n, int axis, float s, bool keep_low,
+                               uint8_t* out) {
   bool inside[9];
-  for (int i = 0; i < n; ++i) {
-    float c = in.v[i][axis];
-    inside[i] = keep_low ? (c < s) : (c > s);
-  }
+  for (int i = 0; i < n; ++i) inside[i] = keep_low ? (coord[i] < s) : (coord[i] > s);
   uint8_t face = uint8_t(2 * axis + (keep_low ? 1 : 0));
   uint8_t raw[10];
   int m = 0;
@@ -172,15 +181,23 @@ BT_INLINE void clip_polygon_half(const Vec3 tv[3], const ClipPolygon& in, int ax
   for (int i = 0; i < n; ++i) {
     int prev = i == 0 ? n - 1 : i - 1;
     if (!(inside[prev] || inside[i])) continue;
-    if (in.label[i] != face && m < 9) raw[m++] = in.label[i];
+    if (in[i] != face && m < 9) raw[m++] = in[i];
     if (!inside[i] && !inserted && m < 9) {
       raw[m++] = face;
       inserted = true;
     }
   }
   if (m > 9) m = 9;
-  uint32_t code = encode_labels(raw, m);
-  out.n = decode_labels(code, out.label);
+  return decode_labels(encode_labels(raw, m), out);
+}
+
+// The same on a polygon with its vertices: `box` is the box the output is clipped to (the
+// input's box with the new face at s); the output's vertices are computed.
+BT_INLINE void clip_polygon_half(const Vec3 tv[3], const ClipPolygon& in, int axis, float s, bool keep_low,
+                                 const Aabb& box, ClipPolygon& out) {
+  float coord[9];
+  for (int i = 0; i < in.n; ++i) coord[i] = in.v[i][axis];
+  out.n = clip_labels_half(in.label, coord, in.n, axis, s, keep_low, out.label);
   polygon_vertices(tv, box, out);
 }
 
@@ -249,8 +266,9 @@ BT_INLINE Aabb clipped_box_outward(const Vec3 tv[3], const Aabb& box) {
 // box, with the box's faces at the polygon's face labels) grown to the exact polygon's outward
 // box, inside `half_box` (the parent's box with the new face). A half whose triangle part
 // rounds away entirely keeps the flat piece of its box at the cut: a superset of nothing.
-BT_INLINE Aabb clipped_half_box(const Vec3 tv[3], const ClipPolygon& half, const Aabb& half_box, int axis, float s) {
-  Aabb b = polygon_bounds(half);
+BT_INLINE Aabb clipped_half_box(const Vec3 tv[3], const Aabb& float_polygon_box, const Aabb& half_box, int axis,
+                                 float s) {
+  Aabb b = float_polygon_box;
   b.grow(clipped_box_outward(tv, half_box));
   b = intersect(b, half_box);
   if (b.is_empty()) {
@@ -260,21 +278,23 @@ BT_INLINE Aabb clipped_half_box(const Vec3 tv[3], const ClipPolygon& half, const
   return b;
 }
 
-// Splits a straddling reference at (axis, s) into its two clipped halves.
+// Splits a straddling reference at (axis, s) into its two clipped halves. Labels and one
+// coordinate a vertex, not whole polygons: the same results as clip_polygon_half on the
+// decoded polygon, in a smaller GPU frame.
 BT_INLINE void clip_ref(const Vec3 tv[3], const KdRef& r, int axis, float s, KdRef& left, KdRef& right) {
-  ClipPolygon poly, half;
-  decode_polygon(tv, r.box, r.code, poly);
-  Aabb lbox = r.box, rbox = r.box;
-  lbox.hi[axis] = s;
-  rbox.lo[axis] = s;
-  clip_polygon_half(tv, poly, axis, s, true, lbox, half);
-  left.box = clipped_half_box(tv, half, lbox, axis, s);
-  left.tri = r.tri;
-  left.code = encode_labels(half.label, half.n);
-  clip_polygon_half(tv, poly, axis, s, false, rbox, half);
-  right.box = clipped_half_box(tv, half, rbox, axis, s);
-  right.tri = r.tri;
-  right.code = encode_labels(half.label, half.n);
+  uint8_t label[9], half[9];
+  const int n = decode_labels(r.code, label);
+  float coord[9];
+  for (int i = 0; i < n; ++i) coord[i] = canonical_vertex(tv, r.box, label[i], label[i + 1 == n ? 0 : i + 1])[axis];
+  for (int side = 0; side < 2; ++side) {
+    Aabb box = r.box;
+    if (side == 0) box.hi[axis] = s; else box.lo[axis] = s;
+    const int m = clip_labels_half(label, coord, n, axis, s, side == 0, half);
+    KdRef& out = side == 0 ? left : right;
+    out.box = clipped_half_box(tv, label_polygon_bounds(tv, box, half, m), box, axis, s);
+    out.tri = r.tri;
+    out.code = encode_labels(half, m);
+  }
 }
 
 }  // namespace boundtree

@@ -86,6 +86,9 @@ struct Checker {
       // The kept box: inside the half's box, around the float polygon...
       for (int a = 0; a < 3; ++a) ASSERT_TRUE(out.box.lo[a] >= box.lo[a] && out.box.hi[a] <= box.hi[a]);
       Aabb aabb = polygon_bounds(half);
+      // clip_ref keeps no vertex arrays: its box is, bit for bit, the one from the whole polygon.
+      const Aabb whole = clipped_half_box(tv, aabb, box, axis, s);
+      ASSERT_EQ(std::memcmp(&whole, &out.box, sizeof(Aabb)), 0);
       for (int i = 0; i < half.n; ++i) ASSERT_TRUE(inside(half.v[i], out.box));
       if (std::memcmp(&aabb, &out.box, sizeof(Aabb)) != 0) ++grown;
       // ...and around the exact polygon, to double precision (2^-40 of the coordinates'
