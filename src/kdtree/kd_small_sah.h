@@ -46,10 +46,15 @@ BT_INLINE void kd_small_node_sah(const KdSmallNode& nd, const uint64_t* coff, co
   const float* cs = cpos + cb;
   const KdCandMask* cm = cmask + cb;
   const KdCandEnds e = cend[nd.root];
+  const Vec3 ext = nd.cell.extent();
   uint32_t begin = 0;
   for (int a = 0; a < 3; ++a) {
     const uint32_t end = e.end[a];
     const float lo_a = nd.cell.lo[a], hi_a = nd.cell.hi[a];
+    // A child's half area is w (eb + ec) + eb ec for its width w along a: two products a
+    // candidate instead of two whole boxes.
+    const float eb = ext[a == 2 ? 0 : a + 1], ec = ext[a == 0 ? 2 : a - 1];
+    const float around = eb + ec, face = eb * ec;
     uint32_t lo = begin, hi = end;  // first candidate > the cell's low side
     while (lo < hi) {
       uint32_t m = (lo + hi) / 2;
@@ -58,12 +63,10 @@ BT_INLINE void kd_small_node_sah(const KdSmallNode& nd, const uint64_t* coff, co
     for (uint32_t q = lo + lane; q < end; q += lanes) {
       const float s = cs[q];
       if (!(s < hi_a)) break;
-      Aabb lc = nd.cell, rc = nd.cell;
-      lc.hi[a] = s;
-      rc.lo[a] = s;
+      const float al = (s - lo_a) * around + face, ar = (hi_a - s) * around + face;
       KdCandMask m = cm[q];
       float nl = float(bt_popc64(nd.mask & m.left)), nr = float(bt_popc64(nd.mask & m.right));
-      float cost = ct + ci * (nl * lc.half_area() + nr * rc.half_area()) / area;
+      float cost = ct + ci * (nl * al + nr * ar) / area;
       if (cost < best_cost) { best_cost = cost; best = int32_t(q); }
     }
     begin = end;
