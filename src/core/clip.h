@@ -128,27 +128,23 @@ BT_INLINE void polygon_vertices(const Vec3 tv[3], const Aabb& box, ClipPolygon& 
     poly.v[i] = canonical_vertex(tv, box, poly.label[i], poly.label[i + 1 == poly.n ? 0 : i + 1]);
 }
 
+BT_INLINE void polygon_bounds_grow(Aabb& b, const Vec3& p) {
+  b.lo.x = p.x < b.lo.x ? p.x : b.lo.x; b.hi.x = p.x > b.hi.x ? p.x : b.hi.x;
+  b.lo.y = p.y < b.lo.y ? p.y : b.lo.y; b.hi.y = p.y > b.hi.y ? p.y : b.hi.y;
+  b.lo.z = p.z < b.lo.z ? p.z : b.lo.z; b.hi.z = p.z > b.hi.z ? p.z : b.hi.z;
+}
+
 // The AABB of the float polygon with these labels (code order) in `box`, its vertices computed
 // one at a time: clip_ref keeps no vertex array (a GPU thread's arrays are local memory).
 BT_INLINE Aabb label_polygon_bounds(const Vec3 tv[3], const Aabb& box, const uint8_t* label, int n) {
   Aabb b = Aabb::empty();
-  for (int i = 0; i < n; ++i) {
-    const Vec3 p = canonical_vertex(tv, box, label[i], label[i + 1 == n ? 0 : i + 1]);
-    b.lo.x = p.x < b.lo.x ? p.x : b.lo.x; b.hi.x = p.x > b.hi.x ? p.x : b.hi.x;
-    b.lo.y = p.y < b.lo.y ? p.y : b.lo.y; b.hi.y = p.y > b.hi.y ? p.y : b.hi.y;
-    b.lo.z = p.z < b.lo.z ? p.z : b.lo.z; b.hi.z = p.z > b.hi.z ? p.z : b.hi.z;
-  }
+  for (int i = 0; i < n; ++i) polygon_bounds_grow(b, canonical_vertex(tv, box, label[i], label[i + 1 == n ? 0 : i + 1]));
   return b;
 }
 
 BT_INLINE Aabb polygon_bounds(const ClipPolygon& poly) {
   Aabb b = Aabb::empty();
-  for (int i = 0; i < poly.n; ++i) {
-    const Vec3& p = poly.v[i];
-    b.lo.x = p.x < b.lo.x ? p.x : b.lo.x; b.hi.x = p.x > b.hi.x ? p.x : b.hi.x;
-    b.lo.y = p.y < b.lo.y ? p.y : b.lo.y; b.hi.y = p.y > b.hi.y ? p.y : b.hi.y;
-    b.lo.z = p.z < b.lo.z ? p.z : b.lo.z; b.hi.z = p.z > b.hi.z ? p.z : b.hi.z;
-  }
+  for (int i = 0; i < poly.n; ++i) polygon_bounds_grow(b, poly.v[i]);
   return b;
 }
 
