@@ -58,10 +58,9 @@ Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays) {
   RayArrays io(c, rays);
   SceneArrays scene(c, mesh);
   TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
-  if (depth <= uint32_t(kBvhShortStackSize))
-    h = trace_rays(c, "bvh_trace", tris, io, rays, BvhTraceIsect<kBvhShortStackSize>{bvh->view()});
-  else
-    h = trace_rays(c, "bvh_trace", tris, io, rays, BvhTraceIsect<kBvhStackSize>{bvh->view()});
+  h = with_bvh_stack_size(depth, [&](auto stack) {
+    return trace_rays(c, "bvh_trace", tris, io, rays, BvhTraceIsect<decltype(stack)::value>{bvh->view()});
+  });
   h.stats.set("ms", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   h.stats.set("tree_bytes", double(tree_bytes));
   h.stats.set("tree_upload_bytes", double(tree_uploaded));

@@ -7,6 +7,8 @@
 // so equal-t hits are all seen and better_hit's tie rule gives the brute-force answer exactly.
 #pragma once
 
+#include <type_traits>
+
 #include "boundtree/bvh.h"
 #include "core/triangle.h"
 
@@ -18,6 +20,14 @@ constexpr int kBvhStackSize = 128;  // trees deeper than this are refused by tra
 // context's default 1 KB a thread, and the driver would grow that reservation outside any
 // pool. Trees no deeper than this (nearly all) are traced with the short stack.
 constexpr int kBvhShortStackSize = 64;
+
+// Calls f(std::integral_constant<int, N>{}) with the smaller stack that holds a tree this deep,
+// so trace and render instantiate one traversal per size from one choice.
+template <class F>
+inline auto with_bvh_stack_size(uint32_t depth, F&& f) {
+  if (depth <= uint32_t(kBvhShortStackSize)) return f(std::integral_constant<int, kBvhShortStackSize>{});
+  return f(std::integral_constant<int, kBvhStackSize>{});
+}
 
 struct BvhRaySlab {
   Vec3 org, inv;

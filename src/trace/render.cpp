@@ -50,7 +50,7 @@ struct RenderKdIsect {
   }
 };
 
-template <int StackSize>  // as trace_bvh picks it: kBvhShortStackSize for trees no deeper
+template <int StackSize>  // chosen by with_bvh_stack_size from the tree's depth
 struct RenderBvhIsect {
   BvhView tree;
   TriangleArrays tris;
@@ -264,9 +264,9 @@ Image render_bvh_job(const Bvh& tree, const MeshView& mesh, const RenderJob& job
   uint64_t uploaded = 0;
   auto on = resident_on_backend<BvhOnBackend>(
       rs.c, tree, tree.num_nodes() * sizeof(BvhNode) + tree.num_prim_indices() * 4, "the BVH", uploaded);
-  if (depth <= uint32_t(kBvhShortStackSize))
-    return render_uploaded(rs, RenderBvhIsect<kBvhShortStackSize>{on->view(), rs.tris}, job, t0);
-  return render_uploaded(rs, RenderBvhIsect<kBvhStackSize>{on->view(), rs.tris}, job, t0);
+  return with_bvh_stack_size(depth, [&](auto stack) {
+    return render_uploaded(rs, RenderBvhIsect<decltype(stack)::value>{on->view(), rs.tris}, job, t0);
+  });
 }
 
 }  // namespace BT_BACKEND
