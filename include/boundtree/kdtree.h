@@ -53,6 +53,11 @@ struct KdTreeOptions {
 // 8 bytes. Inner: word0 = left_child << 2 | axis (0..2), right child = left + 1,
 // word1 = split position (float bits). Leaf: word0 = count << 2 | 3, word1 = first index into
 // KdTree::leaf_indices.
+// Hence the format's limits: node ids and a leaf's count below 2^30, leaf index offsets below
+// 2^32 (builds beyond them are refused with an Error rather than wrapped).
+constexpr uint64_t kKdMaxNodes = 1ull << 30;
+constexpr uint64_t kKdMaxLeafRefs = 1ull << 30;
+constexpr uint64_t kKdMaxLeafIndices = 1ull << 32;
 struct KdNode {
   uint32_t word0, word1;
   BT_INLINE bool is_leaf() const { return (word0 & 3u) == 3u; }

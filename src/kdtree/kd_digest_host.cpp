@@ -26,7 +26,6 @@ struct Fnv64 {
 
 struct PreorderItem {
   uint32_t node;
-  uint32_t depth;
   Aabb cell;
 };
 
@@ -35,19 +34,18 @@ template <class F>
 void walk_preorder(const KdTree& t, F f) {
   if (t.nodes.empty()) return;
   std::vector<PreorderItem> stack;
-  stack.push_back({0, 0, t.bounds});
+  stack.push_back({0, t.bounds});
   uint64_t visits = 0, n = t.nodes.size();
   while (!stack.empty()) {
     PreorderItem it = stack.back();
     stack.pop_back();
     if (++visits > n) throw Error("kd-tree is malformed: a node is reached twice (cycle or shared child)");
     const KdNode& node = t.nodes[it.node];
+    // Checked before f sees the node: f may read the leaf's indices.
+    if (node.is_leaf() && uint64_t(node.first()) + node.count() > t.leaf_indices.size())
+      throw Error("kd-tree is malformed: leaf " + std::to_string(it.node) + " indexes past leaf_indices");
     f(it.node, node, it.cell);
-    if (node.is_leaf()) {
-      if (uint64_t(node.first()) + node.count() > t.leaf_indices.size())
-        throw Error("kd-tree is malformed: leaf " + std::to_string(it.node) + " indexes past leaf_indices");
-      continue;
-    }
+    if (node.is_leaf()) continue;
     uint64_t left = node.left();
     if (left + 1 >= n || left == 0)
       throw Error("kd-tree is malformed: node " + std::to_string(it.node) + " has child index " + std::to_string(left) +
@@ -56,8 +54,8 @@ void walk_preorder(const KdTree& t, F f) {
     Aabb lc = it.cell, rc = it.cell;
     lc.hi[a] = node.split();
     rc.lo[a] = node.split();
-    stack.push_back({uint32_t(left + 1), it.depth + 1, rc});
-    stack.push_back({uint32_t(left), it.depth + 1, lc});
+    stack.push_back({uint32_t(left + 1), rc});
+    stack.push_back({uint32_t(left), lc});
   }
 }
 

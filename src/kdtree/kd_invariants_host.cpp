@@ -20,7 +20,6 @@ namespace {
 
 struct LeafInfo {
   uint32_t node;
-  uint32_t depth;
   Aabb cell;
 };
 
@@ -86,7 +85,7 @@ KdCheckReport check_kdtree(const KdTree& tree, const MeshView& mesh, int max_exa
                 std::to_string(n.count()) + ") runs past leaf_indices (" + std::to_string(tree.leaf_indices.size()) + ")");
         continue;
       }
-      leaves.push_back({it.node, it.depth, it.cell});
+      leaves.push_back({it.node, it.cell});
       continue;
     }
     ++r.inner_nodes;

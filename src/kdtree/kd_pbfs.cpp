@@ -57,6 +57,9 @@ void* kd_take_block(KdBuild& b, const char* what) {
 }
 
 void kd_ensure_nodes(KdBuild& b, uint64_t count) {
+  if (count > kKdMaxNodes)
+    throw Error("kd-tree needs " + std::to_string(count) + " nodes, more than the node format's 2^30 (" +
+                std::to_string(b.tris.count) + " triangles); build a BVH for a scene this large");
   while (b.node_blocks.size() * b.nodes_per_block < count) {
     kd_table_grow(b.ctx, b.node_table, b.node_blocks.size());
     void* p = kd_take_block(b, "kd-tree nodes");
@@ -66,6 +69,9 @@ void kd_ensure_nodes(KdBuild& b, uint64_t count) {
 }
 
 void kd_ensure_leaves(KdBuild& b, uint64_t count) {
+  if (count > kKdMaxLeafIndices)
+    throw Error("kd-tree needs " + std::to_string(count) + " leaf references, more than the node format's 2^32 (" +
+                std::to_string(b.tris.count) + " triangles); build a BVH for a scene this large");
   while (b.leaf_blocks.size() * b.leaves_per_block < count) {
     kd_table_grow(b.ctx, b.leaf_table, b.leaf_blocks.size());
     void* p = kd_take_block(b, "kd-tree leaf indices");
@@ -514,6 +520,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
   st.set("workers", double(workers.count));
   st.set("small_node_shares", double(workers.shares));
   st.set("max_share_roots", double(workers.max_share_roots));
+  st.set("stopped_shares", double(workers.stopped_shares));  // shares left for a later stage by a rollback
   st.set("small_roots", double(b.small_roots));
   st.set("large_iterations", double(b.large_iterations));
   st.set("large_node_sah_bins", double(opt.large_node_sah_bins));  // 0: spatial median splits
@@ -538,6 +545,10 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
 }  // namespace
 
 KdTree build_kdtree(const MeshView& mesh, const KdTreeOptions& options) {
+  // A leaf holds each triangle at most once, so this bounds every leaf's count.
+  if (mesh.num_triangles >= kKdMaxLeafRefs)
+    throw Error("mesh has " + std::to_string(mesh.num_triangles) +
+                " triangles; kd-tree leaves count them in 30 bits (at most 2^30 - 1); build a BVH for a scene this large");
   try {
     if (options.memory_limit == 0) {
       try {

@@ -251,6 +251,26 @@ TEST(KdBuild, ForcedLeavesThroughOnePoint) {
   expect_valid(t, m);
 }
 
+// Node ids have 30 bits and leaf offsets 32: a build past them is refused before anything is
+// written, not wrapped into a wrong tree.
+TEST(KdBuild, NodeFormatLimitsRefusedNotWrapped) {
+  MemoryPool pool(cpu::reserve_backend_memory(16ull << 20), 1ull << 20);
+  cpu::Context c;
+  c.pool = &pool;
+  KdTreeOptions o;
+  cpu::KdBuild b(c, pool, o);
+  b.tris.count = 123;
+  try {
+    cpu::kd_ensure_nodes(b, kKdMaxNodes + 1);
+    FAIL() << "expected an Error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("2^30"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(cpu::kd_ensure_leaves(b, kKdMaxLeafIndices + 1), Error);
+  EXPECT_TRUE(b.node_blocks.empty());
+  EXPECT_TRUE(b.leaf_blocks.empty());
+}
+
 TEST(KdBuild, BoundTooSmallSaysWhatWorks) {
   Mesh m = soup(2000, 8, 0.03f, 50);
   try {
