@@ -95,6 +95,7 @@ def _trace_call(fn, mesh: Mesh, origins, directions, tmin, tmax, any_hit, device
     their own library (written in place, no copies). A GPU mesh traced on the CPU backend
     reads its host copy."""
     o, d = _rays(origins, directions)
+    mesh.validate()  # an index past the vertices would be read out of bounds; cached per Mesh
     m = mesh.readable_on(device)
     if arrays.cuda_device_of(o) is None:
         if m.on_device:

@@ -23,9 +23,8 @@ bool cuda_backend_compiled() {
 
 bool cuda_device_available() {
 #if defined(BOUNDTREE_HAS_CUDA)
-  static int present = -1;
-  if (present < 0) present = cuda::device_present() ? 1 : 0;
-  return present == 1;
+  static const bool present = cuda::device_present();  // thread-safe once (traces run without the GIL)
+  return present;
 #else
   return false;
 #endif

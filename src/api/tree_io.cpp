@@ -11,10 +11,15 @@
 //   u64 num_nodes, num_nodes x (u32 word0, u32 word1)     (KdNode as in kdtree.h)
 //   u64 num_leaf_indices, num_leaf_indices x u32
 // Loading checks the header, every length against the bytes left, and the structure (child
-// and leaf ranges, triangle ids), so a damaged file is an Error, never a tree that crashes.
+// and leaf ranges, children after their node, depth within the traversal stack, triangle
+// ids), so a damaged file is an Error, never a tree that crashes or hangs a trace.
 #include "api/tree_file.h"
 #include "boundtree/errors.h"
 #include "boundtree/tree_io.h"
+#include "kdtree/kd_traverse.h"
+
+#include <algorithm>
+#include <vector>
 
 namespace boundtree {
 
@@ -59,11 +64,20 @@ KdTree load_kdtree(const std::string& path) {
   // them hold trees built without them (box leaf references, median large splits).
   t.options.large_node_sah_bins = uint32_t(t.stats.get("large_node_sah_bins", 0.0));
   t.options.exact_leaf_references = t.stats.get("exact_leaf_references", 0.0) != 0.0;
+  // Every builder places a node's children after it, so a child index at or before its node
+  // (a cycle, which traversal would follow forever) is corruption; depths then follow in one
+  // forward pass, and a tree deeper than the traversal stack would drop subtrees silently.
   const uint64_t nn = t.nodes.size(), ni = t.leaf_indices.size();
+  std::vector<uint8_t> depth(nn, 0);
   for (uint64_t i = 0; i < nn; ++i) {
     const KdNode& n = t.nodes[i];
-    bool bad = n.is_leaf() ? uint64_t(n.first()) + n.count() > ni : (n.left() == 0 || uint64_t(n.left()) + 1 >= nn);
+    bool bad = n.is_leaf() ? uint64_t(n.first()) + n.count() > ni : (n.left() <= i || uint64_t(n.left()) + 1 >= nn);
     if (bad) throw Error(path + ": corrupt kd-tree (node " + std::to_string(i) + " points out of range)");
+    if (n.is_leaf()) continue;
+    const unsigned d = depth[i] + 1u;
+    if (d > unsigned(kKdStackSize))
+      throw Error(path + ": kd-tree deeper than the traversal stack (" + std::to_string(kKdStackSize) + " levels)");
+    for (uint64_t c : {uint64_t(n.left()), uint64_t(n.left()) + 1}) depth[c] = uint8_t(std::max<unsigned>(depth[c], d));
   }
   for (uint64_t i = 0; i < ni; ++i)
     if (t.leaf_indices[i] >= t.num_triangles)

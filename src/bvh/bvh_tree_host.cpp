@@ -69,6 +69,9 @@ std::string Bvh::digest() const {
       } else {
         h.byte('I');
         bvh_box_bits(h, n.box);
+        // Children come after their node in every builder: this also rules out cycles.
+        if (n.first <= id || uint64_t(n.first) + 1 >= nodes.size())
+          throw Error("BVH is malformed: node " + std::to_string(id) + " has child index " + std::to_string(n.first));
         stack.push_back(n.first + 1);
         stack.push_back(n.first);
       }
@@ -94,6 +97,8 @@ double Bvh::sah_cost() const {
       leaf += double(n.count) * a;
     } else {
       inner += a;
+      if (uint64_t(n.first) + 1 >= nodes.size() || n.first <= id)
+        throw Error("BVH is malformed: node " + std::to_string(id) + " has child index " + std::to_string(n.first));
       stack.push_back(n.first + 1);
       stack.push_back(n.first);
     }
@@ -221,12 +226,12 @@ BvhCheckReport check_bvh(const Bvh& t, const MeshView& mesh) {
           fail("leaf " + std::to_string(id) + " box does not contain triangle " + std::to_string(tri));
       }
     } else {
-      for (uint32_t ch = n.first; ch <= n.first + 1; ++ch) {
+      for (uint64_t ch = n.first; ch <= uint64_t(n.first) + 1; ++ch) {  // 64-bit: first + 1 may wrap
         if (ch >= nodes.size()) { fail("child of node " + std::to_string(id) + " out of range"); continue; }
         if (ch <= id) fail("child " + std::to_string(ch) + " of node " + std::to_string(id) + " precedes it");
         if (!bvh_box_contains(n.box, nodes[ch].box))
           fail("child " + std::to_string(ch) + " box not inside parent " + std::to_string(id));
-        stack.push_back({ch, d + 1});
+        stack.push_back({uint32_t(ch), d + 1});
       }
     }
   }

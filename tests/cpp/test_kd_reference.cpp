@@ -306,6 +306,13 @@ TEST(KdTreeIo, BadFiles) {
   std::memcpy(&corrupt[nodes_at], &w, 4);
   write_all(p, corrupt);
   expect_error_containing(p, "corrupt kd-tree");
+  // The root's left child pointing back at the root: a cycle traversal would follow forever.
+  std::vector<char> cycle = good;
+  uint32_t self = (0u << 2) | 0u;
+  ASSERT_FALSE(t.nodes[0].is_leaf());
+  std::memcpy(&cycle[nodes_at], &self, 4);
+  write_all(p, cycle);
+  expect_error_containing(p, "corrupt kd-tree");
   std::remove(p.c_str());
 }
 

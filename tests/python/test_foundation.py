@@ -83,6 +83,17 @@ def test_validate_names_the_first_bad_triangle_of_a_large_mesh():
     assert (r["degenerate"], r["first_degenerate"]) == (3, 9_999)
 
 
+@pytest.mark.parametrize("build", [bt.build_kdtree, bt.build_bvh])
+def test_trace_with_a_bad_mesh_names_the_triangle(build):
+    # Same triangle count as the tree's mesh, so only validation can catch the bad index.
+    tree = build(bt.Mesh(TRI_V, np.array([[0, 1, 2], [0, 2, 3]], np.uint32)), device="cpu")
+    bad = bt.Mesh(TRI_V, np.array([[0, 1, 2], [0, 2, 9]], np.uint32))
+    o = np.array([[0.25, 0.25, 1.0]], np.float32)
+    d = np.array([[0.0, 0.0, -1.0]], np.float32)
+    with pytest.raises(bt.InvalidMeshError, match=r"triangle 1 .*index 9.*out of range"):
+        tree.trace(o, d, device="cpu", mesh=bad)
+
+
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_validate_names_non_finite_coordinate(bad):
     v = TRI_V.copy()
