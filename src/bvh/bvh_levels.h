@@ -2,11 +2,11 @@
 //
 // A level is a contiguous run of node ids whose primitive ranges [begin, begin+count) are
 // disjoint and increasing. Every node is decided by the rules of bvh_common.h from its own
-// primitives only. Nodes of at most kBvhChunk primitives are handled whole by one thread
-// (bounds, bins, sweep, stable partition). Larger nodes are cut into chunks of kBvhChunk
-// primitives: per-chunk bounds and bins, exact per-(node, axis, bin) reductions over the
-// chunks, one sweep per node, then a stable partition by an exclusive scan of per-chunk left
-// counts. The chunk size only changes how work is spread, never the tree.
+// primitives only. Nodes of at most kBvhChunk primitives are handled whole by one warp on the
+// GPU, one thread otherwise (bounds, bins, sweep, stable partition). Larger nodes are cut into
+// chunks of kBvhChunk primitives: per-chunk bounds and bins, exact per-(node, axis, bin)
+// reductions over the chunks, one sweep per node, then a stable partition by an exclusive scan
+// of per-chunk left counts. The chunk size only changes how work is spread, never the tree.
 #pragma once
 
 #include <thrust/functional.h>
@@ -19,6 +19,9 @@ namespace boundtree {
 namespace BT_BACKEND {
 
 constexpr uint32_t kBvhChunk = 256;
+// Small nodes (at most kBvhChunk primitives) never take an LBVH split (bvh_use_morton), so
+// their kernels have no Morton branch.
+static_assert(kBvhChunk <= kBvhMortonMinCount, "small BVH nodes would need the Morton split");
 constexpr uint32_t kBvhPending = 0xfffffffeu;  // split position not decided yet (large SAH node)
 constexpr uint32_t kBvhNoPartition = 0xffffffffu;
 
@@ -247,15 +250,11 @@ BT_INLINE void bvh_range_copy_back(const BvhPrims& P, uint32_t b, uint32_t e, bo
 
 // Whole small node in one thread. Writes the node's box and its split position
 // (kBvhLeafMarker for a leaf); partitions [b, b+c) stably through the tmp arrays.
-BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, uint32_t depth,
-                              BvhNode* out, uint32_t* split_pos) {
+BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, BvhNode* out,
+                              uint32_t* split_pos) {
   Aabb box, cbox;
   bvh_range_bounds(P.aabb, b, b + c, box, cbox, false, 0);
   out->box = box;
-  if (P.morton && bvh_use_morton(p, depth, c)) {
-    uint32_t m = bvh_morton_split(P.morton, b, b + c);
-    if (m) { *split_pos = m; return; }
-  }
   BvhSplit best = BvhSplit::none();
   float area = box.half_area();
   if (c > 1) {
@@ -318,16 +317,12 @@ BT_INLINE void bvh_bin_scans_lanes(const Aabb& box, uint32_t cnt, Aabb& left, ui
 // and 32 + j): strided bounds, per-lane bins, prefix/suffix scans of the bins by shuffles,
 // the (cost, axis, bin) minimum by lanes_argmin and a stable ballot partition. Bounds are
 // exact min/max and counts integers, so every choice equals the one-thread version's.
-BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, uint32_t depth,
-                                    BvhNode* out, uint32_t* split_pos, uint32_t lane) {
+BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, BvhNode* out,
+                                    uint32_t* split_pos, uint32_t lane) {
 #if BT_WARP_CODE
   Aabb box, cbox;
   bvh_range_bounds(P.aabb, b, b + c, box, cbox, true, lane);
   if (lane == 0) out->box = box;
-  if (P.morton && bvh_use_morton(p, depth, c)) {
-    uint32_t m = bvh_morton_split(P.morton, b, b + c);
-    if (m) { if (lane == 0) *split_pos = m; return; }
-  }
   const float area = box.half_area();
   const uint32_t nb = p.bins;
   const bool two = nb > 32;  // the same in every lane
@@ -399,7 +394,7 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
   bvh_range_copy_back(P, b, b + c, true, lane);
   if (lane == 0) *split_pos = b + nl;
 #else
-  if (lane == 0) bvh_small_node(p, P, b, c, depth, out, split_pos);
+  if (lane == 0) bvh_small_node(p, P, b, c, out, split_pos);
 #endif
 }
 
@@ -434,7 +429,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       uint32_t cnt = nc[s];
       if (cnt <= kBvhChunk) {
         if (lane == 0) nch[s] = 0;
-        bvh_small_node_lanes(prm, PP, nb[s], cnt, depth, &on[s], &sp[s], lane);
+        bvh_small_node_lanes(prm, PP, nb[s], cnt, &on[s], &sp[s], lane);
       } else if (lane == 0) {
         nch[s] = (cnt + kBvhChunk - 1) / kBvhChunk;
         sp[s] = kBvhPending;
@@ -445,7 +440,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       uint32_t cnt = nc[s];
       if (cnt <= kBvhChunk) {
         nch[s] = 0;
-        bvh_small_node(prm, PP, nb[s], cnt, depth, &on[s], &sp[s]);
+        bvh_small_node(prm, PP, nb[s], cnt, &on[s], &sp[s]);
       } else {
         nch[s] = (cnt + kBvhChunk - 1) / kBvhChunk;
         sp[s] = kBvhPending;

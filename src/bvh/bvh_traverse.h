@@ -2,9 +2,10 @@
 //
 // Stack-based; the nearer child (by slab entry distance) is visited first. The slab test
 // handles zero direction components without NaNs (the origin must lie inside that slab) and
-// widens the far distance by 2*gamma(3) (Ize 2013), so a box is never missed by rounding when
-// its triangle is hit. Nodes are pruned only when they start strictly beyond the best hit,
-// so equal-t hits are all seen and better_hit's tie rule gives the brute-force answer exactly.
+// widens each slab interval by 4u at both ends (u = 2^-24; together more than the 2*gamma(3)
+// of Ize 2013 on the far end), so a box is never missed by rounding when its triangle is hit.
+// Nodes are pruned only when they start strictly beyond the best hit, so equal-t hits are all
+// seen and better_hit's tie rule gives the brute-force answer exactly.
 #pragma once
 
 #include <type_traits>
@@ -52,7 +53,7 @@ struct BvhRaySlab {
       float n = (b.lo[a] - org[a]) * inv[a];
       float f = (b.hi[a] - org[a]) * inv[a];
       if (n > f) { float t = n; n = f; f = t; }
-      f = f + fabsf(f) * 2.4e-7f;  // 1 + 2*gamma(3)
+      f = f + fabsf(f) * 2.4e-7f;  // 4u (u = 2^-24) out at each end: 8u in all
       n = n - fabsf(n) * 2.4e-7f;
       t0 = n > t0 ? n : t0;
       t1 = f < t1 ? f : t1;

@@ -11,6 +11,7 @@
 // Phase A computes everything and allocates every buffer; phase B (plain kernels, no
 // allocation) commits: a PoolExhausted thrown in phase A leaves the build unchanged.
 
+#include "boundtree/errors.h"
 #include "core/tri_box_overlap.h"
 #include "kdtree/kd_build_state.h"
 
@@ -36,14 +37,16 @@ BT_INLINE void kd_large_bin_piece(const KdSlotView& slots, const uint32_t* S, ui
     inv[a] = ext > 0.f ? float(bins) / ext : 0.f;
   }
   // Slice of a low end: floor(x), so a low end on plane i counts right of it only; of a high
-  // end: ceil(x) - 1, so a high end on plane i counts left of it only (as refs are classified).
+  // end: ceil(x) - 1, so a high end on plane i counts left of it only. A box flat on plane i
+  // takes the high end's slice for both, counting left of i only: as refs are classified
+  // (planar refs go left).
   const float top = float(bins);
   for (uint64_t i = first; i < end; ++i) {
     const Aabb& box = slots[S[i]].box;
     for (int a = 0; a < 3; ++a) {
       const float xl = (box.lo[a] - cell.lo[a]) * inv[a], xh = (box.hi[a] - cell.lo[a]) * inv[a];
-      const uint32_t bl = xl > 0.f ? (xl < top ? uint32_t(xl) : bins - 1) : 0u;
       const uint32_t bh = xh > 0.f ? (xh < top ? uint32_t(ceilf(xh)) - 1 : bins - 1) : 0u;
+      const uint32_t bl = xl == xh ? bh : xl > 0.f ? (xl < top ? uint32_t(xl) : bins - 1) : 0u;
       hist[2 * a * bins + bl]++;
       hist[(2 * a + 1) * bins + bh]++;
     }
@@ -100,7 +103,11 @@ void kd_pending_reserve(KdBuild& b, uint64_t roots, uint64_t refs) {
   // leaves the queue as it was).
   uint64_t live_roots = b.pend_tail - b.pend_head, live_refs = b.pref_tail - b.pref_head;
   uint64_t cap_roots = std::max<uint64_t>(2 * (live_roots + roots), 256);
-  uint64_t cap_refs = std::max<uint64_t>(2 * (live_refs + refs), 4096);
+  // KdTask::ref_off is 32-bit: the queue never grows past 2^32 - 1 entries.
+  const uint64_t cap_refs = std::min<uint64_t>(std::max<uint64_t>(2 * (live_refs + refs), 4096), 0xffffffffull);
+  if (live_refs + refs > cap_refs)
+    throw Error("kd-tree build has " + std::to_string(live_refs + refs) +
+                " small-root references pending, more than 32-bit offsets hold; build a BVH for a scene this large");
   Buffer<KdTask> nr(c, cap_roots, "kd pending small roots");
   Buffer<uint32_t> nf(c, cap_refs, "kd pending small-root refs");
   copy_on_device(c, nr.data(), b.pend_roots.data() + b.pend_head, live_roots * sizeof(KdTask));

@@ -81,10 +81,11 @@ BT_INLINE uint64_t kd_refs_touching_cell(const TriangleArrays& tris, const KdSlo
                                          uint64_t mask, uint64_t test, const Aabb& cell, bool lanes, uint32_t lane) {
   auto touches = [&](int i) {
     const KdRef r = slots[refs[i]];
-    // A ref box inside the closed cell holds the ref's (nonempty) clipped polygon, part of the
-    // triangle: it touches the cell, and the mesh is not read. This settles a small root's refs
-    // (clipped to its cell); below it only straddlers of the parent's plane are tested, and
-    // their boxes cross the cell's side at that plane.
+    // A ref box inside the closed cell holds the ref's clipped polygon, part of the triangle:
+    // it touches the cell, and the mesh is not read. (A half whose polygon rounded away keeps
+    // a flat box at its cut, clipped_half_box: such a ref is kept, conservatively.) This
+    // settles a small root's refs (clipped to its cell); below it only straddlers of the
+    // parent's plane are tested, and their boxes cross the cell's side at that plane.
     if (cell.contains(r.box)) return true;
     Vec3 v0, v1, v2;
     tris.get(r.tri, v0, v1, v2);

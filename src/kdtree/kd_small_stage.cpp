@@ -79,7 +79,8 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
   while (N > 0) {
     KdSmallNode* cur = at_first ? first : level.data();
     // Per node its split flag (high 32 bits) and leaf size (low 32 bits) in one word, so one
-    // scan and one read give both prefixes (a group's refs, hence leaf sizes, sum below 2^32).
+    // scan and one read give both prefixes: fewer than 2^26 nodes of at most 64 refs keep the
+    // leaf sizes' sum below 2^32 (groups of at most 2^22 refs keep a level far narrower).
     if (N >= (1ull << 26)) throw Error("kd-tree small stage: a BFS level of more than 2^26 nodes in one group");
     Buffer<int32_t> choice_b(c, N, "kd small: choices");
     Buffer<uint64_t> pre_b(c, N + 1, "kd small: split flags and leaf sizes");
@@ -295,13 +296,14 @@ void kd_small_stage(KdBuild& b, uint64_t R, uint64_t MR) {
   const uint32_t* refs = b.pend_refs.data() + b.pref_head;
   // The stage runs over consecutive groups of its roots, one group's precomputation and BFS
   // after another: the candidates and the widest BFS level of a group are only its share
-  // (about 1/8 of the stage) and its room is free again for the next group. Each group is a BFS
-  // of its own (a round of launches and one host read per level on the GPU); 1/16 gave no
-  // smaller peak on the shared scans (turbineblade 155 B/tri both, igea 155 vs 158). Every
-  // subtree depends only on its root, so the tree does not depend on the grouping (only the
-  // order the nodes are stored in does, as with any PBFS schedule); the scheduler's exact size
-  // (all of the stage's precomputed data at once) stays an upper bound of what it allocates.
-  const uint64_t group_refs = std::max<uint64_t>(MR / 8, 16384);
+  // (about 1/8 of the stage, at most 2^22 refs) and its room is free again for the next group.
+  // Each group is a BFS of its own (a round of launches and one host read per level on the
+  // GPU); 1/16 gave no smaller peak on the shared scans (turbineblade 155 B/tri both, igea 155
+  // vs 158). Every subtree depends only on its root, so the tree does not depend on the
+  // grouping (only the order the nodes are stored in does, as with any PBFS schedule); the
+  // scheduler's exact size (all of the stage's precomputed data at once) stays an upper bound
+  // of what it allocates.
+  const uint64_t group_refs = std::min<uint64_t>(std::max<uint64_t>(MR / 8, 16384), 1ull << 22);
   for (uint64_t r0 = 0, p0 = 0; r0 < R;) {
     uint64_t r1 = r0, grefs = 0;
     while (r1 < R && (r1 == r0 || grefs + b.pend_counts[r1] <= group_refs)) grefs += b.pend_counts[r1++];

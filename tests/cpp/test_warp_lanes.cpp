@@ -64,8 +64,8 @@ TEST(WarpLanes, BvhSmallNodeEqualsOneThread) {
         BvhPrims P2{a2.data(), i2.data(), nullptr, t2.data(), u2.data()};
         BvhNode n1{}, n2{};
         uint32_t s1 = 0, s2 = 0;
-        bvh_small_node(p, P1, off, c, 4, &n1, &s1);
-        run_warp([&](uint32_t lane) { bvh_small_node_lanes(p, P2, off, c, 4, &n2, &s2, lane); });
+        bvh_small_node(p, P1, off, c, &n1, &s1);
+        run_warp([&](uint32_t lane) { bvh_small_node_lanes(p, P2, off, c, &n2, &s2, lane); });
         SCOPED_TRACE("c=" + std::to_string(c) + " kind=" + std::to_string(kind) + " bins=" + std::to_string(bins));
         EXPECT_TRUE(same_bits(&n1.box, &n2.box, sizeof(Aabb)));
         EXPECT_EQ(s1, s2);
