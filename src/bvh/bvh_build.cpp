@@ -162,9 +162,15 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   BvhParams p = bvh_params(o, nt);
   // Unbounded: reserve what the in-core build can need (it is bounded before the build
   // starts) rather than the whole GPU, whose cudaMalloc alone costs more than a small build.
+  // The scene's upload comes after the pool is reserved: "all" leaves room for it.
   uint64_t reserve = o.memory_limit;
   if (reserve == 0) {
-    uint64_t all = unbounded_bytes(), need = bvh_incore_bytes(nt, p.bins) + bvh_incore_bytes(nt, p.bins) / 4 + (64ull << 20);
+    const uint64_t free_bytes = unbounded_bytes(), scene = scene_upload_bytes(mesh);
+    if (free_bytes <= scene + (64ull << 20))
+      throw MemoryLimitError("the GPU has " + format_bytes(free_bytes) + " to spare, and uploading the mesh alone needs " +
+                                 format_bytes(scene) + "; pass the mesh as GPU arrays, or free GPU memory",
+                             scene + (64ull << 20));
+    uint64_t all = free_bytes - scene, need = bvh_incore_bytes(nt, p.bins) + bvh_incore_bytes(nt, p.bins) / 4 + (64ull << 20);
     reserve = need < all ? need : all;
   }
   bool ooc = o.out_of_core == OutOfCore::On ||

@@ -486,6 +486,11 @@ inline bool scene_read_in_place(const MeshView& mesh) {
 #endif
 }
 
+// Bytes SceneArrays allocates (outside any pool) for this mesh: 0 when it is read in place.
+inline uint64_t scene_upload_bytes(const MeshView& mesh) {
+  return scene_read_in_place(mesh) ? 0 : (mesh.num_vertices * 3 + mesh.num_triangles * 3) * 4;
+}
+
 // Scene data live outside the pool (the paper's Mpeak counts the tree, not the scene): on
 // CUDA a host mesh is uploaded once per build and a device mesh (MeshView::on_device) is read
 // in place; on the CPU a host mesh is used in place and a device mesh is refused.
