@@ -119,13 +119,14 @@ namespace {
 uint64_t kd_avail(const KdBuild& b) { return b.pool.capacity() - b.pool.footprint(); }
 
 
-// Rough need of the next large iteration: per ref the boxes, flags and child lists, per node
-// the split and child records, plus room for new pending roots; with binned SAH also the bin
-// counts of every piece of refs and of every node.
+// Rough need of the next large iteration: per ref its four flags, child ref lists and pending
+// refs (boxes are read from the slots in place), per node the split and child records, plus
+// room for new pending roots; with binned SAH also the bin counts of every piece of refs and
+// of every node.
 uint64_t kd_large_need(const KdBuild& b) {
   const uint64_t hist_bytes = 6ull * b.opt.large_node_sah_bins * sizeof(uint32_t);
   const uint64_t pieces = b.large_ref_count / kKdBoxPiece + b.large_count;
-  return b.large_ref_count * (24 + 16 + 2 * 8 + 2 * 4 + 4) + b.large_count * (12 + 8 + 2 * 16 + 8 + 2 * 40) +
+  return b.large_ref_count * (16 + 2 * 8 + 2 * 4 + 4) + b.large_count * (12 + 8 + 2 * 16 + 8 + 2 * 40) +
          (pieces + b.large_count) * hist_bytes + 65536;
 }
 
