@@ -89,6 +89,8 @@ struct Bvh {
   // Sizes without fetching anything.
   uint64_t num_nodes() const { return host_.pending() ? pending_nodes_ : host_.get().nodes.size(); }
   uint64_t num_prim_indices() const { return host_.pending() ? pending_prims_ : host_.get().prim_indices.size(); }
+  // Bytes of its arrays (what a GPU copy takes), without fetching anything.
+  uint64_t bytes() const { return num_nodes() * sizeof(BvhNode) + num_prim_indices() * sizeof(uint32_t); }
   bool host_arrays_pending() const { return host_.pending(); }
   // The host arrays for writing: fetched first, and the GPU copy (stale once edited) dropped.
   BvhArrays& edit() {

@@ -96,6 +96,8 @@ struct KdTree {
   KdTreeView host_view() const {
     return {nodes.data(), leaf_indices.data(), bounds, uint32_t(nodes.size())};
   }
+  // Bytes of its arrays (what a GPU copy takes).
+  uint64_t bytes() const { return nodes.size() * sizeof(KdNode) + leaf_indices.size() * sizeof(uint32_t); }
   // Hash of a canonical (pre-order) serialisation: equal for equal trees whatever the
   // construction order.
   std::string digest() const;

@@ -52,7 +52,7 @@ Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays) {
   uint32_t depth = bvh_require_traceable_depth(tree);
   Context c;
   Hits h;
-  uint64_t tree_bytes = tree.num_nodes() * sizeof(BvhNode) + tree.num_prim_indices() * 4;
+  uint64_t tree_bytes = tree.bytes();
   uint64_t tree_uploaded = 0;
   auto bvh = resident_on_backend<BvhOnBackend>(c, tree, tree_bytes, "the BVH", tree_uploaded);
   RayArrays io(c, rays);
@@ -73,8 +73,7 @@ TreeDeviceArrays bvh_device_arrays(const Bvh& tree) {
 #if defined(BOUNDTREE_CUDA_BACKEND)
   Context c;
   uint64_t uploaded = 0;
-  auto copy = resident_on_backend<BvhOnBackend>(
-      c, tree, tree.num_nodes() * sizeof(BvhNode) + tree.num_prim_indices() * 4, "the BVH", uploaded);
+  auto copy = resident_on_backend<BvhOnBackend>(c, tree, tree.bytes(), "the BVH", uploaded);
   const BvhView& v = copy->view();
   return tree_device_arrays(copy, v.nodes, v.num_nodes, sizeof(BvhNode), v.prim_indices, tree.num_prim_indices());
 #else

@@ -21,7 +21,7 @@ struct KdTraceIsect {
 
 Hits trace_kdtree(const KdTree& tree, const MeshView& mesh, const RayBatch& rays) {
   auto t0 = std::chrono::steady_clock::now();
-  const uint64_t tree_bytes = tree.nodes.size() * sizeof(KdNode) + tree.leaf_indices.size() * sizeof(uint32_t);
+  const uint64_t tree_bytes = tree.bytes();
   Context c;
   uint64_t tree_uploaded = 0;
   auto dtree = resident_on_backend<KdTreeOnBackend>(c, tree, tree_bytes, "the kd-tree", tree_uploaded);
@@ -40,9 +40,7 @@ TreeDeviceArrays kdtree_device_arrays(const KdTree& tree) {
 #if defined(BOUNDTREE_CUDA_BACKEND)
   Context c;
   uint64_t uploaded = 0;
-  auto copy = resident_on_backend<KdTreeOnBackend>(
-      c, tree, tree.nodes.size() * sizeof(KdNode) + tree.leaf_indices.size() * sizeof(uint32_t), "the kd-tree",
-      uploaded);
+  auto copy = resident_on_backend<KdTreeOnBackend>(c, tree, tree.bytes(), "the kd-tree", uploaded);
   const KdTreeView& v = copy->view();
   return tree_device_arrays(copy, v.nodes, v.num_nodes, sizeof(KdNode), v.leaf_indices, tree.leaf_indices.size());
 #else

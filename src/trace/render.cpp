@@ -252,8 +252,7 @@ Image render_kdtree_job(const KdTree& tree, const MeshView& mesh, const RenderJo
   auto t0 = std::chrono::steady_clock::now();
   RenderScene rs(mesh);
   uint64_t uploaded = 0;
-  auto on = resident_on_backend<KdTreeOnBackend>(
-      rs.c, tree, tree.nodes.size() * sizeof(KdNode) + tree.leaf_indices.size() * 4, "the kd-tree", uploaded);
+  auto on = resident_on_backend<KdTreeOnBackend>(rs.c, tree, tree.bytes(), "the kd-tree", uploaded);
   return render_uploaded(rs, RenderKdIsect{on->view(), rs.tris}, job, t0);
 }
 
@@ -262,8 +261,7 @@ Image render_bvh_job(const Bvh& tree, const MeshView& mesh, const RenderJob& job
   const uint32_t depth = bvh_require_traceable_depth(tree);
   RenderScene rs(mesh);
   uint64_t uploaded = 0;
-  auto on = resident_on_backend<BvhOnBackend>(
-      rs.c, tree, tree.num_nodes() * sizeof(BvhNode) + tree.num_prim_indices() * 4, "the BVH", uploaded);
+  auto on = resident_on_backend<BvhOnBackend>(rs.c, tree, tree.bytes(), "the BVH", uploaded);
   return with_bvh_stack_size(depth, [&](auto stack) {
     return render_uploaded(rs, RenderBvhIsect<decltype(stack)::value>{on->view(), rs.tris}, job, t0);
   });
