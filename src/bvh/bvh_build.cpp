@@ -206,6 +206,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
     const uint64_t pool_bytes = reserve - bvh_output_bytes(nt);
     std::unique_ptr<MemoryPool> pool(new MemoryPool(reserve_backend_memory(pool_bytes)));
     reserve_ms = bvh_ms_since(t0);
+    // fail_incore_allocation (the fallback's test) takes the in-core pool's injection.
     if (o.fail_allocation >= 0) pool->fail_allocation(o.fail_allocation);
     if (o.fail_incore_allocation >= 0) pool->fail_allocation(o.fail_incore_allocation);
     try {
@@ -219,6 +220,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
       ooc = fell_back = true;  // estimate was short: fall back (same tree)
       out.reset();  // its bytes are the out-of-core pool's now
       st = Stats();
+      timings = Timings();  // the profile describes the build that finished
     }
   }
   if (ooc) {
