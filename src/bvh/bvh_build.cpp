@@ -68,21 +68,14 @@ void bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool
   Buffer<Aabb> tmp_aabb(c, n, "bvh: partition scratch AABBs");
   Buffer<uint32_t> tmp_ids(c, n, "bvh: partition scratch ids");
   BvhPrims P{s.aabb.data(), s.ids.data(), s.morton.data(), tmp_aabb.data(), tmp_ids.data()};
-  BvhLevel lv = bvh_root_level(c, n);
   uint32_t levels = 0;
-  while (lv.size) {
+  const uint64_t num_nodes = bvh_build_levels(c, p, P, bvh_root_level(c, n), nodes, [&](const BvhLevel& lv, BvhPrims& prims) {
     if (lv.depth >= p.morton_levels && s.morton.data()) {
-      P.morton = nullptr;
+      prims.morton = nullptr;
       s.morton.reset();  // the LBVH levels are done
     }
-    BvhLevel next;
-    bvh_process_level(c, p, P, lv, nodes + lv.first_id, next);
-    uint64_t total = next.first_id;
-    lv = std::move(next);
-    lv.first_id = total;
     ++levels;
-  }
-  const uint64_t num_nodes = lv.first_id;
+  });
   // The stats' sums over the node array while it is on the device; the depth is the number of
   // levels, the left-out (degenerate) triangles those bvh_prepare dropped.
   const double inv_root = bvh_inv_root_area(read_value(c, nodes).box);

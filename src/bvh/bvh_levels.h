@@ -615,5 +615,19 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
   c.synchronize();
 }
 
+// Processes the levels from `lv` on until none is left, level nodes written at nodes +
+// first_id; on_level(level, P) runs before each (it may drop P.morton). Returns the node count.
+template <class OnLevel>
+inline uint64_t bvh_build_levels(Context& c, const BvhParams& p, BvhPrims& P, BvhLevel lv, BvhNode* nodes,
+                                 OnLevel on_level) {
+  while (lv.size) {
+    on_level(lv, P);
+    BvhLevel next;
+    bvh_process_level(c, p, P, lv, nodes + lv.first_id, next);
+    lv = std::move(next);
+  }
+  return lv.first_id;
+}
+
 }  // namespace BT_BACKEND
 }  // namespace boundtree

@@ -102,16 +102,11 @@ uint64_t bvh_build_batch_levels(Context& c, const BvhParams& p, const BvhPhase1&
   lv.first_id = 0;
   BvhPrims P{aabb, ids, nullptr, tmp_aabb, tmp_ids};
   std::vector<std::pair<uint64_t, uint64_t>> levels;
-  while (lv.size) {
-    levels.push_back({lv.first_id, lv.size});
-    BvhLevel next;
-    bvh_process_level(c, p, P, lv, nodes + lv.first_id, next);
-    uint64_t total = next.first_id;
-    lv = std::move(next);
-    lv.first_id = total;
-  }
-  measures = bvh_batch_measures(c, ph, bt, nodes, lv.first_id, levels);
-  return lv.first_id;
+  const uint64_t num_nodes = bvh_build_levels(c, p, P, std::move(lv), nodes, [&](const BvhLevel& l, BvhPrims&) {
+    levels.push_back({l.first_id, l.size});
+  });
+  measures = bvh_batch_measures(c, ph, bt, nodes, num_nodes, levels);
+  return num_nodes;
 }
 
 void bvh_run_batch(BvhWorker& w, const BvhParams& p, BvhPhase1& ph, const BvhBatch& bt, BvhBatchResult& res,
