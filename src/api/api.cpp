@@ -32,10 +32,7 @@ bool cuda_device_available() {
 
 int cuda_device_count() {
 #if defined(BOUNDTREE_HAS_CUDA)
-  if (!cuda_device_available()) return 0;
-  int n = 0;
-  if (cudaGetDeviceCount(&n) != cudaSuccess) { cudaGetLastError(); return 0; }
-  return n;
+  return cuda_device_available() ? cuda::device_count() : 0;
 #else
   return 0;
 #endif

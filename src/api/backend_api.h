@@ -22,7 +22,8 @@ namespace boundtree {
   MeshReport validate_mesh_on_backend(const MeshView& mesh);                                         \
   TreeDeviceArrays kdtree_device_arrays(const KdTree& tree);                                         \
   TreeDeviceArrays bvh_device_arrays(const Bvh& tree);                                               \
-  bool device_present();
+  int device_count(); /* CUDA: the visible GPUs (0 when none or no driver); CPU: 1 */           \
+  inline bool device_present() { return device_count() > 0; }
 
 namespace cpu {
 BOUNDTREE_BACKEND_ENTRY_POINTS

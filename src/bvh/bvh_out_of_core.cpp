@@ -332,12 +332,6 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
 }
 
 #if defined(BOUNDTREE_CUDA_BACKEND)
-int bvh_visible_devices() {
-  int n = 0;
-  if (cudaGetDeviceCount(&n) != cudaSuccess) { cudaGetLastError(); return 0; }
-  return n;
-}
-
 // Phase 2 on several GPUs (not run: no multi-GPU machine was available; see docs/multi-gpu.md).
 // Worker w runs on device w and takes the planned batches i with i % workers == w, as the
 // one-device scheduler hands them out; the worker on the calling thread's device uses the
@@ -432,7 +426,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
 #if defined(BOUNDTREE_CUDA_BACKEND)
   // Several GPUs: one host thread per worker, worker w on device w with a pool of its own.
   // Only where every worker has a device; otherwise the workers share this device below.
-  multi_gpu = nw > 1 && bvh_visible_devices() >= nw;
+  multi_gpu = nw > 1 && device_count() >= nw;
 #endif
   // Overlap needs a second input slot and node buffer: smaller batches, so only where they stay useful.
   bool pipelined = o.overlap_transfers && nw == 1 && bvh_max_batch_prims(bound, p.bins, true) >= min_batch;

@@ -73,6 +73,12 @@ bool staged_copy_to_host(Context& c, const CopySegment* segs, size_t count) {
   return with_staging(c, [&](StagedCopier& s) { s.to_host(segs, count); });
 }
 
+int device_count() {
+  int n = 0;
+  if (cudaGetDeviceCount(&n) != cudaSuccess) { cudaGetLastError(); return 0; }
+  return n;
+}
+
 uint64_t unbounded_bytes() {
   size_t free_b = 0, total_b = 0;
   BT_CUDA_CHECK(cudaMemGetInfo(&free_b, &total_b));
@@ -152,6 +158,8 @@ SceneArrays::SceneArrays(Context& c, const MeshView& mesh) {
 SceneArrays::~SceneArrays() { if (owned_) backend_free(owned_); }
 
 #else
+
+int device_count() { return 1; }  // the host
 
 uint64_t unbounded_bytes() {
   struct sysinfo si;

@@ -475,6 +475,8 @@ std::array<T, N> read_values(Context& c, const ScalarPtrs<T, N>& where) {
 Reservation reserve_backend_memory(uint64_t bytes);
 // What "unbounded" means on this backend right now.
 uint64_t unbounded_bytes();
+// CUDA: the visible GPUs (0 when none or no driver); CPU: 1, the host.
+int device_count();
 
 // Whether this backend's kernels read the mesh's arrays where they are (SceneArrays copies
 // the others): a device mesh on CUDA, a host mesh on the CPU.

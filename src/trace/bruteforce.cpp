@@ -25,15 +25,5 @@ Hits trace_bruteforce(const MeshView& mesh, const RayBatch& rays) {
   return h;
 }
 
-bool device_present() {
-#if defined(BOUNDTREE_CUDA_BACKEND)
-  int n = 0;
-  if (cudaGetDeviceCount(&n) != cudaSuccess) { cudaGetLastError(); return false; }
-  return n > 0;
-#else
-  return true;
-#endif
-}
-
 }  // namespace BT_BACKEND
 }  // namespace boundtree
