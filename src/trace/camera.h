@@ -24,7 +24,6 @@ struct RenderPlan {
   float ambient;
   Vec3 background;
   int color_mode;    // ColorMode as int
-  uint32_t num_lights;
   bool headlight;    // lights == 0: a light at the eye, no shadow rays
 };
 

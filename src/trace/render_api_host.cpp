@@ -63,8 +63,8 @@ RenderJob render_make_job(const Aabb& bounds_in, const RenderOptions& o) {
   if (o.ambient_occlusion_samples > 1024) throw Error("ambient_occlusion_samples must be at most 1024");
   if (o.lights > 64 || o.light_positions.size() > 64) throw Error("at most 64 lights");
   if (o.up_axis < -1 || o.up_axis > 2) throw Error("up_axis must be -1 (auto), 0, 1 or 2");
-  Aabb bounds = bounds_in;
-  if (bounds.is_empty()) bounds = {{-1, -1, -1}, {1, 1, 1}};  // empty mesh: background only
+  const RenderFrame frame(bounds_in, o.up_axis);  // an empty mesh: a unit cube's frame, background only
+  const Aabb& bounds = frame.box;
   Camera cam = o.auto_camera ? auto_camera(bounds, o.width, o.height, o.up_axis) : o.camera;
   Vec3 fwd = cam.target - cam.eye;
   if (!(length(fwd) > 0.f)) throw Error("camera eye and target must differ");
@@ -85,10 +85,9 @@ RenderJob render_make_job(const Aabb& bounds_in, const RenderOptions& o) {
   p.forward = fwd;
   p.right = right * float(tan_half * aspect);
   p.up = up * float(tan_half);
-  int ua = render_up_axis(bounds, o.up_axis);
   p.lo = bounds.lo;
-  p.up_axis = render_axis_vec(ua);
-  float h = bounds.extent()[ua];
+  p.up_axis = frame.upv;
+  float h = bounds.extent()[frame.up_axis];
   p.height_inv = h > 0.f ? 1.0f / h : 0.0f;
   float diag = render_scene_diagonal(bounds);
   p.eps = o.shadow_offset * diag;
@@ -98,7 +97,6 @@ RenderJob render_make_job(const Aabb& bounds_in, const RenderOptions& o) {
   p.background = o.background;
   p.color_mode = int(o.color_mode);
   job.lights = o.light_positions.empty() ? auto_lights(bounds, o.lights, o.up_axis) : o.light_positions;
-  p.num_lights = uint32_t(job.lights.size());
   p.headlight = job.lights.empty();
   return job;
 }
