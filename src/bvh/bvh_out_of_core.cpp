@@ -159,26 +159,36 @@ void bvh_push_halves(const BvhPhase1& ph, const BvhBatch& b, std::vector<BvhBatc
   work.insert(work.begin(), {lo, hi});
 }
 
-// One planned batch on one worker. A batch that does not fit after all (the estimate is
-// exact up to library scratch) is split in two and retried, like the paper's rollback; the
-// parts are appended to `batches`/`results` in primitive order.
+// The paper's rollback for batches: try_batch(b) builds b and returns true, or false when it
+// did not fit after all (the estimate is exact up to library scratch); such a batch is split
+// in two and the halves tried in its place, so batches finish in primitive order.
+template <class TryBatch>
+void bvh_rollback_loop(const BvhPhase1& ph, std::vector<BvhBatch> work, Stats& st, TryBatch try_batch) {
+  while (!work.empty()) {
+    const BvhBatch b = work.front();
+    work.erase(work.begin());
+    if (try_batch(b)) continue;
+    st.add("rollbacks", 1);
+    bvh_push_halves(ph, b, work);
+  }
+}
+
+// One planned batch on one worker, rolled back into halves where it does not fit; the parts
+// are appended to `batches`/`results` in primitive order.
 void bvh_run_planned(BvhWorker& w, const BvhParams& p, BvhPhase1& ph, const BvhBatch& planned,
                      std::vector<BvhBatch>& batches, std::vector<BvhBatchResult>& results, Stats& st) {
-  std::vector<BvhBatch> work{planned};
-  while (!work.empty()) {
-    BvhBatch b = work.front();
-    work.erase(work.begin());
+  bvh_rollback_loop(ph, {planned}, st, [&](const BvhBatch& b) {
     BvhBatchResult part;
     try {
       bvh_run_batch(w, p, ph, b, part, st);
-      batches.push_back(b);
-      results.push_back(std::move(part));
     } catch (const PoolExhausted& e) {
       if (e.injected || b.j1 - b.j0 < 2) throw;
-      st.add("rollbacks", 1);
-      bvh_push_halves(ph, b, work);
+      return false;
     }
-  }
+    batches.push_back(b);
+    results.push_back(std::move(part));
+    return true;
+  });
 }
 
 // Spans of an out-of-core build; the transfer thread adds to it too.
@@ -302,26 +312,21 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
       results.push_back(std::move(res));  // the buffer stays where it is
       downloaded[i] = download(i, host_nodes, num);
     } else {
-      // Rollback (the estimate is exact up to library scratch): halves, one after another in
-      // the same slot, copied on this thread. The host ids of this batch are still the inputs.
+      // Rollback: halves, one after another in the same slot, copied on this thread. The host
+      // ids of this batch are still the inputs.
       st.add("rollbacks", 1);
-      std::vector<BvhBatch> work;
-      bvh_push_halves(ph, planned[i], work);
-      while (!work.empty()) {
-        BvhBatch b = work.front();
-        work.erase(work.begin());
+      std::vector<BvhBatch> halves;
+      bvh_push_halves(ph, planned[i], halves);
+      bvh_rollback_loop(ph, std::move(halves), st, [&](const BvhBatch& b) {
         copy_in(near, i, b);
         BvhBatchResult part;
-        const uint64_t num = build(i, b, part.measures);
-        if (!num) {  // throws when b is one splitting node
-          st.add("rollbacks", 1);
-          bvh_push_halves(ph, b, work);
-          continue;
-        }
+        const uint64_t num = build(i, b, part.measures);  // throws when b is one splitting node
+        if (!num) return false;
         copy_out(near, i, b, part.resize(num), num);
         batches.push_back(b);
         results.push_back(std::move(part));
-      }
+        return true;
+      });
     }
     if (i + 2 < nb) uploaded[i + 2] = upload(i + 2);  // queued after batch i's ids leave the slot
     done += planned[i].re - planned[i].rb;

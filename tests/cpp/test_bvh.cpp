@@ -154,6 +154,24 @@ TEST(Bvh, TreeDeeperThanTraversalStackIsRefused) {
   EXPECT_TRUE(refused([&] { render_bvh(t, m.view(), ro); }));
 }
 
+// A child pointing back at its node (a cycle) or a child id that wraps: the digest and the
+// SAH refuse the tree, the checker reports it; none of them loops.
+TEST(Bvh, CyclesAndWrappedChildrenAreRefused) {
+  Mesh m = bvh_test_soup(5, 3);
+  Bvh cyclic = bvh_chain_tree(4, true);
+  cyclic.edit().nodes[1].first = 1;  // inner node 1's children would be 1 and 2
+  EXPECT_THROW(cyclic.digest(), Error);
+  EXPECT_THROW(cyclic.sah_cost(), Error);
+  EXPECT_FALSE(check_bvh(cyclic, m.view()).ok);
+  for (uint32_t first : {0xfffffffeu, 0xffffffffu}) {
+    Bvh wrapped = bvh_chain_tree(4, true);
+    wrapped.edit().nodes[0].first = first;
+    EXPECT_THROW(wrapped.digest(), Error);
+    EXPECT_THROW(wrapped.sah_cost(), Error);
+    EXPECT_FALSE(check_bvh(wrapped, m.view()).ok) << first;
+  }
+}
+
 TEST(Bvh, EmptyAndSingle) {
   Mesh e;
   BvhOptions o;
