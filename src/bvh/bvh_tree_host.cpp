@@ -41,6 +41,16 @@ void bvh_box_bits(BvhHasher& h, const Aabb& b) {
   for (int i = 0; i < 3; ++i) h.u32(float_as_bits(b.hi[i]));
 }
 
+// Pushes inner node `id`'s children (right, then left) for a pre-order walk. Children come
+// after their node in every builder, so a child at or before it (a cycle) or past the array
+// is a malformed tree.
+void bvh_push_children(std::vector<uint32_t>& stack, uint64_t num_nodes, uint32_t id, const BvhNode& n) {
+  if (n.first <= id || uint64_t(n.first) + 1 >= num_nodes)
+    throw Error("BVH is malformed: node " + std::to_string(id) + " has child index " + std::to_string(n.first));
+  stack.push_back(n.first + 1);
+  stack.push_back(n.first);
+}
+
 }  // namespace
 
 std::string Bvh::digest() const {
@@ -69,11 +79,7 @@ std::string Bvh::digest() const {
       } else {
         h.byte('I');
         bvh_box_bits(h, n.box);
-        // Children come after their node in every builder: this also rules out cycles.
-        if (n.first <= id || uint64_t(n.first) + 1 >= nodes.size())
-          throw Error("BVH is malformed: node " + std::to_string(id) + " has child index " + std::to_string(n.first));
-        stack.push_back(n.first + 1);
-        stack.push_back(n.first);
+        bvh_push_children(stack, nodes.size(), id, n);
       }
     }
   }
@@ -97,10 +103,7 @@ double Bvh::sah_cost() const {
       leaf += double(n.count) * a;
     } else {
       inner += a;
-      if (uint64_t(n.first) + 1 >= nodes.size() || n.first <= id)
-        throw Error("BVH is malformed: node " + std::to_string(id) + " has child index " + std::to_string(n.first));
-      stack.push_back(n.first + 1);
-      stack.push_back(n.first);
+      bvh_push_children(stack, nodes.size(), id, n);
     }
   }
   return (ct * inner + ci * leaf) / root;
