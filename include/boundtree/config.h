@@ -31,6 +31,14 @@
 #define BT_WARP_CODE 0
 #endif
 
+// BT_UNROLL before a loop of constant trip count: unrolled in device code, so that arrays it
+// indexes by the loop variable stay in registers instead of a thread's local memory.
+#if defined(__CUDA_ARCH__)
+#define BT_UNROLL _Pragma("unroll")
+#else
+#define BT_UNROLL
+#endif
+
 #include <cstring>
 
 namespace boundtree {

@@ -102,23 +102,31 @@ BT_INLINE void bvh_chunk_bins(const Aabb* aabb, uint32_t b, uint32_t e, const Aa
 }
 
 // bvh_chunk_bins by the 32 lanes of a warp (nb <= 32): lane j gathers bin j of each axis in
-// registers, reading every box (the same address in all lanes). Exact min/max and integer
-// counts: the same bins.
+// registers, reading every box once for the three axes (the same address in all lanes). Exact
+// min/max and integer counts: the same bins (empty on an axis of zero extent).
 BT_INLINE void bvh_chunk_bins_lanes(const Aabb* aabb, uint32_t b, uint32_t e, const Aabb& cbox, uint32_t nb,
                                     BvhBin* out, uint32_t lane) {
+  float lo[3], scale[3];
+  BvhBin mine[3];
+  BT_UNROLL
   for (int axis = 0; axis < 3; ++axis) {
-    const float lo = cbox.lo[axis], scale = bvh_axis_scale(cbox, axis, nb);
-    BvhBin mine{Aabb::empty(), 0};
-    if (scale != 0.f)
-      for (uint32_t i = b; i < e; ++i) {
-        const Aabb a = aabb[i];
-        if (bvh_bin_of(bvh_centroid(a)[axis], lo, scale, nb) == lane) {
-          mine.box.grow(a);
-          mine.count++;
-        }
-      }
-    if (lane < nb) out[axis * nb + lane] = mine;
+    lo[axis] = cbox.lo[axis];
+    scale[axis] = bvh_axis_scale(cbox, axis, nb);
+    mine[axis] = BvhBin{Aabb::empty(), 0};
   }
+  for (uint32_t i = b; i < e; ++i) {
+    const Aabb a = aabb[i];
+    const Vec3 c = bvh_centroid(a);
+    BT_UNROLL
+    for (int axis = 0; axis < 3; ++axis)
+      if (scale[axis] != 0.f && bvh_bin_of(c[axis], lo[axis], scale[axis], nb) == lane) {
+        mine[axis].box.grow(a);
+        mine[axis].count++;
+      }
+  }
+  BT_UNROLL
+  for (int axis = 0; axis < 3; ++axis)
+    if (lane < nb) out[axis * nb + lane] = mine[axis];
 }
 
 // A box through a warp shuffle, one coordinate at a time (the warp helpers below).
@@ -329,22 +337,34 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
   float best_cost = INFINITY;
   int32_t best_index = -1;  // axis * kBvhMaxBins + bin
   if (c > 1) {
+    // Bins lane and 32 + lane of each axis, one pass over the primitives for the three axes.
+    float lo[3], scale[3];
+    Aabb mine[3], mine2[3];
+    uint32_t cnt[3], cnt2[3];
+    BT_UNROLL
     for (int axis = 0; axis < 3; ++axis) {
-      const float scale = bvh_axis_scale(cbox, axis, nb);
-      if (scale == 0.f) continue;
-      const float lo = cbox.lo[axis];
-      Aabb mine = Aabb::empty(), mine2 = Aabb::empty();  // bins lane and 32 + lane
-      uint32_t cnt = 0, cnt2 = 0;
-      for (uint32_t i = b; i < b + c; ++i) {
-        const Aabb a = P.aabb[i];
-        const uint32_t k = bvh_bin_of(bvh_centroid(a)[axis], lo, scale, nb);
-        if (k == lane) { mine.grow(a); ++cnt; }
-        else if (k == lane + 32) { mine2.grow(a); ++cnt2; }
+      lo[axis] = cbox.lo[axis];
+      scale[axis] = bvh_axis_scale(cbox, axis, nb);
+      mine[axis] = mine2[axis] = Aabb::empty();
+      cnt[axis] = cnt2[axis] = 0;
+    }
+    for (uint32_t i = b; i < b + c; ++i) {
+      const Aabb a = P.aabb[i];
+      const Vec3 cen = bvh_centroid(a);
+      BT_UNROLL
+      for (int axis = 0; axis < 3; ++axis) {
+        const uint32_t k = bvh_bin_of(cen[axis], lo[axis], scale[axis], nb);
+        if (k == lane) { mine[axis].grow(a); ++cnt[axis]; }
+        else if (k == lane + 32) { mine2[axis].grow(a); ++cnt2[axis]; }
       }
+    }
+    BT_UNROLL
+    for (int axis = 0; axis < 3; ++axis) {
+      if (scale[axis] == 0.f) continue;
       Aabb left, right, left2 = Aabb::empty(), right2 = Aabb::empty();
       uint32_t lc, rc, lc2 = 0, rc2 = 0;
-      bvh_bin_scans_lanes(mine, cnt, left, lc, right, rc, lane);
-      if (two) bvh_bin_scans_lanes(mine2, cnt2, left2, lc2, right2, rc2, lane);
+      bvh_bin_scans_lanes(mine[axis], cnt[axis], left, lc, right, rc, lane);
+      if (two) bvh_bin_scans_lanes(mine2[axis], cnt2[axis], left2, lc2, right2, rc2, lane);
       // Split after bin `lane`: left = bins 0..lane, right = bins lane+1..nb-1 (the upper half's
       // bins all right of it: right2 of lane 0 holds them all).
       Aabb r1 = bvh_shuffle_box(right, [](float v) { return __shfl_down_sync(0xffffffffu, v, 1); });
