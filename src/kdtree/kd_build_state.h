@@ -9,8 +9,10 @@
 #pragma once
 
 #include <deque>
+#include <string>
 #include <vector>
 
+#include "boundtree/errors.h"
 #include "boundtree/kdtree.h"
 #include "core/bits.h"
 #include "core/clip.h"
@@ -58,12 +60,18 @@ struct KdSlotView {
 };
 
 // Output in blocks: element k lives in block k / per_block.
+// Blocks hold a power of two of entries (kd_block_bytes): a shift and a mask find an entry,
+// not a 64-bit division (a long software routine on the GPU) per node and leaf index written.
 struct KdOutView {
   KdNode* const* node_table;
   uint32_t* const* leaf_table;
-  uint64_t nodes_per_block, leaves_per_block;
-  BT_INLINE KdNode& node(uint64_t k) const { return node_table[k / nodes_per_block][k % nodes_per_block]; }
-  BT_INLINE uint32_t& leaf(uint64_t k) const { return leaf_table[k / leaves_per_block][k % leaves_per_block]; }
+  uint32_t node_shift, leaf_shift;
+  BT_INLINE KdNode& node(uint64_t k) const {
+    return node_table[k >> node_shift][k & ((uint64_t(1) << node_shift) - 1)];
+  }
+  BT_INLINE uint32_t& leaf(uint64_t k) const {
+    return leaf_table[k >> leaf_shift][k & ((uint64_t(1) << leaf_shift) - 1)];
+  }
 };
 
 // Bytes of a small root's precomputed data, known before the stage from its ref count and its
@@ -235,7 +243,14 @@ struct KdBuild {
   KdBuild(Context& c, MemoryPool& p, const KdTreeOptions& o) : ctx(c), pool(p), opt(o) {}
 
   KdOutView out_view() const {
-    return {node_table.data(), leaf_table.data(), nodes_per_block, leaves_per_block};
+    return {node_table.data(), leaf_table.data(), log2_exact(nodes_per_block), log2_exact(leaves_per_block)};
+  }
+  static uint32_t log2_exact(uint64_t n) {
+    if (n == 0 || (n & (n - 1)) != 0)
+      throw Error("kd-tree output blocks of " + std::to_string(n) + " entries: a power of two is required");
+    uint32_t s = 0;
+    while ((uint64_t(1) << s) < n) ++s;
+    return s;
   }
   uint64_t pending() const { return pend_tail - pend_head; }
   uint64_t pool_peak() const { return peak_seen > pool.high_water() ? peak_seen : pool.high_water(); }
