@@ -59,6 +59,26 @@ BT_INLINE float bvh_axis_scale(const Aabb& cbox, int axis, uint32_t bins) {
   return e > 0.f ? float(bins) / e : 0.f;
 }
 
+// The binning of a centroid box on its three axes; an axis of zero extent has scale 0 (its
+// bins stay empty). Callers index lo/scale in loops unrolled on the device (BT_UNROLL), so
+// the frame lives in registers.
+struct BvhBinFrame {
+  float lo[3], scale[3];
+  uint32_t bins;
+  BT_INLINE bool binned(int axis) const { return scale[axis] != 0.f; }
+  BT_INLINE uint32_t bin(const Vec3& c, int axis) const { return bvh_bin_of(c[axis], lo[axis], scale[axis], bins); }
+};
+BT_INLINE BvhBinFrame bvh_bin_frame(const Aabb& cbox, uint32_t bins) {
+  BvhBinFrame f;
+  BT_UNROLL
+  for (int axis = 0; axis < 3; ++axis) {
+    f.lo[axis] = cbox.lo[axis];
+    f.scale[axis] = bvh_axis_scale(cbox, axis, bins);
+  }
+  f.bins = bins;
+  return f;
+}
+
 // SAH of a split relative to its node: ct + ci * (aL*nL + aR*nR) / a.
 BT_INLINE float bvh_split_cost(const BvhParams& p, float a, float al, uint32_t nl, float ar, uint32_t nr) {
   float s = al * float(nl) + ar * float(nr);

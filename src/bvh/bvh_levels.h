@@ -80,11 +80,7 @@ BT_INLINE BvhPartitionPlane bvh_partition_plane(uint32_t code, const Aabb& cbox,
 // (empty bins on an axis of zero extent). One thread, one pass over the primitives: each box
 // is read once for the three axes.
 BT_INLINE void bvh_chunk_bins(const Aabb* aabb, uint32_t b, uint32_t e, const Aabb& cbox, uint32_t nb, BvhBin* out) {
-  float lo[3], scale[3];
-  for (int axis = 0; axis < 3; ++axis) {
-    lo[axis] = cbox.lo[axis];
-    scale[axis] = bvh_axis_scale(cbox, axis, nb);
-  }
+  const BvhBinFrame frame = bvh_bin_frame(cbox, nb);
   for (uint32_t j = 0; j < 3 * nb; ++j) {
     out[j].box = Aabb::empty();
     out[j].count = 0;
@@ -93,8 +89,8 @@ BT_INLINE void bvh_chunk_bins(const Aabb* aabb, uint32_t b, uint32_t e, const Aa
     const Aabb a = aabb[i];
     const Vec3 c = bvh_centroid(a);
     for (int axis = 0; axis < 3; ++axis) {
-      if (scale[axis] == 0.f) continue;
-      BvhBin& bin = out[axis * nb + bvh_bin_of(c[axis], lo[axis], scale[axis], nb)];
+      if (!frame.binned(axis)) continue;
+      BvhBin& bin = out[axis * nb + frame.bin(c, axis)];
       bin.box.grow(a);
       bin.count++;
     }
@@ -106,20 +102,16 @@ BT_INLINE void bvh_chunk_bins(const Aabb* aabb, uint32_t b, uint32_t e, const Aa
 // min/max and integer counts: the same bins (empty on an axis of zero extent).
 BT_INLINE void bvh_chunk_bins_lanes(const Aabb* aabb, uint32_t b, uint32_t e, const Aabb& cbox, uint32_t nb,
                                     BvhBin* out, uint32_t lane) {
-  float lo[3], scale[3];
+  const BvhBinFrame frame = bvh_bin_frame(cbox, nb);
   BvhBin mine[3];
   BT_UNROLL
-  for (int axis = 0; axis < 3; ++axis) {
-    lo[axis] = cbox.lo[axis];
-    scale[axis] = bvh_axis_scale(cbox, axis, nb);
-    mine[axis] = BvhBin{Aabb::empty(), 0};
-  }
+  for (int axis = 0; axis < 3; ++axis) mine[axis] = BvhBin{Aabb::empty(), 0};
   for (uint32_t i = b; i < e; ++i) {
     const Aabb a = aabb[i];
     const Vec3 c = bvh_centroid(a);
     BT_UNROLL
     for (int axis = 0; axis < 3; ++axis)
-      if (scale[axis] != 0.f && bvh_bin_of(c[axis], lo[axis], scale[axis], nb) == lane) {
+      if (frame.binned(axis) && frame.bin(c, axis) == lane) {
         mine[axis].box.grow(a);
         mine[axis].count++;
       }
@@ -270,17 +262,13 @@ BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b,
     // touched (bins <= 64: a bit each).
     BvhBin bins[3][kBvhMaxBins];
     uint64_t occupied[3] = {0, 0, 0};
-    float lo[3], scale[3];
-    for (int axis = 0; axis < 3; ++axis) {
-      lo[axis] = cbox.lo[axis];
-      scale[axis] = bvh_axis_scale(cbox, axis, p.bins);
-    }
+    const BvhBinFrame frame = bvh_bin_frame(cbox, p.bins);
     for (uint32_t i = b; i < b + c; ++i) {
       const Aabb a = P.aabb[i];
       const Vec3 cen = bvh_centroid(a);
       for (int axis = 0; axis < 3; ++axis) {
-        if (scale[axis] == 0.f) continue;
-        const uint32_t k = bvh_bin_of(cen[axis], lo[axis], scale[axis], p.bins);
+        if (!frame.binned(axis)) continue;
+        const uint32_t k = frame.bin(cen, axis);
         BvhBin& bin = bins[axis][k];
         if (!((occupied[axis] >> k) & 1u)) {
           occupied[axis] |= 1ull << k;
@@ -292,7 +280,7 @@ BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b,
       }
     }
     for (int axis = 0; axis < 3; ++axis)
-      if (scale[axis] != 0.f) bvh_sweep_axis(p, area, axis, bins[axis], occupied[axis], best);
+      if (frame.binned(axis)) bvh_sweep_axis(p, area, axis, bins[axis], occupied[axis], best);
   }
   if (bvh_make_leaf(p, c, best.axis >= 0, best.cost)) { *split_pos = kBvhLeafMarker; return; }
   if (best.axis < 0) { *split_pos = b + c / 2; return; }  // all centroids equal: middle
@@ -338,13 +326,11 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
   int32_t best_index = -1;  // axis * kBvhMaxBins + bin
   if (c > 1) {
     // Bins lane and 32 + lane of each axis, one pass over the primitives for the three axes.
-    float lo[3], scale[3];
+    const BvhBinFrame frame = bvh_bin_frame(cbox, nb);
     Aabb mine[3], mine2[3];
     uint32_t cnt[3], cnt2[3];
     BT_UNROLL
     for (int axis = 0; axis < 3; ++axis) {
-      lo[axis] = cbox.lo[axis];
-      scale[axis] = bvh_axis_scale(cbox, axis, nb);
       mine[axis] = mine2[axis] = Aabb::empty();
       cnt[axis] = cnt2[axis] = 0;
     }
@@ -353,14 +339,14 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
       const Vec3 cen = bvh_centroid(a);
       BT_UNROLL
       for (int axis = 0; axis < 3; ++axis) {
-        const uint32_t k = bvh_bin_of(cen[axis], lo[axis], scale[axis], nb);
+        const uint32_t k = frame.bin(cen, axis);
         if (k == lane) { mine[axis].grow(a); ++cnt[axis]; }
         else if (k == lane + 32) { mine2[axis].grow(a); ++cnt2[axis]; }
       }
     }
     BT_UNROLL
     for (int axis = 0; axis < 3; ++axis) {
-      if (scale[axis] == 0.f) continue;
+      if (!frame.binned(axis)) continue;
       Aabb left, right, left2 = Aabb::empty(), right2 = Aabb::empty();
       uint32_t lc, rc, lc2 = 0, rc2 = 0;
       bvh_bin_scans_lanes(mine[axis], cnt[axis], left, lc, right, rc, lane);

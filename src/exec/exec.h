@@ -374,8 +374,10 @@ bool staged_copy_to_host(Context& c, const CopySegment* segs, size_t count);
 #endif
 
 // Copies between host memory and the backend's memory (plain memcpy on the CPU backend).
+// Copies are labelled (profile: their count is the build's count of host round trips).
 inline void copy_to_device(Context& c, void* dst, const void* src, uint64_t bytes) {
   if (!bytes) return;
+  ScopedLabel l(c, "exec: copy to device");
 #if defined(BOUNDTREE_CUDA_BACKEND)
   if (bytes >= kStagedCopyMinBytes && staged_copy(c, dst, src, bytes, false)) return;
   BT_CUDA_CHECK(cudaMemcpyAsync(dst, src, bytes, cudaMemcpyHostToDevice, c.stream));
@@ -387,6 +389,7 @@ inline void copy_to_device(Context& c, void* dst, const void* src, uint64_t byte
 }
 inline void copy_to_host(Context& c, void* dst, const void* src, uint64_t bytes) {
   if (!bytes) return;
+  ScopedLabel l(c, "exec: copy to host");
 #if defined(BOUNDTREE_CUDA_BACKEND)
   if (bytes >= kStagedCopyMinBytes && staged_copy(c, dst, src, bytes, true)) return;
   BT_CUDA_CHECK(cudaMemcpyAsync(dst, src, bytes, cudaMemcpyDeviceToHost, c.stream));

@@ -204,6 +204,7 @@ struct KdBuild {
   std::vector<void*> node_blocks, leaf_blocks;
   std::vector<void*> low_blocks;  // output blocks that had to come from low-end holes
   uint64_t nodes_per_block = 0, leaves_per_block = 0;
+  uint32_t node_block_shift = 0, leaf_block_shift = 0;  // log2 of the two above
   uint64_t node_count = 0, leaf_count = 0;
 
   // Active large nodes.
@@ -242,15 +243,16 @@ struct KdBuild {
 
   KdBuild(Context& c, MemoryPool& p, const KdTreeOptions& o) : ctx(c), pool(p), opt(o) {}
 
-  KdOutView out_view() const {
-    return {node_table.data(), leaf_table.data(), log2_exact(nodes_per_block), log2_exact(leaves_per_block)};
-  }
-  static uint32_t log2_exact(uint64_t n) {
-    if (n == 0 || (n & (n - 1)) != 0)
-      throw Error("kd-tree output blocks of " + std::to_string(n) + " entries: a power of two is required");
-    uint32_t s = 0;
-    while ((uint64_t(1) << s) < n) ++s;
-    return s;
+  KdOutView out_view() const { return {node_table.data(), leaf_table.data(), node_block_shift, leaf_block_shift}; }
+  // Output blocks hold a power of two of entries so that writers find an entry by shift and mask.
+  void set_output_block_entries(uint64_t nodes, uint64_t leaves) {
+    for (uint64_t n : {nodes, leaves})
+      if (n == 0 || (n & (n - 1)) != 0)
+        throw Error("kd-tree output blocks of " + std::to_string(n) + " entries: a power of two is required");
+    nodes_per_block = nodes;
+    leaves_per_block = leaves;
+    node_block_shift = uint32_t(bt_ctz64(nodes));
+    leaf_block_shift = uint32_t(bt_ctz64(leaves));
   }
   uint64_t pending() const { return pend_tail - pend_head; }
   uint64_t pool_peak() const { return peak_seen > pool.high_water() ? peak_seen : pool.high_water(); }

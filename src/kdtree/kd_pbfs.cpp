@@ -389,8 +389,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
     b.free_stack = Buffer<uint32_t>(ctx, cap, "kd free-slot stack");
     b.node_table = Buffer<KdNode*>(ctx, 64, "kd node block table");
     b.leaf_table = Buffer<uint32_t*>(ctx, 64, "kd leaf block table");
-    b.nodes_per_block = pool.block_bytes() / sizeof(KdNode);
-    b.leaves_per_block = pool.block_bytes() / sizeof(uint32_t);
+    b.set_output_block_entries(pool.block_bytes() / sizeof(KdNode), pool.block_bytes() / sizeof(uint32_t));
 
     // Initial refs: slot j holds the j-th valid triangle, unclipped.
     const KdSlotView slots = b.slots;
