@@ -98,12 +98,14 @@ def main():
                 "stats": {k: v for k, v in st.items() if k.endswith("_ms") or k in (
                     "large_iterations", "small_node_stages", "nodes", "peak_bytes", "batches", "pool_allocations")},
                 "profile": dict(sorted(prof.items(), key=lambda kv: -kv[1])),
+                "calls": {k: int(tp._native.stats.get("calls." + k) or 0) for k in prof},
             }
             row["variants"] = [compare_variant(sw, tree, mesh, a.device, a.repeats, t, row) for sw in a.compare]
             out.append(row)
             print(f"\n== {tree} {a.scene} {mesh.num_triangles:,} tris on {row['backend']}: "
                   f"build {row['build_ms']:.1f} ms ({row['mtri_s']:.1f} Mtri/s), wall {row['wall_ms']:.1f} ms; "
-                  f"profiled {wp:.1f} ms, labels sum {row['labels_ms']:.1f} ms")
+                  f"profiled {wp:.1f} ms, labels sum {row['labels_ms']:.1f} ms, "
+                  f"{sum(row['calls'].values())} labelled calls ({row['calls'].get('exec: copy to host', 0)} copies to the host)")
             print("   " + ", ".join(f"{k}={v:.1f}" if isinstance(v, float) else f"{k}={v}"
                                    for k, v in row["stats"].items()))
             for v in row["variants"]:
