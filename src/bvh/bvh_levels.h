@@ -184,6 +184,50 @@ BT_INLINE void bvh_partition_lanes(const BvhPrims& P, uint32_t b, uint32_t e, ui
   }
 }
 
+// Stable partition of a small node's [b, b+c) in place, c <= kBvhStagedMax: every lane holds
+// its primitives (b + lane + 32k) in registers, the warp's ballots give the left count and the
+// ranks, and once every lane has read (__syncwarp) each writes its primitives to their final
+// places. One read and one write of the range instead of a count pass, the partition into the
+// tmp arrays and the copy back; the same order as the one-thread partition. Returns the left
+// count, in every lane.
+constexpr uint32_t kBvhStagedRounds = 4;
+constexpr uint32_t kBvhStagedMax = 32 * kBvhStagedRounds;
+template <class Left>
+BT_INLINE uint32_t bvh_partition_staged_lanes(const BvhPrims& P, uint32_t b, uint32_t c, Left left_of, uint32_t lane) {
+  const uint32_t below = (1u << lane) - 1u;
+  Aabb a[kBvhStagedRounds];
+  uint32_t id[kBvhStagedRounds], lmask[kBvhStagedRounds];
+  uint32_t nl = 0;
+  BT_UNROLL
+  for (uint32_t k = 0; k < kBvhStagedRounds; ++k) {
+    const bool valid = 32 * k + lane < c;
+    bool left = false;
+    if (valid) {
+      a[k] = P.aabb[b + 32 * k + lane];
+      id[k] = P.ids[b + 32 * k + lane];
+      left = left_of(a[k]);
+    }
+    lmask[k] = __ballot_sync(0xffffffffu, valid && left);
+    nl += __popc(lmask[k]);
+  }
+  __syncwarp();  // the whole range is read before any lane writes into it
+  uint32_t li = b, ri = b + nl;
+  BT_UNROLL
+  for (uint32_t k = 0; k < kBvhStagedRounds; ++k) {
+    const uint32_t in_round = c > 32 * k ? (c - 32 * k < 32 ? c - 32 * k : 32) : 0;
+    const uint32_t valid_mask = in_round == 32 ? 0xffffffffu : (1u << in_round) - 1u;
+    const uint32_t rmask = valid_mask & ~lmask[k];
+    if (lane < in_round) {
+      const uint32_t d = (lmask[k] >> lane) & 1u ? li + __popc(lmask[k] & below) : ri + __popc(rmask & below);
+      P.aabb[d] = a[k];
+      P.ids[d] = id[k];
+    }
+    li += __popc(lmask[k]);
+    ri += __popc(rmask);
+  }
+  return nl;
+}
+
 // [b, e) back from the tmp arrays, strided over the lanes.
 BT_INLINE void bvh_copy_back_lanes(const BvhPrims& P, uint32_t b, uint32_t e, uint32_t lane) {
   for (uint32_t i = b + lane; i < e; i += 32) {
@@ -394,10 +438,15 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
   const int axis = best_index / int32_t(kBvhMaxBins);
   const uint32_t bin = uint32_t(best_index % int32_t(kBvhMaxBins));
   const BvhPartitionPlane plane = bvh_partition_plane((uint32_t(axis) << 16) | bin, cbox, nb);
-  const uint32_t nl = bvh_range_count_left(P.aabb, b, b + c, plane, true, lane);
-  bvh_range_partition(P, b, b + c, b, b + nl, plane, true, lane);
-  __syncwarp();
-  bvh_range_copy_back(P, b, b + c, true, lane);
+  uint32_t nl;
+  if (c <= kBvhStagedMax) {  // most small nodes: in place from registers
+    nl = bvh_partition_staged_lanes(P, b, c, [&plane](const Aabb& a) { return plane.left(a); }, lane);
+  } else {
+    nl = bvh_range_count_left(P.aabb, b, b + c, plane, true, lane);
+    bvh_range_partition(P, b, b + c, b, b + nl, plane, true, lane);
+    __syncwarp();
+    bvh_range_copy_back(P, b, b + c, true, lane);
+  }
   if (lane == 0) *split_pos = b + nl;
 #else
   if (lane == 0) bvh_small_node(p, P, b, c, out, split_pos);

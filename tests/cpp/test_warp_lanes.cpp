@@ -42,7 +42,7 @@ bool same_bits(const void* a, const void* b, size_t n) { return std::memcmp(a, b
 
 TEST(WarpLanes, BvhSmallNodeEqualsOneThread) {
   std::mt19937 rng(7);
-  const uint32_t sizes[] = {1, 2, 3, 5, 8, 9, 31, 32, 33, 64, 100, 200, 256};
+  const uint32_t sizes[] = {1, 2, 3, 5, 8, 9, 31, 32, 33, 64, 100, 127, 128, 129, 200, 256};
   const uint32_t bins_choices[] = {2, 7, 16, 32, 33, 48, 64};
   int cases = 0;
   for (uint32_t c : sizes)
