@@ -184,14 +184,14 @@ BT_INLINE void bvh_partition_lanes(const BvhPrims& P, uint32_t b, uint32_t e, ui
   }
 }
 
-// Stable partition of a small node's [b, b+c) in place, c <= kBvhStagedMax: every lane holds
-// its primitives (b + lane + 32k) in registers, the warp's ballots give the left count and the
+// Stable partition of a small node's [b, b+c) in place (c <= kBvhChunk): every lane holds its
+// primitives (b + lane + 32k) in registers, the warp's ballots give the left count and the
 // ranks, and once every lane has read (__syncwarp) each writes its primitives to their final
 // places. One read and one write of the range instead of a count pass, the partition into the
 // tmp arrays and the copy back; the same order as the one-thread partition. Returns the left
-// count, in every lane.
-constexpr uint32_t kBvhStagedRounds = 4;
-constexpr uint32_t kBvhStagedMax = 32 * kBvhStagedRounds;
+// count, in every lane. (sm_90: the small-node kernel keeps 101 registers and no stack frame.)
+constexpr uint32_t kBvhStagedRounds = kBvhChunk / 32;
+static_assert(kBvhStagedRounds * 32 == kBvhChunk, "a small node's primitives fill whole rounds of the warp");
 template <class Left>
 BT_INLINE uint32_t bvh_partition_staged_lanes(const BvhPrims& P, uint32_t b, uint32_t c, Left left_of, uint32_t lane) {
   const uint32_t below = (1u << lane) - 1u;
@@ -355,8 +355,9 @@ BT_INLINE void bvh_bin_scans_lanes(const Aabb& box, uint32_t cnt, Aabb& left, ui
 
 // bvh_small_node with the node's work spread over the 32 lanes of a warp (lane j owns bins j
 // and 32 + j): strided bounds, per-lane bins, prefix/suffix scans of the bins by shuffles,
-// the (cost, axis, bin) minimum by lanes_argmin and a stable ballot partition. Bounds are
-// exact min/max and counts integers, so every choice equals the one-thread version's.
+// the (cost, axis, bin) minimum by lanes_argmin and a stable ballot partition in place
+// (bvh_partition_staged_lanes). Bounds are exact min/max and counts integers, so every choice
+// equals the one-thread version's.
 BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, BvhNode* out,
                                     uint32_t* split_pos, uint32_t lane) {
 #if BT_WARP_CODE
@@ -438,15 +439,7 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
   const int axis = best_index / int32_t(kBvhMaxBins);
   const uint32_t bin = uint32_t(best_index % int32_t(kBvhMaxBins));
   const BvhPartitionPlane plane = bvh_partition_plane((uint32_t(axis) << 16) | bin, cbox, nb);
-  uint32_t nl;
-  if (c <= kBvhStagedMax) {  // most small nodes: in place from registers
-    nl = bvh_partition_staged_lanes(P, b, c, [&plane](const Aabb& a) { return plane.left(a); }, lane);
-  } else {
-    nl = bvh_range_count_left(P.aabb, b, b + c, plane, true, lane);
-    bvh_range_partition(P, b, b + c, b, b + nl, plane, true, lane);
-    __syncwarp();
-    bvh_range_copy_back(P, b, b + c, true, lane);
-  }
+  const uint32_t nl = bvh_partition_staged_lanes(P, b, c, [&plane](const Aabb& a) { return plane.left(a); }, lane);
   if (lane == 0) *split_pos = b + nl;
 #else
   if (lane == 0) bvh_small_node(p, P, b, c, out, split_pos);
