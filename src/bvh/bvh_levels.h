@@ -189,7 +189,7 @@ BT_INLINE void bvh_partition_lanes(const BvhPrims& P, uint32_t b, uint32_t e, ui
 // ranks, and once every lane has read (__syncwarp) each writes its primitives to their final
 // places. One read and one write of the range instead of a count pass, the partition into the
 // tmp arrays and the copy back; the same order as the one-thread partition. Returns the left
-// count, in every lane. (sm_90: the small-node kernel keeps 101 registers and no stack frame.)
+// count, in every lane. (sm_90: the small-node kernel keeps 100 registers and no stack frame.)
 constexpr uint32_t kBvhStagedRounds = kBvhChunk / 32;
 static_assert(kBvhStagedRounds * 32 == kBvhChunk, "a small node's primitives fill whole rounds of the warp");
 template <class Left>
