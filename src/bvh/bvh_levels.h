@@ -353,11 +353,11 @@ BT_INLINE void bvh_bin_scans_lanes(const Aabb& box, uint32_t cnt, Aabb& left, ui
 #endif
 }
 
-// bvh_small_node with the node's work spread over the 32 lanes of a warp (lane j owns bins j
-// and 32 + j): strided bounds, per-lane bins, prefix/suffix scans of the bins by shuffles,
-// the (cost, axis, bin) minimum by lanes_argmin and a stable ballot partition in place
-// (bvh_partition_staged_lanes). Bounds are exact min/max and counts integers, so every choice
-// equals the one-thread version's.
+// bvh_small_node (c <= kBvhChunk) with the node's work spread over the 32 lanes of a warp
+// (lane j owns bins j and 32 + j): strided bounds, per-lane bins, prefix/suffix scans of the
+// bins by shuffles, the (cost, axis, bin) minimum by lanes_argmin and a stable ballot partition
+// in place (bvh_partition_staged_lanes). Bounds are exact min/max and counts integers, so every
+// choice equals the one-thread version's.
 BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, BvhNode* out,
                                     uint32_t* split_pos, uint32_t lane) {
 #if BT_WARP_CODE
