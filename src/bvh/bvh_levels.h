@@ -211,19 +211,18 @@ BT_INLINE uint32_t bvh_partition_staged_lanes(const BvhPrims& P, uint32_t b, uin
     nl += __popc(lmask[k]);
   }
   __syncwarp();  // the whole range is read before any lane writes into it
-  uint32_t li = b, ri = b + nl;
+  uint32_t lefts = 0;  // left primitives of the earlier rounds
   BT_UNROLL
   for (uint32_t k = 0; k < kBvhStagedRounds; ++k) {
-    const uint32_t in_round = c > 32 * k ? (c - 32 * k < 32 ? c - 32 * k : 32) : 0;
-    const uint32_t valid_mask = in_round == 32 ? 0xffffffffu : (1u << in_round) - 1u;
-    const uint32_t rmask = valid_mask & ~lmask[k];
-    if (lane < in_round) {
-      const uint32_t d = (lmask[k] >> lane) & 1u ? li + __popc(lmask[k] & below) : ri + __popc(rmask & below);
+    const uint32_t i = 32 * k + lane;  // position in the node
+    if (i < c) {
+      // Of the i primitives before this one, lefts_before go left, the rest right.
+      const uint32_t lefts_before = lefts + __popc(lmask[k] & below);
+      const uint32_t d = (lmask[k] >> lane) & 1u ? b + lefts_before : b + nl + (i - lefts_before);
       P.aabb[d] = a[k];
       P.ids[d] = id[k];
     }
-    li += __popc(lmask[k]);
-    ri += __popc(rmask);
+    lefts += __popc(lmask[k]);
   }
   return nl;
 }
