@@ -30,6 +30,9 @@ struct KdTask {
   uint32_t depth;
   uint32_t ref_off;    // first ref in the owning ref array
   uint32_t ref_count;
+  // Large nodes: bit a set when a median split on axis a, since the last median split that
+  // separated any ref, sent every ref to both children (kd_large_stage.cpp, kd_large_median_axis).
+  uint32_t stalled_axes;
 };
 
 // Clipped-triangle slots: a static chunk of factor*n slots, plus chunks grown from the pool's

@@ -2,7 +2,8 @@
 //
 // Per node: tight box of its refs (segmented min/max over the flat ref array, exact), then
 // "empty space maximizing" (cut off an empty side wider than empty_space_ratio of the cell)
-// or the spatial median of the cell's longest axis; with large_node_sah_bins = B > 0, the
+// or the spatial median of the cell's longest axis (one whose median split did not just copy
+// every ref to both sides: kd_large_median_axis); with large_node_sah_bins = B > 0, the
 // best of the B-1 equally spaced planes per axis by SAH instead of the median (counts of ref
 // box ends per bin, summed exactly over pieces of refs). Straddling refs are clipped (their left
 // half stays in the slot, the right half takes a free slot). Child ref lists keep parent
@@ -87,6 +88,24 @@ BT_INLINE bool kd_large_sah_plane(const Aabb& cell, const uint32_t* hist, uint32
     }
   }
   return found;
+}
+
+// The axis of a median split: the cell's longest, among the axes whose median split has not
+// stalled (kd_large_iteration's children) since the last split that separated refs; -1 when
+// every axis of positive extent has (the node becomes a leaf). Zhou et al.'s rule, the longest
+// axis, never ends on coincident or nearly coincident triangles: every median split copies all
+// refs to both children, so past 64 of them the tree doubles per level down to the depth limit
+// (2^depth leaves of all refs). A split axis that made no progress is left aside instead (a
+// bundle of long triangles that spans the cell along its longest axis is cut across on the
+// next), and after at most three stalls in a row the node is a leaf: at most 8 copies of the
+// refs (empty-space cuts between them keep the set; a split that separates any ref clears it).
+// Scenes where no median split copies every ref build the same tree as without the rule.
+BT_INLINE int kd_large_median_axis(const Aabb& cell, uint32_t stalled_axes) {
+  const Vec3 e = cell.extent();
+  int best = -1;
+  for (int a = 0; a < 3; ++a)
+    if (!((stalled_axes >> a) & 1u) && e[a] > 0.f && (best < 0 || e[a] > e[best])) best = a;
+  return best;
 }
 
 // Exclusive prefix of the right flags at i from the left, straddle and leaf prefixes.
@@ -220,14 +239,16 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
         d.axis = uint32_t(a);
         d.kind = (bf & 1) ? 2u : 1u;
         d.s = (bf & 1) ? tb.hi[a] : tb.lo[a];
-      } else if (!(nbins && kd_large_sah_plane(cell, NH + j * hist_len, nbins, t.ref_count, d))) {
-        int a = cell.longest_axis();
-        float lo = cell.lo[a], hi = cell.hi[a];
-        float s = canon0(lo + (hi - lo) * 0.5f);
-        if (lo < s && s < hi) {
-          d.axis = uint32_t(a);
-          d.kind = 0;
-          d.s = s;
+      } else if (!(nbins && !t.stalled_axes && kd_large_sah_plane(cell, NH + j * hist_len, nbins, t.ref_count, d))) {
+        const int a = kd_large_median_axis(cell, t.stalled_axes);
+        if (a >= 0) {
+          float lo = cell.lo[a], hi = cell.hi[a];
+          float s = canon0(lo + (hi - lo) * 0.5f);
+          if (lo < s && s < hi) {
+            d.axis = uint32_t(a);
+            d.kind = 0;
+            d.s = s;
+          }
         }
       }
     }
@@ -420,6 +441,10 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
     }
     uint64_t left = node_base + 2 * uint64_t(sp[j]);
     out.node(t.node) = KdNode::inner(int(d.axis), d.s, uint32_t(left));
+    // A median split that sent every ref to both sides (all straddle) separated nothing.
+    const uint32_t nl = (cl[2 * j + 1] - cl[2 * j]) ? crl[2 * j + 1] - crl[2 * j] : crs[2 * j + 1] - crs[2 * j];
+    const uint32_t nr = (cl[2 * j + 2] - cl[2 * j + 1]) ? crl[2 * j + 2] - crl[2 * j + 1] : crs[2 * j + 2] - crs[2 * j + 1];
+    const bool stalled = d.kind == 0 && nl == t.ref_count && nr == t.ref_count;
     for (int side = 0; side < 2; ++side) {
       uint64_t ch = 2 * j + side;
       KdTask nt;
@@ -427,6 +452,8 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
       if (side == 0) nt.cell.hi[d.axis] = d.s; else nt.cell.lo[d.axis] = d.s;
       nt.node = uint32_t(left + side);
       nt.depth = t.depth + 1;
+      // An empty-space cut moves no ref, so the medians that copied every ref still would.
+      nt.stalled_axes = d.kind != 0 ? t.stalled_axes : stalled ? t.stalled_axes | (1u << d.axis) : 0u;
       if (cl[ch + 1] != cl[ch]) {
         nt.ref_off = crl[ch];
         nt.ref_count = crl[ch + 1] - crl[ch];

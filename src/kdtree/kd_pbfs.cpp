@@ -443,6 +443,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
     t.depth = 0;
     t.ref_off = 0;
     t.ref_count = uint32_t(nv);
+    t.stalled_axes = 0;
     if (nv > b.threshold) {
       b.large_tasks = Buffer<KdTask>(ctx, 1, "kd large: active nodes");
       b.large_slots = Buffer<uint32_t>(ctx, nv, "kd large: active refs");
