@@ -64,10 +64,16 @@ inline uint64_t bvh_max_batch_prims(uint64_t bound, uint32_t bins, bool pipeline
     return bvh_batch_bytes(R, R, bins) +
            (pipelined ? bvh_align256(24 * R) + bvh_align256(4 * R) + bvh_align256(32 * (3 * R)) : 0);
   };
+  // bytes(R) grows with R and is at least per_prim * R + kBvhSlack: bisect below that bound for
+  // the largest R that fits, so that a bound of exactly bytes(R) (what an error names as the
+  // smallest that works) gives R back.
   const uint64_t per_prim = kBvhPerPrimBatchBytes + (pipelined ? 28 + 96 : 0);
-  uint64_t max_prims = bound > kBvhSlack ? (bound - kBvhSlack) / per_prim : 0;
-  while (max_prims > 0 && bytes(max_prims) > bound) max_prims -= max_prims / 64 + 1;
-  return max_prims;
+  uint64_t lo = 0, hi = bound > kBvhSlack ? (bound - kBvhSlack) / per_prim : 0;
+  while (lo < hi) {
+    const uint64_t mid = hi - (hi - lo) / 2;
+    if (bytes(mid) <= bound) lo = mid; else hi = mid - 1;
+  }
+  return lo;
 }
 
 }  // namespace BT_BACKEND

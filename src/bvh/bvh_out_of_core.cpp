@@ -438,11 +438,15 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   uint64_t max_prims = bvh_max_batch_prims(bound, p.bins, pipelined);
   // Testing knob: batches planned larger than the estimate allows, to exercise the rollbacks.
   if (o.phase2_max_prims) max_prims = o.phase2_max_prims;
-  if (max_prims < min_batch)
+  if (max_prims < min_batch) {
+    // A pool holds whole alignment units of its bound: the smallest bound that works is the
+    // batch's bytes rounded up to one.
+    const uint64_t need = (bvh_batch_bytes(min_batch, min_batch, p.bins) + MemoryPool::kAlignment - 1) /
+                          MemoryPool::kAlignment * MemoryPool::kAlignment;
     throw MemoryLimitError("memory_limit of " + format_bytes(bound) + " is too small for an out-of-core BVH build: " +
-                               "a batch of " + std::to_string(min_batch) + " primitives needs " +
-                               format_bytes(bvh_batch_bytes(min_batch, min_batch, p.bins)),
-                           bvh_batch_bytes(min_batch, min_batch, p.bins));
+                               "a batch of " + std::to_string(min_batch) + " primitives needs " + format_bytes(need),
+                           need);
+  }
   auto t0 = bvh_clock::now();
   BvhTimelineRecorder tl(t0);
   BvhPhase1 ph;

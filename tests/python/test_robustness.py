@@ -59,3 +59,16 @@ def test_bundle_of_long_triangles_is_cut_across_after_a_stalled_split():
     d = np.tile(np.array([[0, 0, -1]], np.float32), (400, 1))
     assert_hits_match(kd, m, o, d, "cpu")
 
+
+# ---- out-of-core BVH: the bound an error names works ------------------------------------------
+
+@pytest.mark.parametrize("n", [100, 5000, 20000])
+def test_out_of_core_required_bytes_is_a_bound_that_builds(n):
+    m = bt.scene("soup", n)
+    with pytest.raises(bt.MemoryLimitError) as e:
+        bt.build_bvh(m, device="cpu", memory_limit=4096, out_of_core=True)
+    need = e.value.required_bytes
+    t = bt.build_bvh(m, device="cpu", memory_limit=need, out_of_core=True)
+    assert t.stats.peak_bytes <= need
+    assert t.digest() == bt.build_bvh(m, device="cpu").digest()
+
