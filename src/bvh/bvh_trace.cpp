@@ -57,7 +57,7 @@ Hits trace_bvh(const Bvh& tree, const MeshView& mesh, const RayBatch& rays) {
   auto bvh = resident_on_backend<BvhOnBackend>(c, tree, tree_bytes, "the BVH", tree_uploaded);
   RayArrays io(c, rays);
   SceneArrays scene(c, mesh);
-  TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
+  const TriangleArrays tris = trace_triangles(scene, mesh);
   h = with_bvh_stack_size(depth, [&](auto stack) {
     return trace_rays(c, "bvh_trace", tris, io, rays, BvhTraceIsect<decltype(stack)::value>{bvh->view()});
   });

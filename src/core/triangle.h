@@ -33,6 +33,11 @@ struct TriangleArrays {
   }
 };
 
+// The largest vertex coordinate a mesh may have (validate_mesh rejects beyond it). The ray
+// test's edge products (U, V, W below) grow with the square of the coordinates and overflow
+// float near 1.8e19; below this they stay finite (T, with the cube, falls back to double).
+constexpr float kMaxCoordinate = 1e18f;
+
 // Zero-area triangles (the float cross product of two edges is exactly zero) are never hit
 // and never enter a tree; the same test decides both.
 BT_INLINE bool triangle_is_degenerate(Vec3 a, Vec3 b, Vec3 c) {
@@ -88,7 +93,11 @@ BT_INLINE bool intersect_triangle(const Ray& r, const RayShear& s, Vec3 v0, Vec3
   float Az = s.sz * A[s.kz], Bz = s.sz * B[s.kz], Cz = s.sz * C[s.kz];
   float T = U * Az + V * Bz + W * Cz;
   float t = T / det;
-  if (!(t >= r.tmin && t <= r.tmax)) return false;
+  // T grows with the cube of the coordinates: where it overflows (large scenes: about 7e12 for
+  // unit directions), the same sum in double. A t that is still not finite (a direction so
+  // short that no float t reaches the triangle) is a miss: only a miss has t = inf.
+  if (!(fabsf(T) < INFINITY)) t = float((double(U) * Az + double(V) * Bz + double(W) * Cz) / double(det));
+  if (!(t >= r.tmin && t <= r.tmax && t < INFINITY)) return false;
   t_out = t;
   return true;
 }

@@ -27,7 +27,7 @@ Hits trace_kdtree(const KdTree& tree, const MeshView& mesh, const RayBatch& rays
   auto dtree = resident_on_backend<KdTreeOnBackend>(c, tree, tree_bytes, "the kd-tree", tree_uploaded);
   RayArrays io(c, rays);
   SceneArrays scene(c, mesh);
-  TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
+  const TriangleArrays tris = trace_triangles(scene, mesh);
   Hits h = trace_rays(c, "kd_trace", tris, io, rays, KdTraceIsect{dtree->view()});
   h.stats.set("ms", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   h.stats.set("tree_bytes", double(tree_bytes));

@@ -1,7 +1,8 @@
 // validate_mesh for meshes in backend memory (device meshes on CUDA): one parallel pass finds
 // the first bad triangle, counts degenerate ones and bounds the rest; the first bad triangle
 // is then read back and reported by the host's own check, so messages match the host scan.
-#include <cstring>
+#include <cmath>
+#include <string>
 
 #include "api/backend_api.h"
 #include "core/triangle.h"
@@ -15,14 +16,10 @@ namespace {
 
 constexpr uint64_t kNone = ~0ull;
 
-BT_INLINE bool is_finite_bits(float x) {  // exponent not all ones: neither inf nor NaN
-  uint32_t u;
-  memcpy(&u, &x, sizeof(u));
-  return (u & 0x7f800000u) != 0x7f800000u;
-}
+BT_INLINE bool coordinate_in_range(float x) { return fabsf(x) <= kMaxCoordinate; }  // false for NaN
 
 struct MeshScan {
-  uint64_t first_bad;         // smallest triangle with an out-of-range index or a non-finite coordinate
+  uint64_t first_bad;         // smallest triangle with an out-of-range index or coordinate
   uint64_t first_degenerate;  // smallest zero-area triangle
   uint64_t degenerate;
   Aabb bounds;                // of the triangles that are neither
@@ -37,7 +34,7 @@ struct MeshScanOf {
       uint32_t v = tris.indices[3 * t + k];
       if (v >= num_vertices) { s.first_bad = t; return s; }
       for (int a = 0; a < 3; ++a)
-        if (!is_finite_bits(tris.vertices[3 * uint64_t(v) + a])) { s.first_bad = t; return s; }
+        if (!coordinate_in_range(tris.vertices[3 * uint64_t(v) + a])) { s.first_bad = t; return s; }
     }
     Vec3 a, b, c;
     tris.get(t, a, b, c);
@@ -59,7 +56,37 @@ struct MeshScanMerge {
   }
 };
 
+struct FirstBadIndexOf {
+  const uint32_t* indices;
+  uint64_t num_vertices;
+  BT_INLINE uint64_t operator()(uint64_t t) const {
+    for (int k = 0; k < 3; ++k)
+      if (indices[3 * t + k] >= num_vertices) return t;
+    return kNone;
+  }
+};
+
+struct MinIndex {
+  BT_INLINE uint64_t operator()(uint64_t x, uint64_t y) const { return x < y ? x : y; }
+};
+
 }  // namespace
+
+void check_trace_indices(const uint32_t* indices, uint64_t num_triangles, uint64_t num_vertices) {
+  if (num_triangles == 0) return;
+  MemoryPool pool(reserve_backend_memory(1ull << 20));  // the reduction's scratch, as below
+  Context c;
+  c.pool = &pool;
+  const uint64_t bad = transform_reduce(c, "trace: check indices", num_triangles, FirstBadIndexOf{indices, num_vertices},
+                                        kNone, MinIndex{});
+  if (bad == kNone) return;
+  uint32_t idx[3];
+  copy_to_host(c, idx, indices + 3 * bad, sizeof(idx));
+  const uint32_t v = idx[0] >= num_vertices ? idx[0] : (idx[1] >= num_vertices ? idx[1] : idx[2]);
+  throw InvalidMeshError("triangle " + std::to_string(bad) + " has vertex index " + std::to_string(v) +
+                         " out of range (mesh has " + std::to_string(num_vertices) +
+                         " vertices); was the mesh changed after it was validated?");
+}
 
 MeshReport validate_mesh_on_backend(const MeshView& mesh) {
   MeshReport r;

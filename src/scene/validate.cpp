@@ -1,6 +1,7 @@
 // Mesh validation: non-finite coordinates and out-of-range indices are errors naming the
 // first bad triangle; zero-area triangles are counted (trees leave them out).
 #include <cmath>
+#include <cstdio>
 #include <string>
 
 #include "boundtree/errors.h"
@@ -30,6 +31,13 @@ void check_triangle_values(uint64_t t, const uint32_t idx[3], const float coords
         throw InvalidMeshError("triangle " + std::to_string(t) + " uses vertex " + std::to_string(v) +
                                " whose coordinate " + "xyz"[a] + " is " + std::to_string(x) +
                                " (non-finite coordinates are not allowed)");
+      if (!(std::fabs(x) <= kMaxCoordinate)) {
+        char value[32];
+        std::snprintf(value, sizeof value, "%g", double(x));
+        throw InvalidMeshError("triangle " + std::to_string(t) + " uses vertex " + std::to_string(v) +
+                               " whose coordinate " + "xyz"[a] + " is " + value +
+                               " (at most 1e18 in magnitude: the float ray test would overflow; rescale the scene)");
+      }
     }
   }
 }

@@ -19,7 +19,7 @@ Hits trace_bruteforce(const MeshView& mesh, const RayBatch& rays) {
   Context c;
   RayArrays io(c, rays);
   SceneArrays scene(c, mesh);
-  TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
+  const TriangleArrays tris = trace_triangles(scene, mesh);
   Hits h = trace_rays(c, "bruteforce", tris, io, rays, BruteForceIsect{});
   h.stats.set("ms", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   return h;

@@ -62,6 +62,19 @@ struct RayArrays {
   }
 };
 
+// Throws InvalidMeshError naming the first triangle with a vertex index >= num_vertices
+// (src/mesh/validate_on_backend.cpp); `indices` in backend memory.
+void check_trace_indices(const uint32_t* indices, uint64_t num_triangles, uint64_t num_vertices);
+
+// The triangles a trace reads from `scene` (mesh as the backend sees it). Their indices are
+// checked first, in one pass on the backend: a trace's mesh need not be the one its tree was
+// built from, and a mesh read in place may have changed since its validation; an index past
+// the vertices would be read out of bounds.
+inline TriangleArrays trace_triangles(const SceneArrays& scene, const MeshView& mesh) {
+  check_trace_indices(scene.indices(), mesh.num_triangles, mesh.num_vertices);
+  return {scene.vertices(), scene.indices(), mesh.num_triangles};
+}
+
 BT_INLINE Ray load_ray(const float* o, const float* d, uint64_t i, float tmin, float tmax) {
   Ray r;
   r.org = {o[3 * i], o[3 * i + 1], o[3 * i + 2]};

@@ -221,7 +221,7 @@ struct RenderScene {
       : pool(reserve_backend_memory(16ull << 20)),
         c{&pool},
         scene(c, mesh),
-        tris{scene.vertices(), scene.indices(), mesh.num_triangles} {}
+        tris(trace_triangles(scene, mesh)) {}
 };
 
 // Renders with `isect` once scene and tree are on the backend (t0: when the upload began).

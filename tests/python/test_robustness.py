@@ -24,6 +24,20 @@ def down_rays(n, seed, lo=-0.1, hi=1.1, z=1.0):
     return o, d
 
 
+# ---- the mesh changes after it was validated --------------------------------------------------
+
+def test_trace_checks_indices_of_a_mesh_changed_after_validation():
+    idx = np.array([[0, 1, 2]], np.uint32)
+    m = bt.Mesh(TRI, idx)
+    kd, bvh = bt.build_kdtree(m, device="cpu"), bt.build_bvh(m, device="cpu")
+    idx[0, 2] = 2**31  # the Mesh reads the caller's array in place
+    o, d = np.array([[0.2, 0.2, 1]], np.float32), np.array([[0, 0, -1]], np.float32)
+    for trace in (lambda: kd.trace(o, d, device="cpu"), lambda: bvh.trace(o, d, device="cpu"),
+                  lambda: bt.trace_bruteforce(m, o, d, device="cpu")):
+        with pytest.raises(bt.InvalidMeshError, match="triangle 0 has vertex index 2147483648 out of range"):
+            trace()
+
+
 # ---- kd-tree large nodes whose median splits separate nothing --------------------------------
 
 @pytest.mark.parametrize("copies", [65, 1000])
@@ -71,4 +85,34 @@ def test_out_of_core_required_bytes_is_a_bound_that_builds(n):
     t = bt.build_bvh(m, device="cpu", memory_limit=need, out_of_core=True)
     assert t.stats.peak_bytes <= need
     assert t.digest() == bt.build_bvh(m, device="cpu").digest()
+
+
+# ---- large coordinates and tiny directions -----------------------------------------------------
+
+@pytest.mark.parametrize("scale", [1e6, 1e13, 1e17])
+def test_hits_at_large_coordinates(scale):
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.5]], np.float32) * np.float32(scale)
+    m = bt.Mesh(v, np.array([[0, 1, 2]], np.uint32))
+    o = np.array([[0.25, 0.25, 1.0]], np.float32) * np.float32(scale)
+    d = np.array([[0, 0, -1]], np.float32)
+    want = scale * (1.0 - 0.125)  # the plane z = y / 2 at y = 0.25 scale
+    for tree in (bt.build_kdtree(m, device="cpu"), bt.build_bvh(m, device="cpu")):
+        t, prim = tree.trace(o, d, device="cpu")
+        assert prim[0] == 0 and np.isfinite(t[0]) and t[0] == pytest.approx(want, rel=1e-5)
+    t, prim = bt.trace_bruteforce(m, o, d, device="cpu")
+    assert prim[0] == 0 and t[0] == pytest.approx(want, rel=1e-5)
+
+
+def test_coordinates_beyond_the_supported_range_are_an_error():
+    m = bt.Mesh(TRI * np.float32(1e19), np.array([[0, 1, 2]], np.uint32))
+    with pytest.raises(bt.InvalidMeshError, match="triangle 0 uses vertex 1 whose coordinate x is 1e.19.*at most 1e18"):
+        bt.build_bvh(m, device="cpu")
+
+
+def test_a_direction_too_short_for_a_float_t_is_a_miss_everywhere():
+    m = bt.Mesh(TRI, np.array([[0, 1, 2]], np.uint32))
+    o, d = np.array([[0.2, 0.2, 1]], np.float32), np.array([[0, 0, -1e-42]], np.float32)
+    for t, prim in (bt.build_kdtree(m, device="cpu").trace(o, d, device="cpu"),
+                    bt.build_bvh(m, device="cpu").trace(o, d, device="cpu"), bt.trace_bruteforce(m, o, d, device="cpu")):
+        assert prim[0] == -1 and t[0] == np.inf
 
