@@ -2,6 +2,8 @@
 #include "bindings.h"
 
 #include <chrono>
+#include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <nanobind/stl/function.h>
 
@@ -30,18 +32,61 @@ ProgressFn progress_from(nb::handle f) {
   };
 }
 
-// Worker counts: at least 1 (nb::cast of a negative number to unsigned is no clear error).
-int64_t worker_count(nb::handle v) {
-  int64_t w = nb::cast<int64_t>(v);
-  if (w < 1 || w > 4096) throw Error("workers must be in 1..4096, got " + std::to_string(w));
-  return w;
+// Option values, read as the type each option takes: a wrong one is an Error that names the
+// option and the value (nb::cast throws a bare std::bad_cast, and casts a negative number to
+// unsigned without a word).
+std::string value_text(nb::handle v) {
+  return std::string(nb::repr(v).c_str()) + " (" + Py_TYPE(v.ptr())->tp_name + ")";
 }
+
+bool is_bool(nb::handle v) {
+  const std::string type = Py_TYPE(v.ptr())->tp_name;
+  return PyBool_Check(v.ptr()) || type == "numpy.bool_" || type == "numpy.bool";
+}
+
+int64_t int_option(const std::string& key, nb::handle v, int64_t lo, int64_t hi) {
+  int64_t x = 0;
+  if (is_bool(v) || !PyIndex_Check(v.ptr()) || !nb::try_cast(v, x) || x < lo || x > hi)
+    throw Error(key + " must be an integer in " + std::to_string(lo) + ".." + std::to_string(hi) + ", got " +
+                value_text(v));
+  return x;
+}
+
+uint32_t uint32_option(const std::string& key, nb::handle v) { return uint32_t(int_option(key, v, 0, UINT32_MAX)); }
+
+uint64_t uint64_option(const std::string& key, nb::handle v) { return uint64_t(int_option(key, v, 0, INT64_MAX)); }
+
+// Any real number (ints, floats, NumPy scalars), finite.
+double real_option(const std::string& key, nb::handle v) {
+  const bool number = !is_bool(v) && !PyUnicode_Check(v.ptr()) && !PyBytes_Check(v.ptr()) &&
+                      (PyFloat_Check(v.ptr()) || PyIndex_Check(v.ptr()) || PyObject_HasAttrString(v.ptr(), "__float__"));
+  double x = number ? PyFloat_AsDouble(v.ptr()) : 0.0;
+  if (number && x == -1.0 && PyErr_Occurred()) {
+    PyErr_Clear();
+    x = NAN;
+  }
+  if (!number || !std::isfinite(x)) throw Error(key + " must be a finite number, got " + value_text(v));
+  return x;
+}
+
+bool bool_option(const std::string& key, nb::handle v) {
+  if (!is_bool(v)) throw Error(key + " must be True or False, got " + value_text(v));
+  return PyObject_IsTrue(v.ptr()) == 1;
+}
+
+std::string string_option(const std::string& key, nb::handle v) {
+  if (!PyUnicode_Check(v.ptr())) throw Error(key + " must be a string, got " + value_text(v));
+  return nb::cast<std::string>(v);
+}
+
+// Worker counts: at least 1.
+int64_t worker_count(nb::handle v) { return int_option("workers", v, 1, 4096); }
 
 // device=: "cuda:all" and lists such as "cuda:0,cuda:1" choose CUDA with one worker per
 // device (parse_device_list throws BackendError where there is no CUDA device, as 'cuda' does).
 // Returns the worker count the string implies, 0 when it implies none.
 int64_t device_option(nb::handle v, Device& dev, std::string& name) {
-  name = nb::cast<std::string>(v);
+  name = string_option("device", v);
   dev = parse_device(name);
   if (!is_device_list(name)) return 0;
   return int64_t(parse_device_list(name).size());
@@ -62,23 +107,23 @@ KdTreeOptions kd_options(const nb::dict& kw) {
   int64_t workers = 0, list_workers = 0;
   std::string device;
   for (auto [k, v] : kw) {
-    std::string key = nb::cast<std::string>(k);
+    std::string key = string_option("option name", k);
     if (key == "device") list_workers = device_option(v, o.device, device);
     else if (key == "workers") workers = worker_count(v);
-    else if (key == "memory_limit") o.memory_limit = nb::cast<uint64_t>(v);
-    else if (key == "method") o.method = nb::cast<std::string>(v);
-    else if (key == "traversal_cost") o.traversal_cost = nb::cast<float>(v);
-    else if (key == "intersection_cost") o.intersection_cost = nb::cast<float>(v);
-    else if (key == "large_node_threshold") o.large_node_threshold = nb::cast<uint32_t>(v);
-    else if (key == "empty_space_ratio") o.empty_space_ratio = nb::cast<float>(v);
-    else if (key == "large_node_sah_bins") o.large_node_sah_bins = nb::cast<uint32_t>(v);
-    else if (key == "exact_leaf_references") o.exact_leaf_references = nb::cast<bool>(v);
-    else if (key == "max_depth") o.max_depth = nb::cast<uint32_t>(v);
-    else if (key == "clipped_slot_factor") o.clipped_slot_factor = nb::cast<double>(v);
-    else if (key == "small_root_overhead_bytes") o.small_root_overhead_bytes = nb::cast<double>(v);
-    else if (key == "freeze_estimator") o.freeze_estimator = nb::cast<bool>(v);
-    else if (key == "fail_allocation") o.fail_allocation = nb::cast<int64_t>(v);
-    else if (key == "profile") o.profile = nb::cast<bool>(v);
+    else if (key == "memory_limit") o.memory_limit = uint64_option(key, v);
+    else if (key == "method") o.method = string_option(key, v);
+    else if (key == "traversal_cost") o.traversal_cost = float(real_option(key, v));
+    else if (key == "intersection_cost") o.intersection_cost = float(real_option(key, v));
+    else if (key == "large_node_threshold") o.large_node_threshold = uint32_option(key, v);
+    else if (key == "empty_space_ratio") o.empty_space_ratio = float(real_option(key, v));
+    else if (key == "large_node_sah_bins") o.large_node_sah_bins = uint32_option(key, v);
+    else if (key == "exact_leaf_references") o.exact_leaf_references = bool_option(key, v);
+    else if (key == "max_depth") o.max_depth = uint32_option(key, v);
+    else if (key == "clipped_slot_factor") o.clipped_slot_factor = real_option(key, v);
+    else if (key == "small_root_overhead_bytes") o.small_root_overhead_bytes = real_option(key, v);
+    else if (key == "freeze_estimator") o.freeze_estimator = bool_option(key, v);
+    else if (key == "fail_allocation") o.fail_allocation = int_option(key, v, -1, INT64_MAX);
+    else if (key == "profile") o.profile = bool_option(key, v);
     else if (key == "progress") o.progress = progress_from(v);
     else unknown_option("kd-tree", key);
   }
@@ -92,30 +137,30 @@ BvhOptions bvh_options(const nb::dict& kw) {
   int64_t workers = 0, list_workers = 0;
   std::string device;
   for (auto [k, v] : kw) {
-    std::string key = nb::cast<std::string>(k);
+    std::string key = string_option("option name", k);
     if (key == "device") list_workers = device_option(v, o.device, device);
-    else if (key == "memory_limit") o.memory_limit = nb::cast<uint64_t>(v);
-    else if (key == "method") o.method = nb::cast<std::string>(v);
+    else if (key == "memory_limit") o.memory_limit = uint64_option(key, v);
+    else if (key == "method") o.method = string_option(key, v);
     else if (key == "out_of_core") {
-      std::string s = nb::cast<std::string>(v);
+      std::string s = string_option(key, v);
       if (s == "auto") o.out_of_core = OutOfCore::Auto;
       else if (s == "on" || s == "true") o.out_of_core = OutOfCore::On;
       else if (s == "off" || s == "false") o.out_of_core = OutOfCore::Off;
       else throw Error("out_of_core must be 'auto', True or False, got '" + s + "'");
     }
-    else if (key == "traversal_cost") o.traversal_cost = nb::cast<float>(v);
-    else if (key == "intersection_cost") o.intersection_cost = nb::cast<float>(v);
-    else if (key == "bins") o.bins = nb::cast<uint32_t>(v);
-    else if (key == "max_leaf_size") o.max_leaf_size = nb::cast<uint32_t>(v);
-    else if (key == "morton_levels") o.morton_levels = nb::cast<uint32_t>(v);
-    else if (key == "splitting_nodes") o.splitting_nodes = nb::cast<uint32_t>(v);
+    else if (key == "traversal_cost") o.traversal_cost = float(real_option(key, v));
+    else if (key == "intersection_cost") o.intersection_cost = float(real_option(key, v));
+    else if (key == "bins") o.bins = uint32_option(key, v);
+    else if (key == "max_leaf_size") o.max_leaf_size = uint32_option(key, v);
+    else if (key == "morton_levels") o.morton_levels = uint32_option(key, v);
+    else if (key == "splitting_nodes") o.splitting_nodes = uint32_option(key, v);
     else if (key == "workers") workers = worker_count(v);
-    else if (key == "overlap_transfers") o.overlap_transfers = nb::cast<bool>(v);
-    else if (key == "phase2_max_prims") o.phase2_max_prims = nb::cast<uint64_t>(v);
-    else if (key == "phase1_chunk_tris") o.phase1_chunk_tris = nb::cast<uint64_t>(v);
-    else if (key == "fail_allocation") o.fail_allocation = nb::cast<int64_t>(v);
-    else if (key == "fail_incore_allocation") o.fail_incore_allocation = nb::cast<int64_t>(v);
-    else if (key == "profile") o.profile = nb::cast<bool>(v);
+    else if (key == "overlap_transfers") o.overlap_transfers = bool_option(key, v);
+    else if (key == "phase2_max_prims") o.phase2_max_prims = uint64_option(key, v);
+    else if (key == "phase1_chunk_tris") o.phase1_chunk_tris = uint64_option(key, v);
+    else if (key == "fail_allocation") o.fail_allocation = int_option(key, v, -1, INT64_MAX);
+    else if (key == "fail_incore_allocation") o.fail_incore_allocation = int_option(key, v, -1, INT64_MAX);
+    else if (key == "profile") o.profile = bool_option(key, v);
     else if (key == "progress") o.progress = progress_from(v);
     else unknown_option("BVH", key);
   }

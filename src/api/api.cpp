@@ -91,6 +91,14 @@ bool parse_cuda_spec(const std::string& name, bool& all, std::vector<int>& ordin
   return true;
 }
 
+// The SAH's costs (both trees, every method): finite, so that every cost compares.
+void check_costs(float traversal_cost, float intersection_cost) {
+  if (!(traversal_cost >= 0.f && std::isfinite(traversal_cost)) ||
+      !(intersection_cost > 0.f && std::isfinite(intersection_cost)))
+    throw Error("traversal_cost must be finite and >= 0 and intersection_cost finite and > 0, got " +
+                std::to_string(traversal_cost) + " and " + std::to_string(intersection_cost));
+}
+
 }  // namespace
 
 Device parse_device(const std::string& name) {
@@ -147,6 +155,7 @@ const char* device_name(Device d) {
 
 KdTree build_kdtree(const MeshView& mesh, const KdTreeOptions& options) {
   validate_mesh(mesh);
+  check_costs(options.traversal_cost, options.intersection_cost);
   if (options.method == "reference") return build_kdtree_reference(mesh, options);
   if (options.method != "gpu")
     throw Error("unknown kd-tree method '" + options.method + "' (use 'gpu' or 'reference')");
@@ -156,19 +165,32 @@ KdTree build_kdtree(const MeshView& mesh, const KdTreeOptions& options) {
   if (options.large_node_sah_bins == 1 || options.large_node_sah_bins > 64)
     throw Error("large_node_sah_bins must be 0 (spatial median) or in 2..64, got " +
                 std::to_string(options.large_node_sah_bins));
-  if (!(options.traversal_cost >= 0) || !(options.intersection_cost > 0))
-    throw Error("traversal_cost must be >= 0 and intersection_cost > 0");
+  if (!(options.empty_space_ratio >= 0.f && options.empty_space_ratio <= 1.f))
+    throw Error("empty_space_ratio must be in [0, 1], got " + std::to_string(options.empty_space_ratio));
+  if (options.max_depth > 60)
+    throw Error("max_depth must be at most 60 (0: the default depth limit), got " + std::to_string(options.max_depth));
+  if (!(options.clipped_slot_factor >= 1.0 && options.clipped_slot_factor <= 16.0))
+    throw Error("clipped_slot_factor must be in [1, 16] (slots per triangle), got " +
+                std::to_string(options.clipped_slot_factor));
+  if (!(options.small_root_overhead_bytes >= 0.0 && options.small_root_overhead_bytes <= 1e9))
+    throw Error("small_root_overhead_bytes must be in [0, 1e9] (0: the default start), got " +
+                std::to_string(options.small_root_overhead_bytes));
   Device dev = resolve_device(options.device);
   return BT_DISPATCH(dev, build_kdtree(mesh, options));
 }
 
 Bvh build_bvh(const MeshView& mesh, const BvhOptions& options) {
   validate_mesh(mesh);
+  check_costs(options.traversal_cost, options.intersection_cost);
   if (options.method == "reference") return build_bvh_reference(mesh, options);
   if (options.method != "gpu")
     throw Error("unknown BVH method '" + options.method + "' (use 'gpu' or 'reference')");
   if (options.bins < 2 || options.bins > 64) throw Error("bins must be in 2..64, got " + std::to_string(options.bins));
-  if (options.max_leaf_size < 1 || options.max_leaf_size > 1024) throw Error("max_leaf_size must be in 1..1024");
+  if (options.max_leaf_size < 1 || options.max_leaf_size > 1024)
+    throw Error("max_leaf_size must be in 1..1024, got " + std::to_string(options.max_leaf_size));
+  if (options.morton_levels > 63)
+    throw Error("morton_levels must be at most 63 (the Morton codes' bits; 0: automatic), got " +
+                std::to_string(options.morton_levels));
   Device dev = resolve_device(options.device);
   return BT_DISPATCH(dev, build_bvh(mesh, options));
 }

@@ -116,3 +116,32 @@ def test_a_direction_too_short_for_a_float_t_is_a_miss_everywhere():
                     bt.build_bvh(m, device="cpu").trace(o, d, device="cpu"), bt.trace_bruteforce(m, o, d, device="cpu")):
         assert prim[0] == -1 and t[0] == np.inf
 
+
+# ---- options -----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("build,key,value,message", [
+    (bt.build_bvh, "bins", 1.5, "bins must be an integer"),
+    (bt.build_bvh, "bins", -1, "bins must be an integer in 0..4294967295, got -1"),
+    (bt.build_bvh, "overlap_transfers", "x", "overlap_transfers must be True or False"),
+    (bt.build_bvh, "method", 3, "method must be a string"),
+    (bt.build_bvh, "morton_levels", 64, "morton_levels must be at most 63"),
+    (bt.build_kdtree, "traversal_cost", "1", "traversal_cost must be a finite number"),
+    (bt.build_kdtree, "traversal_cost", float("inf"), "traversal_cost must be a finite number"),
+    (bt.build_kdtree, "intersection_cost", 1e300, "intersection_cost finite and > 0"),
+    (bt.build_kdtree, "exact_leaf_references", 0, "exact_leaf_references must be True or False"),
+    (bt.build_kdtree, "max_depth", 61, "max_depth must be at most 60"),
+    (bt.build_kdtree, "empty_space_ratio", 2.0, r"empty_space_ratio must be in \[0, 1\]"),
+    (bt.build_kdtree, "clipped_slot_factor", 1e30, r"clipped_slot_factor must be in \[1, 16\]"),
+    (bt.build_kdtree, "small_root_overhead_bytes", -5, r"small_root_overhead_bytes must be in \[0, 1e9\]"),
+])
+def test_wrong_option_values_name_the_option(build, key, value, message):
+    m = bt.Mesh(TRI, np.array([[0, 1, 2]], np.uint32))
+    with pytest.raises(bt.Error, match=message):
+        build(m, device="cpu", **{key: value})
+
+
+def test_numpy_scalars_are_option_values():
+    m = bt.scene("soup", 500)
+    a = bt.build_bvh(m, device="cpu", bins=np.int64(16), traversal_cost=np.float32(1.0), profile=np.bool_(False))
+    assert a.digest() == bt.build_bvh(m, device="cpu", bins=16).digest()
+
