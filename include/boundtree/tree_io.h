@@ -9,7 +9,8 @@
 
 namespace boundtree {
 
-constexpr uint32_t kTreeFormatVersion = 1;
+// 2: the header holds a checksum of the body (version 1 files, without one, still load).
+constexpr uint32_t kTreeFormatVersion = 2;
 
 void save_kdtree(const KdTree& tree, const std::string& path);
 void save_bvh(const Bvh& tree, const std::string& path);

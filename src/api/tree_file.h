@@ -6,6 +6,8 @@
 //   offset 20  L bytes   format name: "boundtree-kdtree" or "boundtree-bvh" (no terminator)
 //   then       u32       format version (kTreeFormatVersion when written)
 //   then       u64       body length B in bytes: the rest of the file is exactly B bytes
+//   then       u64       (version 2 on) body_checksum of the B body bytes, so that a damaged
+//                        file is an Error rather than a tree with other boxes or splits
 // followed by the kind's body, which both kinds frame alike (save_tree / load_tree below):
 //   u64 num_triangles, the kind's own fields, the stats block,
 //   u64 node count, the nodes as u32 words, u64 id count, the leaves' triangle ids (u32).
@@ -18,6 +20,8 @@
 #include <cstdint>
 #include <cstring>
 #include <fstream>
+
+#include <sys/stat.h>
 #include <string>
 #include <type_traits>
 #include <vector>
@@ -33,6 +37,23 @@ namespace tree_file {
 constexpr char kMagic[16] = {'b', 'o', 'u', 'n', 'd', 't', 'r', 'e', 'e', '-', 't', 'r', 'e', 'e', 0, 0};
 constexpr const char* kKdTreeName = "boundtree-kdtree";
 constexpr const char* kBvhName = "boundtree-bvh";
+
+// 64-bit checksum of a file body: the body as little-endian u64 words (the last one padded
+// with zeros), each xored in and multiplied by the FNV prime, then the length. A word at a
+// time rather than FNV-1a's byte: it runs at memory speed over trees of gigabytes.
+inline uint64_t body_checksum(const char* p, uint64_t n) {
+  uint64_t h = 1469598103934665603ull;
+  uint64_t i = 0;
+  for (; i + 8 <= n; i += 8) {
+    uint64_t w = 0;
+    for (int k = 0; k < 8; ++k) w |= uint64_t(uint8_t(p[i + k])) << (8 * k);
+    h = (h ^ w) * 1099511628211ull;
+  }
+  uint64_t w = 0;
+  for (int k = 0; i + k < n; ++k) w |= uint64_t(uint8_t(p[i + k])) << (8 * k);
+  h = (h ^ w) * 1099511628211ull;
+  return (h ^ n) * 1099511628211ull;
+}
 
 // Appends little-endian values to a byte buffer; header() then body; finish() writes the file.
 class Writer {
@@ -67,6 +88,7 @@ class Writer {
     h.str(format_name);
     h.u32(kTreeFormatVersion);
     h.u64(buf_.size());
+    h.u64(body_checksum(buf_.data(), buf_.size()));
     head.insert(head.end(), h.buf_.begin(), h.buf_.end());
     std::ofstream f(path, std::ios::binary | std::ios::trunc);
     if (!f) throw Error(path + ": cannot open for writing");
@@ -90,6 +112,9 @@ struct Header {
 class Reader {
  public:
   explicit Reader(const std::string& path) : path_(path) {
+    // A directory opens as a stream of unbounded size, and a FIFO blocks: refuse both first.
+    struct stat st;
+    if (::stat(path.c_str(), &st) == 0 && !S_ISREG(st.st_mode)) throw Error(path + ": not a regular file");
     std::ifstream f(path, std::ios::binary | std::ios::ate);
     if (!f) throw Error(path + ": cannot open (no such file or not readable)");
     std::streamoff n = f.tellg();
@@ -120,11 +145,14 @@ class Reader {
       throw Error(path_ + ": written by a newer boundtree (format version " + std::to_string(h.version) +
                   "; this build reads up to version " + std::to_string(kTreeFormatVersion) + ")");
     h.body_bytes = u64("body length");
+    const uint64_t checksum = h.version >= 2 ? u64("body checksum") : 0;
     if (h.body_bytes != left())
       throw Error(path_ + ": file is " + (h.body_bytes > left() ? "truncated" : "longer than its header says") +
                   " (header says " + std::to_string(h.body_bytes) + " body bytes, file has " + std::to_string(left()) + ")");
     if (expected && h.name != expected)
       throw Error(path_ + ": holds a '" + h.name + "', not a '" + expected + "'");
+    if (h.version >= 2 && body_checksum(data_.data() + pos_, left()) != checksum)
+      throw Error(path_ + ": damaged (the body's checksum does not match the header's)");
     return h;
   }
 

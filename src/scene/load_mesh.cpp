@@ -18,9 +18,11 @@ namespace boundtree {
 namespace scene_detail {
 
 FileData::FileData(const std::string& path) {
+  struct stat st;
+  // Checked before open(), which blocks on a FIFO until a writer comes.
+  if (::stat(path.c_str(), &st) == 0 && !S_ISREG(st.st_mode)) fail(path, "not a regular file");
   int fd = ::open(path.c_str(), O_RDONLY);
   if (fd < 0) fail(path, std::string("cannot open file (") + std::strerror(errno) + ")");
-  struct stat st;
   if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
     ::close(fd);
     fail(path, "not a regular file");

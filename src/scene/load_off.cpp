@@ -53,6 +53,16 @@ Mesh load_off(const std::string& path, const char* data, size_t size) {
     }
   }
 
+  {
+    // Every vertex line holds at least three one-character numbers, two separators and a line
+    // end, every face line at least its vertex count and a line end. Counts the file cannot
+    // hold are an error before the arrays are sized from them, where those would be large;
+    // otherwise the parse reads on to where the file ends, and its error says there.
+    const long double need = (long double)nv * 6 + (long double)nf * 2 - 1;
+    if (need > (long double)(end - c.p) && ((long double)nv + (long double)nf) * 12 > (long double)(64ull << 20))
+      fail_line(path, c.line, "OFF header declares " + std::to_string(nv) + " vertices and " + std::to_string(nf) +
+                                  " faces, more than the file's " + std::to_string(end - c.p) + " remaining bytes hold");
+  }
   Mesh mesh;
   mesh.vertices.resize(uint64_t(nv) * 3);
   for (int64_t i = 0; i < nv; ++i) {

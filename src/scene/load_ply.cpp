@@ -3,6 +3,7 @@
 // 'vertex_index'), fan-triangulated. 'tristrips': lists of indices with -1 restarts, strip
 // triangles alternating orientation (degenerate strip triangles are kept; validation counts
 // them). Every other element is skipped, binary ones by their computed sizes.
+#include <algorithm>
 #include <cstring>
 #include <vector>
 
@@ -195,6 +196,30 @@ struct PlyParser {
     return -1;
   }
 
+  // The fewest bytes a body holding the header's records can have (binary: the scalars and
+  // list counts; ascii: a character and a separator per value). A header that declares more
+  // than the file holds is refused here, before the arrays are sized from its counts, when
+  // those arrays would be large (billions of records in a short file would be an allocation
+  // of their declared size); otherwise the parse reads on to the record where the file ends,
+  // and its error names that record.
+  void check_body_size() const {
+    const uint64_t have = uint64_t(end - body);
+    long double need = 0, records = 0;
+    for (const auto& el : elements) {
+      uint64_t per = 0;
+      for (const auto& pr : el.props)
+        per += format == Format::Ascii ? 2u : uint64_t(type_size(pr.list ? pr.count_type : pr.type));
+      need += (long double)el.count * (long double)per;
+      records += (long double)el.count;
+    }
+    if (format == Format::Ascii && need > 0) need -= 1;  // the last value needs no separator
+    if (need > (long double)have && records * 12 > (long double)(64ull << 20))
+      fail(path, std::string("truncated ") + (format == Format::Ascii ? "ascii" : "binary") +
+                     " PLY: its header declares records of at least " +
+                     std::to_string((unsigned long long)std::min<long double>(need, 1e19L)) +
+                     " bytes, but the body has " + std::to_string(have));
+  }
+
   void setup() {
     for (auto& el : elements) {
       if (el.name == "vertex") {
@@ -212,6 +237,7 @@ struct PlyParser {
       }
     }
     if (!have_vertices) fail(path, "PLY file has no vertex element");
+    check_body_size();
     mesh.vertices.resize(num_vertices * 3);
   }
 

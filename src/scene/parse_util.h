@@ -3,6 +3,7 @@
 #pragma once
 
 #include <charconv>
+#include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <string>
@@ -72,9 +73,20 @@ inline const char* parse_float(const char* p, const char* end, float& out, char 
   auto r = std::from_chars(p, end, out);
   if (r.ec == std::errc::result_out_of_range) {
     // Denormals and overflow: from_chars reports them; fall back to double for the value.
-    double d;
+    double d = 0.0;
     auto r2 = std::from_chars(p, end, d);
-    if (r2.ec != std::errc() && r2.ec != std::errc::result_out_of_range) return nullptr;
+    if (r2.ec == std::errc::result_out_of_range) {
+      // Beyond double too, and from_chars leaves d unset: a negative exponent underflows to
+      // zero, anything else overflows to infinity (which the mesh check then rejects, as it
+      // does a value that overflows only float).
+      bool negative_exponent = false;
+      for (const char* q = p; q + 1 < r2.ptr; ++q)
+        if ((*q == 'e' || *q == 'E') && q[1] == '-') negative_exponent = true;
+      d = negative_exponent ? 0.0 : HUGE_VAL;
+      if (*p == '-') d = -d;
+    } else if (r2.ec != std::errc()) {
+      return nullptr;
+    }
     out = float(d);
     r.ptr = r2.ptr;
   } else if (r.ec != std::errc()) {

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "api/backend_api.h"
+#include "api/tree_file.h"
 #include "boundtree/errors.h"
 #include "boundtree/kd_checks.h"
 #include "boundtree/kdtree.h"
@@ -298,11 +299,20 @@ TEST(KdTreeIo, BadFiles) {
   write_all(p, other);
   EXPECT_EQ(saved_tree_kind(p), "bvh");
   expect_error_containing(p, "not a 'boundtree-kdtree'");
-  // A corrupted node pointing out of range (header still consistent).
+  // A corrupted node pointing out of range: the checksum finds it; with the checksum made to
+  // match (header consistent), the structure check does.
   std::vector<char> corrupt = good;
   size_t nodes_at = good.size() - 8 - 4 * t.leaf_indices.size() - 8 * t.nodes.size();
   uint32_t w = 0xfffffff0u;  // inner node, left child far out of range
   std::memcpy(&corrupt[nodes_at], &w, 4);
+  write_all(p, corrupt);
+  expect_error_containing(p, "damaged");
+  // magic (16), name length (4), name (16), version (4), body length (8), checksum (8), body
+  auto reseal = [](std::vector<char>& f) {
+    const uint64_t h = tree_file::body_checksum(f.data() + 56, f.size() - 56);
+    for (int i = 0; i < 8; ++i) f[48 + i] = char(uint8_t(h >> (8 * i)));
+  };
+  reseal(corrupt);
   write_all(p, corrupt);
   expect_error_containing(p, "corrupt kd-tree");
   // The root's left child pointing back at the root: a cycle traversal would follow forever.
@@ -310,6 +320,7 @@ TEST(KdTreeIo, BadFiles) {
   uint32_t self = (0u << 2) | 0u;
   ASSERT_FALSE(t.nodes[0].is_leaf());
   std::memcpy(&cycle[nodes_at], &self, 4);
+  reseal(cycle);
   write_all(p, cycle);
   expect_error_containing(p, "corrupt kd-tree");
   std::remove(p.c_str());

@@ -145,3 +145,52 @@ def test_numpy_scalars_are_option_values():
     a = bt.build_bvh(m, device="cpu", bins=np.int64(16), traversal_cost=np.float32(1.0), profile=np.bool_(False))
     assert a.digest() == bt.build_bvh(m, device="cpu", bins=16).digest()
 
+
+# ---- files -------------------------------------------------------------------------------------
+
+def test_load_tree_of_a_directory_is_an_error(tmp_path):
+    with pytest.raises(bt.Error, match="not a regular file"):
+        bt.load_tree(tmp_path)
+
+
+def test_a_damaged_tree_file_is_an_error_and_version_1_files_still_load(tmp_path):
+    m = bt.scene("soup", 2000)
+    bvh = bt.build_bvh(m, device="cpu")
+    p = tmp_path / "t.bt"
+    bvh.save(p)
+    data = bytearray(p.read_bytes())
+    name_len = struct.unpack_from("<I", data, 16)[0]
+    at = 20 + name_len  # version, body length, checksum
+    assert struct.unpack_from("<I", data, at)[0] == 2
+    body = at + 4 + 8 + 8
+    for offset in (body + 3, len(data) - 5, body + (len(data) - body) // 2):
+        bad = bytearray(data)
+        bad[offset] ^= 0x10
+        (tmp_path / "bad.bt").write_bytes(bytes(bad))
+        with pytest.raises(bt.Error, match="damaged"):
+            bt.load_tree(tmp_path / "bad.bt")
+    # The same file as version 1 wrote it: no checksum.
+    v1 = data[:at] + struct.pack("<I", 1) + data[at + 4:at + 12] + data[body:]
+    (tmp_path / "v1.bt").write_bytes(bytes(v1))
+    assert bt.load_tree(tmp_path / "v1.bt", m).digest() == bvh.digest()
+
+
+def test_huge_numbers_in_mesh_files_are_not_read_as_zero(tmp_path):
+    p = tmp_path / "big.obj"
+    p.write_text("v 0 0 0\nv 1e999 0 0\nv 0 1 0\nf 1 2 3\n")
+    with pytest.raises(bt.InvalidMeshError, match="coordinate x is inf"):
+        bt.build_bvh(bt.load_mesh(p), device="cpu")
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 1e-999\nf 1 2 3\n")
+    assert bt.load_mesh(p).vertices[2, 2] == 0.0
+
+
+def test_header_counts_larger_than_the_file_are_an_error(tmp_path):
+    off = tmp_path / "big.off"
+    off.write_text("OFF\n3 1000000000000 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
+    with pytest.raises(bt.Error, match="OFF header declares"):
+        bt.load_mesh(off)
+    ply = tmp_path / "big.ply"
+    ply.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 4000000000\nproperty float x\n"
+                    b"property float y\nproperty float z\nend_header\n" + b"\0" * 36)
+    with pytest.raises(bt.Error, match="truncated binary PLY: its header declares records of at least 48000000000 bytes, but the body has 36"):
+        bt.load_mesh(ply)
