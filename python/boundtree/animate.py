@@ -18,7 +18,7 @@ from ._native import load as _load_core
 _core = _load_core()
 from .demo import resolve_device
 from .errors import Error
-from .mesh import Mesh
+from .mesh import _MAX_SEED, MAX_SCENE_TRIANGLES, Mesh, _integer_in
 from .png import check_writable, write_png
 from .trees import build_kdtree, parse_memory
 
@@ -36,9 +36,9 @@ def animate(frames: int = 30, memory_limit="512MB", out_dir="boundtree-animation
     trace_ms) and saves out_dir/frames.csv, out_dir/frames.json and out_dir/build_vs_triangles.png
     (build time and Mpeak against triangle count).
 
-    max_triangles: triangles of the last frame (default 7,000,000 on CUDA as in the paper,
-        300,000 on the CPU). size: image side in pixels, or (width, height) (default 1024 on
-        CUDA, 256 on the CPU). trace_ms is the render time (primary + shadow passes).
+    max_triangles: triangles of the last frame, 3 to 1,000,000,000 (default 7,000,000 on CUDA
+        as in the paper, 300,000 on the CPU). size: image side in pixels, or (width, height)
+        (default 1024 on CUDA, 256 on the CPU). trace_ms is the render time (primary + shadow passes).
     progress: optional callable(frame_index, frames, row) after each frame.
     Returns a list of dicts with COLUMNS plus 'png' (the frame's path or None).
     """
@@ -49,7 +49,9 @@ def animate(frames: int = 30, memory_limit="512MB", out_dir="boundtree-animation
     on_gpu = render_dev == "cuda"
     if max_triangles is None:
         max_triangles = 7_000_000 if on_gpu else 300_000
-    max_triangles = int(max_triangles)
+    # The native generator takes uint64: -5 would be a nanobind TypeError, not a message.
+    max_triangles = _integer_in(max_triangles, "max_triangles", 3, MAX_SCENE_TRIANGLES)
+    seed = _integer_in(seed, "seed", 0, _MAX_SEED)
     if size is None:
         size = 1024 if on_gpu else 256
     width, height = (int(size), int(size)) if isinstance(size, (int, float)) else (int(size[0]), int(size[1]))
@@ -68,7 +70,7 @@ def animate(frames: int = 30, memory_limit="512MB", out_dir="boundtree-animation
     if not quiet:
         print(f"{'frame':>5} {'triangles':>10} {'build_ms':>10} {'peak_MB':>9} {'trace_ms':>9}", flush=True)
     for f in range(frames):
-        v, i = _core.make_animation_frame(f, frames, max_triangles, int(seed))
+        v, i = _core.make_animation_frame(f, frames, max_triangles, seed)
         mesh = Mesh(v, i, name=f"animation:{f}/{frames}")
         t0 = time.perf_counter()
         tree = build_kdtree(mesh, memory_limit=bound or None, device=dev)

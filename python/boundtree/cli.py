@@ -9,6 +9,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 import time
 
@@ -291,15 +292,36 @@ def _fail(message):
     return 2
 
 
+def _join_option_values(argv):
+    """argv with `--memory -5MB` as `--memory=-5MB`: argparse takes a value that starts with
+    '-' and a digit (other than a plain number) for an option and says only "expected one
+    argument"; joined, the value reaches parse_memory, which says what is wrong with it."""
+    out, k = [], 0
+    while k < len(argv):
+        if argv[k] == "--":
+            return out + list(argv[k:])
+        if argv[k] == "--memory" and k + 1 < len(argv) and re.match(r"-[\d.]", argv[k + 1]):
+            out.append(f"--memory={argv[k + 1]}")
+            k += 2
+            continue
+        out.append(argv[k])
+        k += 1
+    return out
+
+
 def main(argv=None):
     """Runs the command line ``argv`` (default sys.argv[1:]); returns the exit status:
-    0 on success, 2 on bad input (with a one-line reason on stderr), 130 on Ctrl-C."""
+    0 on success, 2 on bad input or a failure (with a one-line reason on stderr), 130 on Ctrl-C."""
     parser = make_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_option_values(sys.argv[1:] if argv is None else list(argv)))
     if not getattr(args, "command", None):
         parser.print_help()
         return 2
     try:
+        if getattr(args, "memory", None) is not None:
+            from .trees import parse_memory
+
+            parse_memory(args.memory)  # a bad bound fails before a scene is loaded or made
         return args.func(args)
     except BrokenPipeError:
         # Output piped into `head` and the like: not an error of ours.
@@ -315,13 +337,18 @@ def main(argv=None):
 
         try:
             given = parse_memory(getattr(args, "memory", None))
-        except (ValueError, TypeError):
+        except (Error, ValueError, TypeError):
             given = 0
         hint = (f" (required_bytes={e.required_bytes}: rerun with --memory {e.required_bytes})"
                 if e.required_bytes > given else "")
         return _fail(f"{e}{hint}")
     except (Error, OSError, ValueError) as e:
         return _fail(str(e))
+    except MemoryError as e:
+        # Loaders allocate what a file's header declares; a damaged header can ask for absurd counts.
+        detail = f" ({e})" if str(e) else ""
+        return _fail(f"out of memory in '{args.command}'{detail}: the input needs more memory than this machine "
+                     "has (a mesh file whose header declares more elements than it holds can cause this)")
     except KeyboardInterrupt:
         print("boundtree: interrupted", file=sys.stderr)
         return 130

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 import os
 
 import numpy as np
@@ -13,34 +15,140 @@ _core = _load_core()
 from .errors import Error, InvalidMeshError
 
 
-def _as_array(a, dtype, name):
+_UINT32_MAX = 2**32 - 1  # indices are stored as uint32
+MAX_SCENE_TRIANGLES = 1_000_000_000  # the scene generators' own limit
+_MAX_SEED = 2**64 - 1  # the generators' seeds are uint64
+
+
+def _host_array(a, name):
     # Host DLPack producers (CuPy/PyTorch CPU arrays) become NumPy views; GPU arrays are
     # handled by _as_device_array.
-    if not isinstance(a, np.ndarray):
-        if hasattr(a, "__dlpack__"):
-            try:
-                a = np.from_dlpack(a)
-            except (RuntimeError, BufferError, TypeError):
-                a = np.asarray(a.get() if hasattr(a, "get") else a.cpu())
-        else:
-            a = np.asarray(a)
-    if a.ndim != 2 or a.shape[1] != 3:
-        raise InvalidMeshError(f"{name} must have shape (N, 3), got {a.shape}")
-    return np.ascontiguousarray(a, dtype=dtype)
+    if isinstance(a, np.ndarray):
+        return a
+    if hasattr(a, "__dlpack__"):
+        try:
+            return np.from_dlpack(a)
+        except (RuntimeError, BufferError, TypeError):
+            return np.asarray(a.get() if hasattr(a, "get") else a.cpu())
+    try:
+        return np.asarray(a)
+    except ValueError as e:  # ragged nested lists
+        raise InvalidMeshError(f"{name} must have shape (N, 3): {e}") from None
+
+
+def _check_shape(a, name):
+    if len(a.shape) != 2 or a.shape[1] != 3:
+        raise InvalidMeshError(f"{name} must have shape (N, 3), got {tuple(a.shape)}")
+
+
+def _is_integer(x) -> bool:
+    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
+
+
+def _real_or_none(x):
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real):
+        return None
+    try:
+        return float(x)
+    except OverflowError:
+        return math.inf  # validate() reports it as a non-finite coordinate
+
+
+def _as_vertices(vertices) -> np.ndarray:
+    a = _host_array(vertices, "vertices")
+    _check_shape(a, "vertices")
+    kind = a.dtype.kind
+    if kind == "O":
+        # A cast would raise numpy's message (or turn None into NaN): name the vertex instead.
+        f = np.frompyfunc(_real_or_none, 1, 1)(a)
+        bad = np.vectorize(lambda x: x is None, otypes=[bool])(f)
+        if bad.any():
+            r, c = (int(k) for k in np.argwhere(bad)[0])
+            raise InvalidMeshError(f"vertex {r} has coordinate {'xyz'[c]} = {a[r, c]!r}: "
+                                   "vertices must be real numbers (float32)")
+        a = f.astype(np.float64)
+    elif kind not in "fiu":
+        raise InvalidMeshError(f"vertices must be real numbers (float32), got {a.dtype}")
+    return np.ascontiguousarray(a, dtype=np.float32)
+
+
+def _outside_uint32(a) -> np.ndarray:
+    """Mask of the entries of the integer array `a` that a cast to uint32 would wrap."""
+    if a.dtype.kind == "O":
+        return np.vectorize(lambda x: x < 0 or x > _UINT32_MAX, otypes=[bool])(a)
+    if a.dtype.itemsize <= 4:
+        return a < 0
+    return (a < 0) | (a > _UINT32_MAX)
+
+
+def _index_range_error(a) -> InvalidMeshError:
+    """The error naming the first triangle of the (T, 3) integer array `a` with an index
+    outside 0 .. 2^32 - 1 (there must be one)."""
+    t, k = (int(x) for x in np.argwhere(_outside_uint32(a))[0])
+    value = int(a[t, k])
+    if value < 0:
+        return InvalidMeshError(f"triangle {t} has a negative vertex index {value}")
+    return InvalidMeshError(f"triangle {t} has vertex index {value}, above {_UINT32_MAX} "
+                            "(indices are stored as uint32)")
+
+
+def _as_indices(indices) -> np.ndarray:
+    a = _host_array(indices, "indices")
+    _check_shape(a, "indices")
+    if a.dtype.kind == "O":
+        # Python ints of any size: a cast would raise numpy's OverflowError, naming no triangle.
+        ok = np.vectorize(_is_integer, otypes=[bool])(a)
+        if not ok.all():
+            t, k = (int(x) for x in np.argwhere(~ok)[0])
+            raise InvalidMeshError(f"triangle {t} has vertex index {a[t, k]!r}: "
+                                   "indices must be integers (int32 or uint32)")
+        if a.size and _outside_uint32(a).any():
+            raise _index_range_error(a)
+        return np.ascontiguousarray(a.astype(np.int64), dtype=np.uint32)
+    _check_index_dtype(a.dtype)
+    # A cast to uint32 wraps: -1 and 2^32 + 1 would become valid-looking indices.
+    if a.size and ((a.dtype.kind == "i" and a.min() < 0) or (a.dtype.itemsize > 4 and a.max() > _UINT32_MAX)):
+        raise _index_range_error(a)
+    return np.ascontiguousarray(a, dtype=np.uint32)
 
 
 def _as_device_array(a, dtype, name):
-    if len(a.shape) != 2 or a.shape[1] != 3:
-        raise InvalidMeshError(f"{name} must have shape (N, 3), got {tuple(a.shape)}")
+    _check_shape(a, name)
     try:
         return arrays.to_device_dtype(a, dtype, name)
     except TypeError as e:
         raise InvalidMeshError(str(e)) from e
 
 
-def _check_index_dtype(kind: str):
+def _device_indices_out_of_range(indices, dt) -> bool:
+    """Whether a GPU index array holds a value the uint32 conversion would wrap (checked by
+    its own library on the GPU; a full host copy only where that library cannot compare)."""
+    try:
+        if dt.kind == "i" and bool((indices < 0).any()):
+            return True
+        return dt.itemsize > 4 and bool((indices > _UINT32_MAX).any())
+    except (RuntimeError, TypeError):  # e.g. PyTorch comparisons of uint64 tensors
+        host = arrays.to_host(indices)
+        return bool(host.size) and ((dt.kind == "i" and host.min() < 0) or host.max() > _UINT32_MAX)
+
+
+def _check_index_dtype(dtype):
+    kind = dtype.kind
     if kind == "f":
         raise InvalidMeshError("indices must be integers (int32 or uint32), got floating point")
+    if kind not in "iu":
+        raise InvalidMeshError(f"indices must be integers (int32 or uint32), got {dtype}")
+
+
+def _integer_in(value, name, lo, hi) -> int:
+    """`value` (an int, or a float holding a whole number) as an int in lo .. hi, else an Error
+    naming `name`: the native generators take uint64 and would raise a TypeError past it."""
+    ok = isinstance(value, (int, np.integer, float, np.floating)) and not isinstance(value, (bool, np.bool_))
+    if ok and isinstance(value, (float, np.floating)):
+        ok = math.isfinite(value) and float(value).is_integer()
+    if ok and lo <= int(value) <= hi:
+        return int(value)
+    raise Error(f"{name} must be an integer, at least {lo:,} and at most {hi:,}, got {value!r}")
 
 
 class Mesh:
@@ -62,26 +170,17 @@ class Mesh:
                                        "pass both from the same place")
             self.device = dv
             self.vertices = _as_device_array(vertices, "float32", "vertices")
-            kind = np.dtype(str(indices.dtype).replace("torch.", "")).kind  # CuPy and torch dtypes
-            _check_index_dtype(kind)
-            if kind == "i" and int(indices.shape[0]) and bool((indices < 0).any()):
-                host = arrays.to_host(indices).reshape(-1, 3)
-                t = int(np.argwhere(host < 0)[0][0])
-                raise InvalidMeshError(f"triangle {t} has a negative vertex index {int(host[t].min())}")
+            dt = np.dtype(str(indices.dtype).replace("torch.", ""))  # CuPy and torch dtypes
+            _check_index_dtype(dt)
+            if int(indices.shape[0]) and _device_indices_out_of_range(indices, dt):
+                raise _index_range_error(arrays.to_host(indices).reshape(-1, 3))
             self.indices = _as_device_array(indices, "uint32", "indices")
             # The conversions ran on the stream current now; later calls may use another.
             arrays.synchronize(self.vertices)
             return
         self.device = None
-        v = _as_array(vertices, np.float32, "vertices")
-        raw_i = indices if isinstance(indices, np.ndarray) else np.asarray(indices)
-        if raw_i.size and raw_i.dtype.kind == "i" and raw_i.min() < 0:
-            t = int(np.argwhere(raw_i < 0)[0][0])
-            raise InvalidMeshError(f"triangle {t} has a negative vertex index {int(raw_i.reshape(-1, 3)[t].min())}")
-        _check_index_dtype(raw_i.dtype.kind)
-        i = _as_array(raw_i, np.uint32, "indices")
-        self.vertices = v
-        self.indices = i
+        self.vertices = _as_vertices(vertices)
+        self.indices = _as_indices(indices)
 
     @property
     def on_device(self) -> bool:
@@ -121,7 +220,11 @@ class Mesh:
 
     @property
     def bounds(self):
-        """(lo, hi): float32 (3,) arrays, the box of all vertices in world units."""
+        """(lo, hi): float32 (3,) arrays in world units, the box of the triangles that have
+        area (the ones trees hold, so it is a kd-tree's root cell, ``KdTree.bounds()``):
+        vertices that only degenerate triangles use, or none at all, are left out. A mesh with
+        no such triangle (empty or all degenerate) has the empty box, lo = +FLT_MAX and
+        hi = -FLT_MAX on every axis (lo > hi), as its kd-tree's root cell has."""
         r = self.validate()
         return np.array(r["bounds_lo"], np.float32), np.array(r["bounds_hi"], np.float32)
 
@@ -145,13 +248,22 @@ def scene_names():
 
 
 def scene(name: str, triangles: int = 100_000, seed: int = 0) -> Mesh:
-    """A procedural scene of about ``triangles`` triangles, deterministic by ``seed``."""
+    """A procedural scene of about ``triangles`` triangles (1 to 1,000,000,000), deterministic
+    by ``seed`` (0 to 2^64 - 1)."""
     if name not in scene_names():
         raise Error(f"unknown scene '{name}' (choose from {', '.join(scene_names())})")
-    if int(triangles) < 1:
-        raise Error(f"triangles must be at least 1, got {triangles}")
-    v, i = _core.make_scene(name, int(triangles), int(seed))
-    return Mesh(v, i, name=f"{name}:{int(triangles)}")
+    triangles = _integer_in(triangles, "triangles", 1, MAX_SCENE_TRIANGLES)
+    seed = _integer_in(seed, "seed", 0, _MAX_SEED)
+    v, i = _core.make_scene(name, triangles, seed)
+    return Mesh(v, i, name=f"{name}:{triangles}")
+
+
+def _spec_number(text: str):
+    """A TRIANGLES or SEED field: an int, or a float such as 2e6 (scene() checks it is whole)."""
+    try:
+        return int(text)
+    except ValueError:
+        return float(text)
 
 
 def resolve_scene(spec: str) -> Mesh:
@@ -160,11 +272,19 @@ def resolve_scene(spec: str) -> Mesh:
         return load_mesh(spec)
     parts = spec.split(":")
     if parts[0] in scene_names():
+        usage = f"cannot read '{spec}': use NAME:TRIANGLES[:SEED], e.g. terrain:2000000"
+        if len(parts) > 3:
+            raise Error(f"{usage} (it has {len(parts) - 1} fields after the name)")
         try:
-            tris = int(float(parts[1])) if len(parts) > 1 else 100_000
-            seed = int(parts[2]) if len(parts) > 2 else 0
+            tris = _spec_number(parts[1]) if len(parts) > 1 else 100_000
+            seed = _spec_number(parts[2]) if len(parts) > 2 else 0
         except ValueError:
-            raise Error(f"cannot read '{spec}': use NAME:TRIANGLES[:SEED], e.g. terrain:2000000") from None
+            raise Error(usage) from None
+        try:
+            tris = _integer_in(tris, "triangles", 1, MAX_SCENE_TRIANGLES)
+            seed = _integer_in(seed, "seed", 0, _MAX_SEED)
+        except Error as e:
+            raise Error(f"'{spec}': {e}") from None
         return scene(parts[0], tris, seed)
     if os.sep in spec or os.path.splitext(spec)[1].lower() in (".obj", ".ply", ".stl", ".off"):
         raise InvalidMeshError(f"{spec}: no such file")

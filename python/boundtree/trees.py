@@ -18,28 +18,55 @@ from .errors import Error
 from .mesh import Mesh
 
 
+_MAX_BYTES = 2**63 - 1  # past any machine; the native options read byte counts as int64
+
+
+def _round_bytes(x: float) -> int:
+    # Half away from zero, as the string parser's llround: 1.5 and '1.5' are both 2 bytes.
+    n = math.floor(x)
+    return n + 1 if x - n >= 0.5 else n
+
+
 def parse_memory(limit) -> int:
     """A memory bound in bytes: None, 'none' or 'unbounded' -> 0 (unbounded); an int or float
-    is a number of bytes (> 0); a string is a number with an optional binary unit, B, KB/KiB,
-    MB/MiB, GB/GiB or TB/TiB (KB = 1024 bytes), e.g. '256MB', '1.5GiB', '1000000'."""
+    is a number of bytes (rounded to the nearest byte, at least 1, at most 2^63 - 1); a string
+    is a number with an optional binary unit, B, KB/KiB, MB/MiB, GB/GiB or TB/TiB (KB = 1024
+    bytes), e.g. '256MB', '1.5GiB', '1000000', rounded the same way."""
     if limit is None:
         return 0
+    if isinstance(limit, (bool, np.bool_)):
+        raise Error(f"memory_limit must be None, a number of bytes or a string like '256MB', got {limit!r}")
     if isinstance(limit, (int, np.integer)):
-        if limit < 0:
-            raise Error(f"memory_limit must be non-negative, got {limit}")
-        if limit == 0:
+        value = int(limit)
+        if value < 0:
+            raise Error(f"memory_limit must be a positive number of bytes, got {value}")
+        if value == 0:
             raise Error("memory_limit of 0 bytes cannot hold any tree (use None for unbounded)")
-        return int(limit)
-    if isinstance(limit, float):
+    elif isinstance(limit, (float, np.floating)):
         if not math.isfinite(limit) or limit <= 0:
             raise Error(f"memory_limit must be a positive number of bytes, got {limit}")
-        return int(limit)
-    if isinstance(limit, str):
+        if limit > _MAX_BYTES:  # before rounding: floor of 1e300 is an int of 300 digits
+            raise Error(f"memory_limit of {limit} bytes is too large (at most 2^63 - 1 bytes)")
+        value = _round_bytes(float(limit))
+        if value == 0:
+            raise Error(f"memory_limit of {limit} bytes rounds to 0 bytes, which cannot hold any tree "
+                        "(use None for unbounded)")
+    elif isinstance(limit, str):
+        text = limit.strip()
+        if not text:
+            raise Error("memory_limit is an empty string: give a size such as '256MB' (None or 'none' for unbounded)")
+        if text.startswith("-"):
+            raise Error(f"memory_limit must be a positive size, got '{limit}'")
         value = _core.parse_bytes(limit)
-        if value == 0 and limit.strip().lower() not in ("", "none", "unbounded"):
-            raise Error(f"memory_limit of 0 bytes cannot hold any tree (use None for unbounded)")
+        if value == 0 and text.lower() not in ("none", "unbounded"):
+            raise Error(f"memory_limit '{limit}' is 0 bytes (rounded to the nearest byte), which cannot hold any "
+                        "tree (use None for unbounded)")
         return value
-    raise Error(f"memory_limit must be None, an int (bytes) or a string like '256MB', got {type(limit).__name__}")
+    else:
+        raise Error(f"memory_limit must be None, an int (bytes) or a string like '256MB', got {type(limit).__name__}")
+    if value > _MAX_BYTES:
+        raise Error(f"memory_limit of {limit} bytes is too large (at most 2^63 - 1 bytes)")
+    return value
 
 
 def _stats_dataclass(name: str, values: dict):
@@ -73,18 +100,32 @@ def stats_object(name: str, values: dict):
     return _stats_dataclass(name, clean)
 
 
+def _ray_array(a, name, on_gpu: bool):
+    """One of origins/directions as (N, 3) float32: a NumPy array, or for GPU input an array
+    of its own library."""
+    if not on_gpu:
+        try:
+            a = np.asarray(a)
+        except ValueError as e:  # ragged nested lists
+            raise Error(f"{name} must have shape (N, 3): {e}") from None
+    shape = tuple(int(n) for n in a.shape)
+    # reshape(-1, 3) alone would read (3, 2) as two rays and flatten (1, N, 3).
+    if shape == (3,):
+        a = a.reshape(1, 3)
+    elif len(shape) != 2 or shape[1] != 3:
+        raise Error(f"{name} must have shape (N, 3), or (3,) for one ray, got {shape}")
+    return arrays.to_device_dtype(a, "float32", name) if on_gpu else np.ascontiguousarray(a, dtype=np.float32)
+
+
 def _rays(origins, directions):
     """(origins, directions) as (N, 3) float32 C-contiguous arrays: NumPy for host input, the
-    same library's CUDA arrays for GPU input (never moved between the two)."""
+    same library's CUDA arrays for GPU input (never moved between the two). Each is (N, 3),
+    or (3,) for one ray."""
     do, dd = arrays.cuda_device_of(origins), arrays.cuda_device_of(directions)
-    if do is not None or dd is not None:
-        if do != dd:
-            raise Error("origins and directions must both be host arrays or both GPU arrays on one device")
-        o = arrays.to_device_dtype(origins.reshape(-1, 3), "float32", "origins")
-        d = arrays.to_device_dtype(directions.reshape(-1, 3), "float32", "directions")
-    else:
-        o = np.ascontiguousarray(np.asarray(origins, dtype=np.float32).reshape(-1, 3))
-        d = np.ascontiguousarray(np.asarray(directions, dtype=np.float32).reshape(-1, 3))
+    if (do is not None or dd is not None) and do != dd:
+        raise Error("origins and directions must both be host arrays or both GPU arrays on one device")
+    on_gpu = do is not None
+    o, d = _ray_array(origins, "origins", on_gpu), _ray_array(directions, "directions", on_gpu)
     if tuple(o.shape) != tuple(d.shape):
         raise Error(f"origins {tuple(o.shape)} and directions {tuple(d.shape)} must have the same shape (N, 3)")
     return o, d
@@ -94,6 +135,10 @@ def _trace_call(fn, mesh: Mesh, origins, directions, tmin, tmax, any_hit, device
     """Runs a native trace: host rays give NumPy hits; GPU rays give hits in GPU arrays of
     their own library (written in place, no copies). A GPU mesh traced on the CPU backend
     reads its host copy."""
+    # bool('no') is True: only a real bool says which search is meant.
+    if not isinstance(any_hit, (bool, np.bool_)):
+        raise Error(f"any_hit must be True or False, got {any_hit!r}")
+    device = _device_string(device)
     o, d = _rays(origins, directions)
     mesh.validate()  # an index past the vertices would be read out of bounds; cached per Mesh
     m = mesh.readable_on(device)
@@ -114,11 +159,11 @@ def _trace_call(fn, mesh: Mesh, origins, directions, tmin, tmax, any_hit, device
 def trace_bruteforce(mesh: Mesh, origins, directions, tmin=0.0, tmax=math.inf, device="auto", any_hit=False):
     """Every ray against every triangle (the oracle; small scenes only).
 
-    origins, directions: (N, 3) arrays (float32). A ray's points are origin + t * direction
-    for tmin <= t <= tmax (default 0 .. inf; t is in units of the direction's length, which
-    need not be 1). any_hit=False (default) finds the closest hit, ties going to the smaller
-    triangle id; any_hit=True stops at the first hit found. device: 'auto' (default: a GPU
-    if present), 'cpu' or 'cuda'. Returns (t float32 (N,), prim int32 (N,)); a miss has
+    origins, directions: (N, 3) arrays (float32), or (3,) for one ray. A ray's points are
+    origin + t * direction for tmin <= t <= tmax (default 0 .. inf; t is in units of the
+    direction's length, which need not be 1). any_hit=False (default) finds the closest hit,
+    ties going to the smaller triangle id; any_hit=True (a bool) stops at the first hit
+    found. device: 'auto' (default: a GPU if present), 'cpu' or 'cuda'. Returns (t float32 (N,), prim int32 (N,)); a miss has
     prim -1 and t inf. Rays given as CUDA arrays (CuPy, PyTorch) are read in place and the
     hits come back as CUDA arrays of the same library."""
     mesh.validate()

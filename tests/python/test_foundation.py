@@ -115,13 +115,13 @@ def test_validate_counts_degenerate_triangles():
 @pytest.mark.parametrize(
     "text, value",
     [("512MB", 512 << 20), ("1.5GiB", 3 << 29), ("12 kb", 12 << 10), ("1000000", 10**6), ("2 g", 2 << 30),
-     (4096, 4096), (np.int64(8192), 8192), (1e6, 10**6), (None, 0), ("unbounded", 0), ("none", 0), ("", 0)],
+     (4096, 4096), (np.int64(8192), 8192), (1e6, 10**6), (None, 0), ("unbounded", 0), ("none", 0)],
 )
 def test_parse_memory(text, value):
     assert bt.parse_memory(text) == value
 
 
-@pytest.mark.parametrize("bad", [0, "0", "0MB", -1, "-5MB", "12 parsecs", "abc", math.nan, math.inf, -2.0, [1], "1e30TB"])
+@pytest.mark.parametrize("bad", [0, "0", "0MB", -1, "-5MB", "", "12 parsecs", "abc", math.nan, math.inf, -2.0, [1], "1e30TB"])
 def test_parse_memory_rejects(bad):
     with pytest.raises(bt.Error):
         bt.parse_memory(bad)
