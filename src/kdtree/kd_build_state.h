@@ -191,7 +191,7 @@ struct KdBuild {
   const KdTreeOptions& opt;
   TriangleArrays tris;
   uint32_t threshold = 64, max_depth = 60;
-  bool frugal = false;  // one small root per stage, flushed after every large iteration
+  bool frugal = false;  // small stages only below the high-water mark so far, flushed after every large iteration
 
   // Clipped-triangle slots and free stack.
   std::vector<Buffer<KdRef>> slot_chunks;

@@ -204,14 +204,21 @@ uint64_t kd_run_share(KdBuild& b, KdWorkers& w, uint64_t R, uint64_t MR, bool ma
 // contiguous shares of about equal estimated need, each within one pool's free size, and
 // runs the shares in order. After a share had to be halved the stage ends there: the queue
 // is consumed from its front, so the rest of the stage waits for the next one.
+//
+// Frugal (the rerun that measures the smallest bound): the roots that fit below the pool's
+// high-water mark so far, at least one. The peak is then what one root per stage would give
+// (a stage that fits under the mark cannot raise it, bar the estimate's error, which the
+// caller's verification absorbs) in far fewer stages: one root per stage ran a round of
+// launches and host reads per small root.
 void kd_run_small_stage(KdBuild& b, KdWorkers& w) {
   const uint64_t W = b.frugal ? 1 : std::max<uint64_t>(1, w.count);
-  const double avail = double(kd_avail(b));
+  const uint64_t headroom = b.pool.high_water() > b.pool.footprint() ? b.pool.high_water() - b.pool.footprint() : 0;
+  const double avail = double(b.frugal ? headroom : kd_avail(b));
   uint64_t R = 0;
   double need = 0;
   for (uint64_t i = 0; i < b.pend_counts.size(); ++i) {
     double add = double(kd_root_exact(b.pend_counts[i], b.pend_cands[i])) + b.factor;
-    if (R > 0 && (b.frugal || need + add > double(W) * avail)) break;
+    if (R > 0 && need + add > double(W) * avail) break;
     need += add;
     ++R;
   }
