@@ -291,3 +291,25 @@ def test_warp_kernels_and_their_one_thread_twins_agree(name, monkeypatch):
     twins = (bt.build_kdtree(m, device="cuda").digest(), bt.build_bvh(m, device="cuda").digest())
     assert twins == cpu, "one-thread twins on the GPU differ from the CPU"
     assert warp == cpu, "warp kernels differ from the CPU (the twins agree)"
+
+
+def test_gpu_traces_check_indices_and_keep_hits_at_large_coordinates():
+    """The CUDA side of test_robustness.py: a trace checks the indices it reads on the GPU,
+    T overflowing float falls back to double, a t that is not finite is a miss, and the stall
+    rule's trees (coincident triangles) are the CPU's."""
+    tri = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.5]], np.float32)
+    idx = np.array([[0, 1, 2]], np.uint32)
+    m = bt.Mesh(tri * np.float32(1e13), idx)
+    o = np.array([[0.25, 0.25, 1.0]], np.float32) * np.float32(1e13)
+    d = np.array([[0, 0, -1]], np.float32)
+    for tree in (bt.build_kdtree(m, device="cuda"), bt.build_bvh(m, device="cuda")):
+        t, prim = tree.trace(o, d, device="cuda")
+        assert prim[0] == 0 and t[0] == pytest.approx(1e13 * 0.875, rel=1e-5)
+        t, prim = tree.trace(o, d * np.float32(1e-42), device="cuda")
+        assert prim[0] == -1 and t[0] == np.inf
+    kd = bt.build_kdtree(m, device="cuda")
+    idx[0, 2] = 2**31
+    with pytest.raises(bt.InvalidMeshError, match="triangle 0 has vertex index 2147483648"):
+        kd.trace(o, d, device="cuda")
+    copies = bt.Mesh(tri, np.zeros((1000, 3), np.uint32) + np.array([0, 1, 2], np.uint32))
+    assert bt.build_kdtree(copies, device="cuda").digest() == bt.build_kdtree(copies, device="cpu").digest()
