@@ -443,7 +443,8 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
     // batch's bytes rounded up to one.
     const uint64_t need = (bvh_batch_bytes(min_batch, min_batch, p.bins) + MemoryPool::kAlignment - 1) /
                           MemoryPool::kAlignment * MemoryPool::kAlignment;
-    throw MemoryLimitError("memory_limit of " + format_bytes(bound) + " is too small for an out-of-core BVH build: " +
+    throw MemoryLimitError("memory_limit of " + format_bytes(o.memory_limit ? o.memory_limit : bound) +
+                               " is too small for an out-of-core BVH build: " +
                                "a batch of " + std::to_string(min_batch) + " primitives needs " + format_bytes(need),
                            need);
   }

@@ -340,7 +340,7 @@ struct KdPoolSize {
   bool sized_first_try = false;
 };
 
-// One build in a pool of that size; frugal: one small root per stage, peak_out: the pool's
+// One build in a pool of that size; frugal: small node stages kept under the peak, peak_out: the pool's
 // high-water.
 KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize size, bool frugal, uint64_t* peak_out) {
   auto t_start = kd_clock::now();
@@ -569,7 +569,7 @@ KdTree build_kdtree(const MeshView& mesh, const KdTreeOptions& options) {
   } catch (const PoolExhausted& e) {
     if (e.injected) throw;
     // Not recoverable by rollback: find the smallest bound this schedule can justify by
-    // rerunning in its most frugal mode (one small root per stage) with an unlimited pool.
+    // rerunning in its most frugal mode (kd_run_small_stage) with an unlimited pool.
     uint64_t need = 0;
     std::string how;
     try {
@@ -588,9 +588,9 @@ KdTree build_kdtree(const MeshView& mesh, const KdTreeOptions& options) {
           need = (need + need / 16 + MemoryPool::kAlignment - 1) / MemoryPool::kAlignment * MemoryPool::kAlignment;
         }
       }
-      how = verified ? "measured by a frugal rerun (one small root per stage) and verified: a bound of that size "
+      how = verified ? "measured by a frugal rerun (small node stages kept under the peak) and verified: a bound of that size "
                        "builds, the true minimum may be slightly lower"
-                     : "estimated by a frugal rerun (one small root per stage); not verified";
+                     : "estimated by a frugal rerun (small node stages kept under the peak); not verified";
     } catch (const Error&) {
       need = 0;
       how = "the frugal rerun failed too, so no bound is known";
