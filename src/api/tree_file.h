@@ -39,20 +39,24 @@ constexpr const char* kKdTreeName = "boundtree-kdtree";
 constexpr const char* kBvhName = "boundtree-bvh";
 
 // 64-bit checksum of a file body: the body as little-endian u64 words (the last one padded
-// with zeros), each xored in and multiplied by the FNV prime, then the length. A word at a
-// time rather than FNV-1a's byte: it runs at memory speed over trees of gigabytes.
+// with zeros), each xored in, multiplied by the FNV prime and folded (h ^= h >> 32, so that the
+// high bits reach the low ones: a product alone carries only upward, and two flipped top bits
+// would cancel), then the length. A word at a time: it runs at memory speed over gigabytes.
+inline uint64_t body_checksum_step(uint64_t h, uint64_t w) {
+  h = (h ^ w) * 1099511628211ull;
+  return h ^ (h >> 32);
+}
 inline uint64_t body_checksum(const char* p, uint64_t n) {
   uint64_t h = 1469598103934665603ull;
   uint64_t i = 0;
   for (; i + 8 <= n; i += 8) {
     uint64_t w = 0;
     for (int k = 0; k < 8; ++k) w |= uint64_t(uint8_t(p[i + k])) << (8 * k);
-    h = (h ^ w) * 1099511628211ull;
+    h = body_checksum_step(h, w);
   }
   uint64_t w = 0;
   for (int k = 0; i + k < n; ++k) w |= uint64_t(uint8_t(p[i + k])) << (8 * k);
-  h = (h ^ w) * 1099511628211ull;
-  return (h ^ n) * 1099511628211ull;
+  return body_checksum_step(body_checksum_step(h, w), n);
 }
 
 // Appends little-endian values to a byte buffer; header() then body; finish() writes the file.

@@ -98,7 +98,8 @@ BT_INLINE bool kd_large_sah_plane(const Aabb& cell, const uint32_t* hist, uint32
 // (2^depth leaves of all refs). A split axis that made no progress is left aside instead (a
 // bundle of long triangles that spans the cell along its longest axis is cut across on the
 // next), and after at most three stalls in a row the node is a leaf: at most 8 copies of the
-// refs (empty-space cuts between them keep the set; a split that separates any ref clears it).
+// refs (empty-space cuts and one-sided medians between them keep the set; a split that
+// separates refs clears it).
 // Scenes where no median split copies every ref build the same tree as without the rule.
 BT_INLINE int kd_large_median_axis(const Aabb& cell, uint32_t stalled_axes) {
   const Vec3 e = cell.extent();
@@ -452,8 +453,11 @@ bool kd_large_iteration(KdBuild& b, uint64_t& slots_needed) {
       if (side == 0) nt.cell.hi[d.axis] = d.s; else nt.cell.lo[d.axis] = d.s;
       nt.node = uint32_t(left + side);
       nt.depth = t.depth + 1;
-      // An empty-space cut moves no ref, so the medians that copied every ref still would.
-      nt.stalled_axes = d.kind != 0 ? t.stalled_axes : stalled ? t.stalled_axes | (1u << d.axis) : 0u;
+      // An empty-space cut, or a median with every ref on one side, moves no ref: the medians
+      // that copied every ref still would. Only a split that separates refs clears the set.
+      nt.stalled_axes = d.kind != 0 || nl == 0 || nr == 0 ? t.stalled_axes
+                        : stalled                          ? t.stalled_axes | (1u << d.axis)
+                                                           : 0u;
       if (cl[ch + 1] != cl[ch]) {
         nt.ref_off = crl[ch];
         nt.ref_count = crl[ch + 1] - crl[ch];

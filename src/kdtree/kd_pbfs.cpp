@@ -126,7 +126,7 @@ uint64_t kd_avail(const KdBuild& b) { return b.pool.capacity() - b.pool.footprin
 uint64_t kd_large_need(const KdBuild& b) {
   const uint64_t hist_bytes = 6ull * b.opt.large_node_sah_bins * sizeof(uint32_t);
   const uint64_t pieces = b.large_ref_count / kKdBoxPiece + b.large_count;
-  return b.large_ref_count * (16 + 2 * 8 + 2 * 4 + 4) + b.large_count * (12 + 8 + 2 * 16 + 8 + 2 * 40) +
+  return b.large_ref_count * (16 + 2 * 8 + 2 * 4 + 4) + b.large_count * (12 + 8 + 2 * 16 + 8 + 2 * sizeof(KdTask)) +
          (pieces + b.large_count) * hist_bytes + 65536;
 }
 
@@ -212,7 +212,8 @@ uint64_t kd_run_share(KdBuild& b, KdWorkers& w, uint64_t R, uint64_t MR, bool ma
 // launches and host reads per small root.
 void kd_run_small_stage(KdBuild& b, KdWorkers& w) {
   const uint64_t W = b.frugal ? 1 : std::max<uint64_t>(1, w.count);
-  const uint64_t headroom = b.pool.high_water() > b.pool.footprint() ? b.pool.high_water() - b.pool.footprint() : 0;
+  const uint64_t peak = b.pool_peak();  // the pool's own mark restarts with every share
+  const uint64_t headroom = peak > b.pool.footprint() ? peak - b.pool.footprint() : 0;
   const double avail = double(b.frugal ? headroom : kd_avail(b));
   uint64_t R = 0;
   double need = 0;

@@ -5,6 +5,7 @@
 #include <charconv>
 #include <cmath>
 #include <cstdint>
+#include <cstdlib>
 #include <cstring>
 #include <string>
 #include <system_error>
@@ -76,14 +77,10 @@ inline const char* parse_float(const char* p, const char* end, float& out, char 
     double d = 0.0;
     auto r2 = std::from_chars(p, end, d);
     if (r2.ec == std::errc::result_out_of_range) {
-      // Beyond double too, and from_chars leaves d unset: a negative exponent underflows to
-      // zero, anything else overflows to infinity (which the mesh check then rejects, as it
-      // does a value that overflows only float).
-      bool negative_exponent = false;
-      for (const char* q = p; q + 1 < r2.ptr; ++q)
-        if ((*q == 'e' || *q == 'E') && q[1] == '-') negative_exponent = true;
-      d = negative_exponent ? 0.0 : HUGE_VAL;
-      if (*p == '-') d = -d;
+      // Beyond double too, and from_chars leaves d unset: strtod on the token gives +-HUGE_VAL
+      // or +-0 by its real magnitude (digits and exponent together), and infinity is then
+      // rejected by the mesh check, as a value that overflows only float is.
+      d = std::strtod(std::string(p, r2.ptr).c_str(), nullptr);
     } else if (r2.ec != std::errc()) {
       return nullptr;
     }

@@ -40,12 +40,15 @@ def test_trace_checks_indices_of_a_mesh_changed_after_validation():
 
 # ---- kd-tree large nodes whose median splits separate nothing --------------------------------
 
-@pytest.mark.parametrize("copies", [65, 1000])
-def test_coincident_triangles_end_in_a_small_tree(copies):
+@pytest.mark.parametrize("copies,ratio", [(65, 0.25), (1000, 0.25), (300, 1.0)])
+def test_coincident_triangles_end_in_a_small_tree(copies, ratio):
     # Every median split copies all of them to both sides: before the stall rule the tree grew
-    # to 2^depth leaves of all copies (1000 copies did not finish).
-    m = bt.Mesh(TRI, np.tile(np.array([[0, 1, 2]], np.uint32), (copies, 1)))
-    kd = bt.build_kdtree(m, device="cpu")
+    # to 2^depth leaves of all copies (1000 copies did not finish). With empty_space_ratio 1
+    # no empty-space cut comes first, and one-sided medians (all refs on one side) must not
+    # restart the count. The triangle is tilted so that no cell is flat.
+    tri = np.array([[0, 0, 0], [1, 0, 0.3], [0, 1, 0.7]], np.float32)
+    m = bt.Mesh(tri, np.tile(np.array([[0, 1, 2]], np.uint32), (copies, 1)))
+    kd = bt.build_kdtree(m, device="cpu", empty_space_ratio=ratio)
     assert kd.stats["references"] <= 8 * copies and kd.stats["nodes"] <= 64
     assert kd.stats["forced_leaves"] >= 1
     assert_invariants(kd, m)
@@ -169,6 +172,14 @@ def test_a_damaged_tree_file_is_an_error_and_version_1_files_still_load(tmp_path
         (tmp_path / "bad.bt").write_bytes(bytes(bad))
         with pytest.raises(bt.Error, match="damaged"):
             bt.load_tree(tmp_path / "bad.bt")
+    # Two flipped sign bits (the root box's lo.y and hi.x floats, body bytes 15 and 23): a
+    # product-only checksum cancels them.
+    bad = bytearray(data)
+    bad[body + 15] ^= 0x80
+    bad[body + 23] ^= 0x80
+    (tmp_path / "bad.bt").write_bytes(bytes(bad))
+    with pytest.raises(bt.Error, match="damaged"):
+        bt.load_tree(tmp_path / "bad.bt")
     # The same file as version 1 wrote it: no checksum.
     v1 = data[:at] + struct.pack("<I", 1) + data[at + 4:at + 12] + data[body:]
     (tmp_path / "v1.bt").write_bytes(bytes(v1))
@@ -182,6 +193,12 @@ def test_huge_numbers_in_mesh_files_are_not_read_as_zero(tmp_path):
         bt.build_bvh(bt.load_mesh(p), device="cpu")
     p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 1e-999\nf 1 2 3\n")
     assert bt.load_mesh(p).vertices[2, 2] == 0.0
+    # The magnitude is the digits' and the exponent's together.
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0." + "0" * 400 + "1e5\nf 1 2 3\n")
+    assert bt.load_mesh(p).vertices[2, 2] == 0.0
+    p.write_text("v 0 0 0\nv 1" + "0" * 400 + "e-5 0 0\nv 0 1 0\nf 1 2 3\n")
+    with pytest.raises(bt.InvalidMeshError, match="coordinate x is inf"):
+        bt.build_bvh(bt.load_mesh(p), device="cpu")
 
 
 def test_header_counts_larger_than_the_file_are_an_error(tmp_path):
