@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import keyword
 import math
+import numbers
 import os
 import re
 
@@ -131,6 +132,13 @@ def _rays(origins, directions):
     return o, d
 
 
+def _ray_bound(x, name) -> float:
+    # float(None) is a bare TypeError; NaN is refused natively, with a message of its own.
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real):
+        raise Error(f"{name} must be a real number, got {x!r}")
+    return float(x)
+
+
 def _trace_call(fn, mesh: Mesh, origins, directions, tmin, tmax, any_hit, device):
     """Runs a native trace: host rays give NumPy hits; GPU rays give hits in GPU arrays of
     their own library (written in place, no copies). A GPU mesh traced on the CPU backend
@@ -139,6 +147,7 @@ def _trace_call(fn, mesh: Mesh, origins, directions, tmin, tmax, any_hit, device
     if not isinstance(any_hit, (bool, np.bool_)):
         raise Error(f"any_hit must be True or False, got {any_hit!r}")
     device = _device_string(device)
+    tmin, tmax = _ray_bound(tmin, "tmin"), _ray_bound(tmax, "tmax")
     o, d = _rays(origins, directions)
     mesh.validate()  # an index past the vertices would be read out of bounds; cached per Mesh
     m = mesh.readable_on(device)

@@ -330,3 +330,14 @@ def test_cli_out_of_memory_while_loading_is_one_line(capsys, tmp_path, monkeypat
 def test_cli_good_memory_bound_still_builds(capsys):
     assert cli.main(["build", "terrain:200", "--memory", "64MB", "--device", "cpu"]) == 0
     assert "digest" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("key,value", [("tmin", None), ("tmax", "1"), ("tmin", True)])
+def test_trace_bounds_must_be_real_numbers(key, value):
+    m = bt.Mesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32), np.array([[0, 1, 2]], np.uint32))
+    kd = bt.build_kdtree(m, device="cpu")
+    o, d = np.array([[0.2, 0.2, 1]], np.float32), np.array([[0, 0, -1]], np.float32)
+    with pytest.raises(bt.Error, match=f"{key} must be a real number"):
+        kd.trace(o, d, device="cpu", **{key: value})
+    t, prim = kd.trace(o, d, device="cpu", tmin=np.float32(0), tmax=np.float64(5))
+    assert prim[0] == 0
