@@ -439,10 +439,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   // Testing knob: batches planned larger than the estimate allows, to exercise the rollbacks.
   if (o.phase2_max_prims) max_prims = o.phase2_max_prims;
   if (max_prims < min_batch) {
-    // A pool holds whole alignment units of its bound: the smallest bound that works is the
-    // batch's bytes rounded up to one.
-    const uint64_t need = (bvh_batch_bytes(min_batch, min_batch, p.bins) + MemoryPool::kAlignment - 1) /
-                          MemoryPool::kAlignment * MemoryPool::kAlignment;
+    const uint64_t need = MemoryPool::bound_for(bvh_batch_bytes(min_batch, min_batch, p.bins));
     throw MemoryLimitError("memory_limit of " + format_bytes(o.memory_limit ? o.memory_limit : bound) +
                                " is too small for an out-of-core BVH build: " +
                                "a batch of " + std::to_string(min_batch) + " primitives needs " + format_bytes(need),

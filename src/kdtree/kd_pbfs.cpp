@@ -586,7 +586,7 @@ KdTree build_kdtree(const MeshView& mesh, const KdTreeOptions& options) {
           kd_build_once(mesh, o, {need, false}, false, nullptr);
           verified = true;
         } catch (const PoolExhausted&) {
-          need = (need + need / 16 + MemoryPool::kAlignment - 1) / MemoryPool::kAlignment * MemoryPool::kAlignment;
+          need = MemoryPool::bound_for(need + need / 16);
         }
       }
       how = verified ? "measured by a frugal rerun (small node stages kept under the peak) and verified: a bound of that size "

@@ -52,6 +52,8 @@ class MemoryPool {
 
   // The reservation rounded down to kAlignment, so that blocks placed from the top stay aligned.
   uint64_t capacity() const { return capacity_; }
+  // The smallest bound whose pool holds `bytes` (what an error names as a bound that works).
+  static constexpr uint64_t bound_for(uint64_t bytes) { return (bytes + kAlignment - 1) / kAlignment * kAlignment; }
   uint64_t footprint() const { return low_top_ + blocks_.size() * block_bytes_; }
   uint64_t high_water() const { return high_water_; }
   uint64_t bytes_in_use() const { return live_bytes_ + blocks_.size() * block_bytes_; }

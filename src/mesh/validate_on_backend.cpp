@@ -82,10 +82,14 @@ void check_trace_indices(const uint32_t* indices, uint64_t num_triangles, uint64
   if (bad == kNone) return;
   uint32_t idx[3];
   copy_to_host(c, idx, indices + 3 * bad, sizeof(idx));
-  const uint32_t v = idx[0] >= num_vertices ? idx[0] : (idx[1] >= num_vertices ? idx[1] : idx[2]);
-  throw InvalidMeshError("triangle " + std::to_string(bad) + " has vertex index " + std::to_string(v) +
-                         " out of range (mesh has " + std::to_string(num_vertices) +
-                         " vertices); was the mesh changed after it was validated?");
+  const float coords[3][3] = {};  // only the indices are in question here
+  try {
+    check_triangle_values(bad, idx, coords, num_vertices);
+  } catch (const InvalidMeshError& e) {
+    throw InvalidMeshError(std::string(e.what()) + "; was the mesh changed after it was validated?");
+  }
+  throw Error("check_trace_indices: triangle " + std::to_string(bad) + " was flagged on the " + backend_label() +
+              " backend but passes the host check (please report)");
 }
 
 MeshReport validate_mesh_on_backend(const MeshView& mesh) {
