@@ -206,14 +206,19 @@ uint64_t kd_run_share(KdBuild& b, KdWorkers& w, uint64_t R, uint64_t MR, bool ma
 // is consumed from its front, so the rest of the stage waits for the next one.
 //
 // Frugal (the rerun that measures the smallest bound): the roots that fit below the pool's
-// high-water mark so far, at least one. The peak is then what one root per stage would give
-// (a stage that fits under the mark cannot raise it, bar the estimate's error, which the
-// caller's verification absorbs) in far fewer stages: one root per stage ran a round of
-// launches and host reads per small root.
+// high-water mark so far, or within 1/kKdFrugalSlack of it, at least one. The peak is then what
+// one root per stage would give (a stage that fits under the mark cannot raise it, bar the
+// estimate's error, which the caller's verification absorbs), or at most that much more, in far
+// fewer stages. One root per stage ran a round of launches and host reads per small root; with
+// the mark alone, a build whose output keeps the footprint at the mark still ran one root a
+// stage (19,235 stages for 20k slivers).
+constexpr uint64_t kKdFrugalSlack = 64;
+
 void kd_run_small_stage(KdBuild& b, KdWorkers& w) {
   const uint64_t W = b.frugal ? 1 : std::max<uint64_t>(1, w.count);
   const uint64_t peak = b.pool_peak();  // the pool's own mark restarts with every share
-  const uint64_t headroom = peak > b.pool.footprint() ? peak - b.pool.footprint() : 0;
+  const uint64_t headroom =
+      std::max(peak > b.pool.footprint() ? peak - b.pool.footprint() : 0, peak / kKdFrugalSlack);
   const double avail = double(b.frugal ? headroom : kd_avail(b));
   uint64_t R = 0;
   double need = 0;
