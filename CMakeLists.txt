@@ -6,6 +6,13 @@ set(BOUNDTREE_CUDA AUTO CACHE STRING "Build the CUDA backend: AUTO (if nvcc is f
 set_property(CACHE BOUNDTREE_CUDA PROPERTY STRINGS AUTO ON OFF)
 option(BOUNDTREE_TESTS "Build the C++ tests (GoogleTest)" ON)
 option(BOUNDTREE_PYTHON "Build the Python module (nanobind)" OFF)
+# Off inside pip/scikit-build-core builds: a wheel carries the Python module, not the C++ package.
+if(DEFINED SKBUILD)
+  set(_install_default OFF)
+else()
+  set(_install_default ON)
+endif()
+option(BOUNDTREE_INSTALL "Install the C++ libraries, headers and the CMake package (find_package(boundtree))" ${_install_default})
 option(BOUNDTREE_PTXAS_REPORT "Print each CUDA kernel's registers and local frame (-Xptxas -v; scripts/kernel_frames.py reads the build log)" OFF)
 
 set(CMAKE_CXX_STANDARD 17)
@@ -59,6 +66,7 @@ endif()
 message(STATUS "boundtree: CCCL from ${BOUNDTREE_CCCL_INCLUDE}")
 
 find_package(OpenMP REQUIRED COMPONENTS CXX)
+include(GNUInstallDirs)
 
 # Builders must give the same tree on every backend: no FMA contraction, no fast-math.
 set(BOUNDTREE_CXX_FLAGS -ffp-contract=off -fno-fast-math)
@@ -86,12 +94,16 @@ file(GLOB _host_srcs CONFIGURE_DEPENDS
   ${CMAKE_CURRENT_SOURCE_DIR}/src/core/*.cpp)
 list(APPEND HOST_SOURCES ${_host_srcs})
 
-set(_includes ${CMAKE_CURRENT_SOURCE_DIR}/include ${CMAKE_CURRENT_SOURCE_DIR}/src)
+# The public headers (include/boundtree) need nothing else; src/ and CCCL are for the library's
+# own units and tests, so an installed package exports only include/.
+set(_includes $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/src>
+              $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+set(_cccl_includes $<BUILD_INTERFACE:${BOUNDTREE_CCCL_INCLUDE}>)
 
 # CPU backend: g++ + Thrust's OpenMP system.
 add_library(boundtree_cpu STATIC ${BACKEND_SOURCES})
 target_include_directories(boundtree_cpu PUBLIC ${_includes})
-target_include_directories(boundtree_cpu SYSTEM PUBLIC ${BOUNDTREE_CCCL_INCLUDE})
+target_include_directories(boundtree_cpu SYSTEM PUBLIC ${_cccl_includes})
 # Thrust's system choice must not leak into the CUDA target (they link each other).
 set(BOUNDTREE_OMP_DEFS THRUST_DEVICE_SYSTEM=THRUST_DEVICE_SYSTEM_OMP THRUST_HOST_SYSTEM=THRUST_HOST_SYSTEM_CPP)
 target_compile_definitions(boundtree_cpu PRIVATE ${BOUNDTREE_OMP_DEFS})
@@ -142,7 +154,7 @@ if(BOUNDTREE_HAS_CUDA)
   endforeach()
   add_library(boundtree_cuda STATIC ${_cuda_units})
   target_include_directories(boundtree_cuda PUBLIC ${_includes})
-  target_include_directories(boundtree_cuda SYSTEM PUBLIC ${BOUNDTREE_CCCL_INCLUDE})
+  target_include_directories(boundtree_cuda SYSTEM PUBLIC ${_cccl_includes})
   target_compile_definitions(boundtree_cuda PRIVATE BOUNDTREE_CUDA_BACKEND=1)
   target_compile_options(boundtree_cuda PRIVATE
     $<$<COMPILE_LANGUAGE:CUDA>:--extended-lambda --expt-relaxed-constexpr --fmad=false -Xcompiler=-ffp-contract=off>)
@@ -167,6 +179,25 @@ endif()
 target_link_libraries(boundtree_cpu PUBLIC $<TARGET_NAME:boundtree>)
 if(BOUNDTREE_HAS_CUDA)
   target_link_libraries(boundtree_cuda PUBLIC $<TARGET_NAME:boundtree>)
+endif()
+
+# ---- C++ package: find_package(boundtree) -> boundtree::boundtree (examples/cpp) -------------
+if(BOUNDTREE_INSTALL)
+  include(CMakePackageConfigHelpers)
+  set(_targets boundtree boundtree_cpu)
+  if(BOUNDTREE_HAS_CUDA)
+    list(APPEND _targets boundtree_cuda)
+  endif()
+  install(TARGETS ${_targets} EXPORT boundtreeTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+  install(DIRECTORY include/boundtree DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  set(_pkg_dir ${CMAKE_INSTALL_LIBDIR}/cmake/boundtree)
+  install(EXPORT boundtreeTargets NAMESPACE boundtree:: DESTINATION ${_pkg_dir})
+  configure_package_config_file(cmake/boundtreeConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/boundtreeConfig.cmake
+                                INSTALL_DESTINATION ${_pkg_dir})
+  write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/boundtreeConfigVersion.cmake
+                                   COMPATIBILITY SameMinorVersion)
+  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/boundtreeConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/boundtreeConfigVersion.cmake
+          DESTINATION ${_pkg_dir})
 endif()
 
 # ---- tests ---------------------------------------------------------------------------------
@@ -210,5 +241,7 @@ if(BOUNDTREE_PYTHON)
   if(BOUNDTREE_HAS_CUDA)
     target_compile_definitions(_core PRIVATE BOUNDTREE_HAS_CUDA=1)
   endif()
-  install(TARGETS _core LIBRARY DESTINATION boundtree)
+  if(DEFINED SKBUILD)  # the wheel's module; a plain install is the C++ package only
+    install(TARGETS _core LIBRARY DESTINATION boundtree)
+  endif()
 endif()
