@@ -145,11 +145,11 @@ void bvh_finish_output(BvhOutput&& out, Bvh& t, uint64_t pool_bytes, Stats& st) 
 
 Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   auto t0 = bvh_clock::now();
+  // The API checks every option for the user (src/api/api.cpp); this one stays because the
+  // kernels' bin arrays are sized kBvhMaxBins.
   if (o.bins > kBvhMaxBins)
     throw Error("bins must be at most " + std::to_string(kBvhMaxBins) + " for the BVH builder, got " +
                 std::to_string(o.bins));
-  if (!(o.traversal_cost >= 0) || !(o.intersection_cost > 0))
-    throw Error("traversal_cost must be >= 0 and intersection_cost > 0");
   if (mesh.num_triangles >= (1ull << 31)) throw Error("the BVH builder supports fewer than 2^31 triangles");
   const uint64_t nt = mesh.num_triangles;
   BvhParams p = bvh_params(o, nt);
