@@ -346,7 +346,7 @@ struct KdPoolSize {
   bool sized_first_try = false;
 };
 
-// One build in a pool of that size; frugal: small node stages kept under the peak, peak_out: the pool's
+// One build in a pool of that size; frugal: small node stages kept within 1/64 of the peak, peak_out: the pool's
 // high-water.
 KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize size, bool frugal, uint64_t* peak_out) {
   auto t_start = kd_clock::now();
@@ -594,9 +594,9 @@ KdTree build_kdtree(const MeshView& mesh, const KdTreeOptions& options) {
           need = MemoryPool::bound_for(need + need / 16);
         }
       }
-      how = verified ? "measured by a frugal rerun (small node stages kept under the peak) and verified: a bound of that size "
+      how = verified ? "measured by a frugal rerun (small node stages kept within 1/64 of the peak) and verified: a bound of that size "
                        "builds, the true minimum may be slightly lower"
-                     : "estimated by a frugal rerun (small node stages kept under the peak); not verified";
+                     : "estimated by a frugal rerun (small node stages kept within 1/64 of the peak); not verified";
     } catch (const Error&) {
       need = 0;
       how = "the frugal rerun failed too, so no bound is known";
