@@ -79,6 +79,12 @@ def _stats_dataclass(name: str, values: dict):
             "__contains__": lambda self, k: hasattr(self, k),
             "get": lambda self, k, d=None: getattr(self, k, d),
             "keys": lambda self: [f.name for f in dataclasses.fields(self)],
+            # A mapping's iteration (keys), so `for k in stats`, `dict(stats)` and `len(stats)`
+            # work; without it Python would fall back to __getitem__ with 0, 1, ...
+            "__iter__": lambda self: iter(f.name for f in dataclasses.fields(self)),
+            "__len__": lambda self: len(dataclasses.fields(self)),
+            "items": lambda self: [(f.name, getattr(self, f.name)) for f in dataclasses.fields(self)],
+            "values": lambda self: [getattr(self, f.name) for f in dataclasses.fields(self)],
             "as_dict": lambda self: dataclasses.asdict(self),
         },
         frozen=True,

@@ -129,6 +129,10 @@ def test_digest_and_save_load(tmp_path):
     c = bt.load_tree(p, mesh)
     assert isinstance(c, bt.KdTree) and c.digest() == a.digest()
     assert c.stats.as_dict() == a.stats.as_dict()
+    # The stats read as a mapping all through: iteration, dict(), len, items, values.
+    s = a.stats
+    assert list(s) == s.keys() and len(s) == len(s.keys()) > 10
+    assert dict(s) == s.as_dict() == dict(s.items()) and s.values() == [s[k] for k in s]
     o, d = random_rays(mesh, 500, seed=7)
     assert np.array_equal(c.trace(o, d, device="cpu")[1], a.trace(o, d, device="cpu")[1])
     data = p.read_bytes()
