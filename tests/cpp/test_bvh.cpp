@@ -172,6 +172,33 @@ TEST(Bvh, CyclesAndWrappedChildrenAreRefused) {
   }
 }
 
+// The checker catches each kind of damage a builder could do: a child box sticking out of its
+// parent, a leaf box that misses part of its triangle, a triangle dropped from the leaves.
+TEST(Bvh, CheckerDetectsBrokenTrees) {
+  Mesh m = bvh_test_soup(2000, 7);
+  BvhOptions o;
+  o.device = Device::CPU;
+  const Bvh t = build_bvh(m.view(), o);
+  ASSERT_TRUE(check_bvh(t, m.view()).ok);
+  const auto& nodes = t.nodes();
+  uint32_t inner = 0, leaf = 0;
+  while (nodes[inner].is_leaf() || inner == 0) ++inner;  // an inner node below the root
+  while (!nodes[leaf].is_leaf() || nodes[leaf].count < 2) ++leaf;
+  Bvh a = t;
+  a.edit().nodes[inner].box.hi.x = nodes[0].box.hi.x + 1.0f;  // out of every ancestor
+  BvhCheckReport ra = check_bvh(a, m.view());
+  EXPECT_FALSE(ra.ok);
+  Bvh b = t;
+  Aabb& lb = b.edit().nodes[leaf].box;
+  lb.hi.x = lb.lo.x + 0.25f * (lb.hi.x - lb.lo.x);  // no longer holds its triangles
+  EXPECT_FALSE(check_bvh(b, m.view()).ok);
+  Bvh c = t;
+  c.edit().nodes[leaf].count -= 1;  // the leaf's last triangle is reached by no one
+  BvhCheckReport rc = check_bvh(c, m.view());
+  EXPECT_FALSE(rc.ok);
+  EXPECT_EQ(rc.reachable_prims + 1, rc.expected_prims);
+}
+
 TEST(Bvh, EmptyAndSingle) {
   Mesh e;
   BvhOptions o;
@@ -186,15 +213,25 @@ TEST(Bvh, EmptyAndSingle) {
   EXPECT_TRUE(check_bvh(s, one.view()).ok);
 }
 
+// An allocation made to fail surfaces as the injected PoolExhausted (never another error, a
+// crash or a wrong tree); a build whose failing allocation never comes gives the clean build's tree.
 TEST(Bvh, FaultInjectionIsTypedError) {
   Mesh m = bvh_test_soup(2000, 3);
+  BvhOptions clean;
+  clean.device = Device::CPU;
+  const std::string want = build_bvh(m.view(), clean).digest();
+  int failures = 0;
   for (int k = 0; k < 40; k += 3) {
-    BvhOptions o;
-    o.device = Device::CPU;
+    BvhOptions o = clean;
     o.fail_allocation = k;
     try {
-      build_bvh(m.view(), o);
-    } catch (const Error&) {
+      EXPECT_EQ(build_bvh(m.view(), o).digest(), want) << "allocation " << k;
+    } catch (const PoolExhausted& e) {
+      EXPECT_TRUE(e.injected) << "allocation " << k << ": " << e.what();
+      ++failures;
+    } catch (const Error& e) {
+      ADD_FAILURE() << "allocation " << k << ": not the injected failure: " << e.what();
     }
   }
+  EXPECT_GT(failures, 0) << "no injected allocation failure reached the caller";
 }

@@ -9,6 +9,7 @@
 #include <random>
 
 #include "core/clip.h"
+#include "core/tri_box_overlap.h"
 #include "core/triangle.h"
 
 using namespace boundtree;
@@ -296,4 +297,72 @@ TEST(EdgeCode, OutwardBoxKeepsExactCoordinates) {
   EXPECT_EQ(b.hi.x, 0.5f);
   EXPECT_EQ(b.lo.x, 0.1f);
   EXPECT_TRUE(clipped_box_outward(tv, Aabb{{2.f, 2.f, 2.f}, {3.f, 3.f, 3.f}}).is_empty());
+}
+
+// The triangle-box test that drops references in the kd builders (and judges them in the
+// invariant checker) against an independent oracle: the long double clip above is empty
+// exactly when the triangle misses the closed box.
+namespace {
+bool clip_overlaps(const Vec3 tv[3], const Aabb& box) { return !long_double_clip(tv, box).empty; }
+bool sat_overlaps(const Vec3 tv[3], const Aabb& box) {
+  double c[3], h[3];
+  for (int a = 0; a < 3; ++a) {
+    c[a] = 0.5 * (double(box.lo[a]) + double(box.hi[a]));
+    h[a] = 0.5 * (double(box.hi[a]) - double(box.lo[a]));
+  }
+  return tri_box_overlap(tv[0], tv[1], tv[2], c, h);
+}
+}  // namespace
+
+TEST(TriBoxOverlap, AgreesWithExactClippingOnRandomPairs) {
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<float> u(0.f, 1.f);
+  int hits = 0, box_only = 0;  // box_only: the boxes overlap, the triangle misses (the SAT's real work)
+  for (int it = 0; it < 50000; ++it) {
+    const float s = 0.02f + 0.5f * u(rng);
+    const Vec3 p{u(rng), u(rng), u(rng)};
+    Vec3 tv[3];
+    for (auto& v : tv) v = Vec3{p.x + s * (u(rng) - 0.5f), p.y + s * (u(rng) - 0.5f), p.z + s * (u(rng) - 0.5f)};
+    Aabb box = Aabb::empty();
+    box.grow(Vec3{u(rng), u(rng), u(rng)});
+    box.grow(Vec3{u(rng), u(rng), u(rng)});
+    Aabb tb = Aabb::empty();
+    for (auto& v : tv) tb.grow(v);
+    const bool want = clip_overlaps(tv, box);
+    ASSERT_EQ(sat_overlaps(tv, box), want) << "pair " << it;
+    ASSERT_EQ(tri_touches_cell(tv[0], tv[1], tv[2], box), want) << "pair " << it;
+    hits += want;
+    box_only += !want && tb.lo.x <= box.hi.x && tb.hi.x >= box.lo.x && tb.lo.y <= box.hi.y && tb.hi.y >= box.lo.y &&
+                tb.lo.z <= box.hi.z && tb.hi.z >= box.lo.z;
+  }
+  EXPECT_GT(hits, 3000);
+  EXPECT_GT(box_only, 500);  // the separating axes beyond the box's own were exercised
+}
+
+// Touching counts as overlap: a vertex, an edge or the whole triangle on a face, in the plane
+// of a face outside it, and the same shapes moved off the box by one float ulp (a miss).
+TEST(TriBoxOverlap, TouchingIsOverlapAndOneUlpAwayIsNot) {
+  const Aabb box{{0.25f, 0.25f, 0.25f}, {0.75f, 0.75f, 0.75f}};
+  const float out = std::nextafter(0.75f, 1.f);
+  struct Case { const char* what; Vec3 tv[3]; bool overlap; };
+  const Case cases[] = {
+      {"vertex on the +x face", {{0.75f, 0.5f, 0.5f}, {1.f, 0.4f, 0.5f}, {1.f, 0.6f, 0.6f}}, true},
+      {"vertex one ulp past it", {{out, 0.5f, 0.5f}, {1.f, 0.4f, 0.5f}, {1.f, 0.6f, 0.6f}}, false},
+      {"edge along the +x face", {{0.75f, 0.3f, 0.5f}, {0.75f, 0.7f, 0.5f}, {1.f, 0.5f, 0.5f}}, true},
+      {"in the +x face's plane, across it", {{0.75f, 0.f, 0.f}, {0.75f, 1.f, 0.f}, {0.75f, 0.5f, 1.f}}, true},
+      {"in that plane one ulp out", {{out, 0.f, 0.f}, {out, 1.f, 0.f}, {out, 0.5f, 1.f}}, false},
+      {"vertex on the corner", {{0.75f, 0.75f, 0.75f}, {1.f, 0.75f, 1.f}, {1.f, 1.f, 0.75f}}, true},
+      // Boxes overlapping, triangle in the plane x+y+z = 2.25 whose centroid is the box's
+      // corner (0.75, 0.75, 0.75): it touches the box at that one interior point; 1/2^20
+      // farther out along (1, 1, 1) it misses, which only the cross-product axes can tell.
+      {"interior point on the corner", {{1.25f, 0.5f, 0.5f}, {0.5f, 1.25f, 0.5f}, {0.5f, 0.5f, 1.25f}}, true},
+      {"that plane just past the corner", {{1.25f + 0x1p-20f, 0.5f + 0x1p-20f, 0.5f + 0x1p-20f},
+                                           {0.5f + 0x1p-20f, 1.25f + 0x1p-20f, 0.5f + 0x1p-20f},
+                                           {0.5f + 0x1p-20f, 0.5f + 0x1p-20f, 1.25f + 0x1p-20f}}, false},
+  };
+  for (const Case& k : cases) {
+    EXPECT_EQ(clip_overlaps(k.tv, box), k.overlap) << k.what << " (oracle)";
+    EXPECT_EQ(sat_overlaps(k.tv, box), k.overlap) << k.what;
+    if (k.overlap) EXPECT_TRUE(tri_touches_cell(k.tv[0], k.tv[1], k.tv[2], box)) << k.what;
+  }
 }

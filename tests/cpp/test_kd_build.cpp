@@ -169,17 +169,24 @@ TEST(KdBuild, SavedTreeKeepsLeafAndLargeSplitOptions) {
 
 TEST(KdBuild, DeterministicAcrossRunsAndThreads) {
   Mesh m = soup(5000, 2, 0.04f, 100);
-  int threads = omp_get_max_threads();
+  const int threads = omp_get_max_threads();
   std::string d1 = build(m).digest();
   EXPECT_EQ(build(m).digest(), d1);
+  // Fixed thread counts (a 1- or 2-core CI machine would otherwise compare 1 with 1), odd ones
+  // included so parallel loops split unevenly; node and leaf arrays too (same schedule), not
+  // only the canonical form.
   omp_set_num_threads(1);
   KdTree one = build(m);
+  for (int n : {3, 7}) {
+    omp_set_num_threads(n);
+    KdTree t = build(m);
+    EXPECT_EQ(t.digest(), d1) << n << " threads";
+    ASSERT_EQ(one.nodes.size(), t.nodes.size()) << n << " threads";
+    EXPECT_EQ(0, std::memcmp(one.nodes.data(), t.nodes.data(), one.nodes.size() * sizeof(KdNode))) << n << " threads";
+    EXPECT_EQ(one.leaf_indices, t.leaf_indices) << n << " threads";
+  }
   omp_set_num_threads(threads);
   EXPECT_EQ(one.digest(), d1);
-  // Node arrays too (same schedule), not only the canonical form.
-  KdTree again = build(m);
-  ASSERT_EQ(one.nodes.size(), again.nodes.size());
-  EXPECT_EQ(0, std::memcmp(one.nodes.data(), again.nodes.data(), one.nodes.size() * sizeof(KdNode)));
 }
 
 TEST(KdBuild, PbfsTreeEqualsUnboundedTree) {
