@@ -43,6 +43,34 @@ def random_rays(mesh, n, seed=0):
     return org.astype(np.float32), d.astype(np.float32)
 
 
+def assert_any_hits_are_hits(mesh, o, d, t, prim, tmin=0.0, tmax=np.inf):
+    """Every any-hit answer names a triangle the ray really crosses at the t returned, inside
+    [tmin, tmax]: Moeller-Trumbore in float64 on the returned triangles (an oracle of its own,
+    with a margin of 1e-5 for float32 edge decisions)."""
+    hit = np.flatnonzero(prim >= 0)
+    if hit.size == 0:
+        return
+    tri = np.asarray(mesh.indices)[prim[hit]].astype(np.int64)
+    v = np.asarray(mesh.vertices, np.float64)
+    a, b, c = v[tri[:, 0]], v[tri[:, 1]], v[tri[:, 2]]
+    oo, dd = np.asarray(o, np.float64)[hit], np.asarray(d, np.float64)[hit]
+    e1, e2 = b - a, c - a
+    p = np.cross(dd, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    s = oo - a
+    q = np.cross(s, e1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.einsum("ij,ij->i", s, p) / det
+        w = np.einsum("ij,ij->i", dd, q) / det
+        t64 = np.einsum("ij,ij->i", e2, q) / det
+    eps = 1e-5
+    ok = (np.abs(det) > 0) & (u >= -eps) & (w >= -eps) & (u + w <= 1 + eps)
+    ok &= np.abs(t64 - t[hit]) <= 1e-4 * np.maximum(np.abs(t64), 1e-3)
+    ok &= (t[hit] >= tmin) & (t[hit] <= tmax)
+    bad = hit[~ok]
+    assert bad.size == 0, f"{bad.size}/{hit.size} any-hit answers are not hits, first ray {bad[0]}: prim {prim[bad[0]]} t {t[bad[0]]}"
+
+
 def bvh_in_core_bound(mesh, **options):
     """The bound an in-core BVH build of `mesh` needs: the MemoryLimitError of a forced in-core
     build under a tiny bound names it."""

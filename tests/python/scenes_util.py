@@ -22,10 +22,7 @@ def soup(n, seed=0, size=0.03, slivers=0):
 
 
 def scene_or_soup(name, n, seed=0):
-    try:
-        return bt.scene(name, triangles=n, seed=seed)
-    except Exception:
-        return soup(n, seed, slivers=n // 50)
+    return bt.scene(name, triangles=n, seed=seed)
 
 
 def build_kd(mesh, limit=None, **kw):

@@ -6,7 +6,7 @@ import pytest
 
 import boundtree as bt
 from boundtree import _core
-from conftest import bvh_in_core_bound, devices, random_rays, shared_scenes, SCENES_DIR
+from conftest import assert_any_hits_are_hits, bvh_in_core_bound, devices, random_rays, shared_scenes, SCENES_DIR
 
 
 def soup(n, seed=0, spread=10.0, size=0.3):
@@ -56,8 +56,7 @@ def assert_hits_equal(tree, mesh, o, d, device="cpu", any_hit=False):
     t2, p2 = bt.trace_bruteforce(mesh, o, d, device="cpu", any_hit=any_hit)
     assert np.array_equal(p1 >= 0, p2 >= 0)
     if any_hit:
-        hit = p1 >= 0
-        assert np.all(np.isfinite(t1[hit]))
+        assert_any_hits_are_hits(mesh, o, d, t1, p1)
         return
     same = p1 == p2
     # Equal-t ties resolve to the lower id in both, so ids should match; allow tie t within 1e-5.
@@ -396,26 +395,21 @@ def test_bad_options(soup20k):
         bt.build_bvh(soup20k, device="cpu", method="nope")
 
 
-@pytest.mark.parametrize("name", shared_scenes()[:4])
+@pytest.mark.parametrize("name", shared_scenes())
 def test_shared_scenes(name):
-    try:
-        m = bt.load_mesh(os.path.join(SCENES_DIR, name))
-    except Exception as e:  # loaders are written concurrently
-        pytest.skip(f"loader: {e}")
+    m = bt.load_mesh(os.path.join(SCENES_DIR, name))
     a = bt.build_bvh(m, device="cpu")
     check(a, m)
     b = bt.build_bvh(m, device="cpu", out_of_core=True, memory_limit="8MB", splitting_nodes=256)
     assert a.digest() == b.digest()
     o, d = random_rays(m, 200, seed=11)
     assert_hits_equal(a, m, o, d)
+    assert_hits_equal(a, m, o, d, any_hit=True)
 
 
 @pytest.mark.parametrize("kind", ["soup", "terrain", "instances"])
 def test_procedural_scenes(kind):
-    try:
-        m = bt.scene(kind, 20000)
-    except Exception as e:
-        pytest.skip(f"scene generator: {e}")
+    m = bt.scene(kind, 20000)
     a = bt.build_bvh(m, device="cpu")
     check(a, m)
     b = bt.build_bvh(m, device="cpu", memory_limit="3MB", out_of_core=True, splitting_nodes=128)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import boundtree as bt
-from conftest import SCENES_DIR, bvh_in_core_bound, devices, random_rays, shared_scenes
+from conftest import SCENES_DIR, assert_any_hits_are_hits, bvh_in_core_bound, devices, random_rays, shared_scenes
 
 pytestmark = pytest.mark.skipif("cuda" not in devices(), reason="no CUDA device")
 
@@ -53,13 +53,14 @@ def _hits_match(t, p, tb, pb):
 
 def _assert_traces_match_bruteforce(tree, m, rays, seed, label):
     """Closest hits equal brute force's (same triangle or same t at ties); any-hit finds a
-    hit exactly where brute force does."""
+    hit exactly where brute force does, and each one it names is a real hit at its t."""
     org, d = random_rays(m, rays, seed=seed)
     tb, pb = bt.trace_bruteforce(m, org, d, device="cuda")
     t, p = tree.trace(org, d, device="cuda")
     assert _hits_match(t, p, tb, pb) == 0, f"{label}: hits differ from brute force"
     ta, pa = tree.trace(org, d, device="cuda", any_hit=True)
     assert np.array_equal(pa >= 0, pb >= 0), f"{label}: any-hit disagreement"
+    assert_any_hits_are_hits(m, org, d, ta, pa)
 
 
 @pytest.mark.parametrize("scene", SCENES + PROCEDURAL)

@@ -7,7 +7,7 @@ import pytest
 
 import boundtree as bt
 from boundtree.trees import _core
-from conftest import SCENES_DIR, devices, random_rays, shared_scenes
+from conftest import SCENES_DIR, assert_any_hits_are_hits, devices, random_rays, shared_scenes
 
 
 def random_mesh(n, seed=0, size=0.08):
@@ -47,6 +47,37 @@ def assert_hits_match(tree, mesh, o, d, device, tmin=0.0, tmax=np.inf):
         else:
             bad = np.flatnonzero((prim >= 0) != (bt_p >= 0))
             assert bad.size == 0, f"{bad.size}/{len(o)} any-hit hit/miss mismatches"
+            assert_any_hits_are_hits(mesh, o, d, t, prim, tmin, tmax)
+
+
+def sah_from_node_arrays(tree, traversal_cost=1.0, intersection_cost=1.5):
+    """The SAH cost from nodes() and bounds() alone, level by level in NumPy: an oracle that
+    shares no code with the library's own walk (KdTree::sah_cost) or the builder's sums."""
+    nodes = np.asarray(tree.nodes()).astype(np.int64)
+    if len(nodes) == 0:
+        return 0.0
+    lo, hi = (np.asarray(b, np.float64)[None, :] for b in tree.bounds())
+    half_area = lambda lo, hi: ((hi - lo)[:, 0] * (hi - lo)[:, 1] + (hi - lo)[:, 1] * (hi - lo)[:, 2] +
+                                (hi - lo)[:, 2] * (hi - lo)[:, 0])
+    root = half_area(lo, hi)[0]
+    ids = np.zeros(1, np.int64)
+    inner_area = leaf_area = 0.0
+    while len(ids):
+        w0, w1 = nodes[ids, 0], nodes[ids, 1]
+        axis, a = w0 & 3, half_area(lo, hi)
+        leaf = axis == 3
+        leaf_area += float(np.sum((w0[leaf] >> 2) * a[leaf]))
+        inner_area += float(np.sum(a[~leaf]))
+        k = ~leaf
+        ax, left = axis[k], w0[k] >> 2
+        split = w1[k].astype(np.uint32).view(np.float32).astype(np.float64)
+        rows = np.arange(len(ax))
+        llo, lhi, rlo, rhi = lo[k].copy(), hi[k].copy(), lo[k].copy(), hi[k].copy()
+        lhi[rows, ax] = split
+        rlo[rows, ax] = split
+        ids = np.concatenate([left, left + 1])
+        lo, hi = np.concatenate([llo, rlo]), np.concatenate([lhi, rhi])
+    return (traversal_cost * inner_area + intersection_cost * leaf_area) / root if root > 0 else 0.0
 
 
 def assert_invariants(tree, mesh, allow_box_only=False):
@@ -55,7 +86,7 @@ def assert_invariants(tree, mesh, allow_box_only=False):
     assert r["structure_errors"] == 0 and r["unreachable_nodes"] == 0, r["examples"]
     assert bad == 0 and r["degenerate_references"] == 0, r["examples"]
     assert r["missing_references"] == 0 and r["unreachable_triangles"] == 0, r["examples"]
-    assert r["sah_cost"] == pytest.approx(tree.sah_cost(), rel=1e-12)
+    assert r["sah_cost"] == pytest.approx(sah_from_node_arrays(tree), rel=1e-9)  # default costs
     # The build's own stats (summed as its stages finish nodes) against the checker's walk.
     s = tree.stats
     assert (s["leaves"], s["depth"]) == (r["leaves"], r["max_depth"])
@@ -150,18 +181,18 @@ SMALL_SCENES = [s for s in shared_scenes() if s.startswith(("c3d_suzanne", "c3d_
 BIG_SCENES = [s for s in shared_scenes() if s.startswith(("cgal_armadillo", "c3d_stanford-bunny", "flightgear"))]
 
 
-@pytest.mark.parametrize("scene", SMALL_SCENES + BIG_SCENES)
-@pytest.mark.parametrize("method", ["reference", "gpu"])
+# Every shared scene with the builder users get (a few seconds each on the CPU backend, at most
+# 400k triangles), the reference builder on the smaller ones.
+@pytest.mark.parametrize("scene,method", [(s, "gpu") for s in shared_scenes()] +
+                         [(s, "reference") for s in SMALL_SCENES + BIG_SCENES])
 def test_scene_traced_hits_match_bruteforce(scene, method):
-    if method == "gpu" and scene.startswith(("of_bullet", "flightgear", "c3d_stanford")) and "cuda" not in devices():
-        pytest.skip("GPU-method build of this scene is slow on the CPU backend (run on a GPU machine)")
     mesh = load_scene(scene)
     kd = bt.build_kdtree(mesh, method=method)
     for device in devices():
-        n = 100_000 if device == "cuda" else (3000 if scene in SMALL_SCENES else 400)
+        n = 100_000 if device == "cuda" else (3000 if scene in SMALL_SCENES else 300)
         o, d = random_rays(mesh, n, seed=11)
         assert_hits_match(kd, mesh, o, d, device)
-    assert kd.stats["sah_cost"] == pytest.approx(kd.sah_cost(), rel=1e-9)
+    assert_invariants(kd, mesh)
 
 
 @pytest.mark.parametrize("bins", [8, 32])
