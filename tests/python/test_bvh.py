@@ -265,6 +265,8 @@ def test_peak_within_bound(limit):
     m = soup(30000, seed=2)
     t = bt.build_bvh(m, device="cpu", memory_limit=limit)
     assert t.stats.peak_bytes <= bt.parse_memory(limit)
+    if not t.stats.out_of_core:  # the in-core tree is built in device memory: it counts in Mpeak
+        assert t.stats.peak_bytes >= 32 * len(t.nodes()[0]) + t.prim_indices().nbytes
     check(t, m)
 
 

@@ -20,6 +20,9 @@ def test_deterministic(mesh, full):
     assert full.stats.backend == "cpu"
     assert full.stats.memory_limit == 0  # unbounded, as asked
     assert full.stats.peak_bytes <= full.stats.reserved_bytes
+    # ...and it is a measured high-water mark that holds the finished tree (it counts in Mpeak),
+    # not an estimate that could leave parts out.
+    assert full.stats.peak_bytes >= full.nodes().nbytes + full.leaf_indices().nbytes
     assert abs(full.sah_cost() - full.stats.sah_cost) <= 1e-9 * full.sah_cost()
 
 
