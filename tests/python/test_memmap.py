@@ -1,5 +1,6 @@
 """Meshes larger than host memory: arrays memory-mapped from .npy files are used in place (no
-copy into the Mesh), so only the pages the builder reads are resident, and the trees equal
+copy into the Mesh: its pages stay file-backed, which is what lets such a mesh exceed memory;
+the resident sets of such builds are measured in the README, not here), and the trees equal
 those of the same mesh in memory."""
 import numpy as np
 import pytest

@@ -24,6 +24,9 @@ def test_deterministic(mesh, full):
     # not an estimate that could leave parts out.
     assert full.stats.peak_bytes >= full.nodes().nbytes + full.leaf_indices().nbytes
     assert abs(full.sah_cost() - full.stats.sah_cost) <= 1e-9 * full.sah_cost()
+    # Time per stage, as the stats promise (values not judged: a test does not time).
+    for k in ("build_ms", "large_stage_ms", "small_stage_ms", "setup_ms", "copy_out_ms"):
+        assert full.stats[k] >= 0, k
 
 
 def test_bound_sweep_same_tree(mesh, full):
