@@ -240,6 +240,7 @@ struct KdBuild {
   uint64_t peak_seen = 0;  // high water before per-stage resets
   uint64_t small_stages = 0, rollbacks = 0, small_roots = 0, large_iterations = 0, forced_leaves = 0;
   uint64_t clipped = 0, slots_peak = 0, slot_grows = 0;
+  uint64_t slot_stages = 0;  // small node stages run because the slots ran out and more did not fit
   double large_ms = 0, small_ms = 0;
   KdMeasureSums measures;    // of the nodes finished so far (kd_measures.h)
   double inv_root_area = 0;  // 1 / the root cell's half area (0 when flat)

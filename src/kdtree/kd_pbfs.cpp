@@ -307,8 +307,12 @@ void kd_schedule(KdBuild& b, KdWorkers& w, uint64_t total_refs) {
         // Out of slots: a small node stage frees some, unless the pool can afford more slots
         // beside the pending roots and the retried iteration (as an unbounded build can),
         // which keeps the roots together for one wide stage.
-        if (b.pending() > 0 && !kd_slots_affordable(b, needed)) kd_run_small_stage(b, w);
-        else kd_grow_slots(b, needed);
+        if (b.pending() > 0 && !kd_slots_affordable(b, needed)) {
+          ++b.slot_stages;
+          kd_run_small_stage(b, w);
+        } else {
+          kd_grow_slots(b, needed);
+        }
         continue;
       }
       kd_progress(b, total_refs);
@@ -545,6 +549,7 @@ KdTree kd_build_once(const MeshView& mesh, const KdTreeOptions& opt, KdPoolSize 
   st.set("clipped_slots_peak", double(b.slots_peak));
   st.set("clipped_slot_capacity", double(b.slot_capacity));
   st.set("clipped_slot_grows", double(b.slot_grows));
+  st.set("clipped_slot_stages", double(b.slot_stages));  // stages that freed slots instead of growing them
   st.set("estimator_factor", b.factor);
   st.set("block_bytes", double(pool.block_bytes()));
   st.set("pool_allocations", double(pool.allocation_count()));

@@ -74,6 +74,25 @@ def test_slot_reuse_and_growth():
     assert grown.digest() == ref.digest()
 
 
+def test_out_of_slots_under_a_bound_runs_a_small_stage_and_keeps_the_tree():
+    """Slots too few (1.0 n) for a scene of large, much-clipped triangles, under bounds near its
+    minimum: where more slots do not fit beside the pending roots, a small node stage frees
+    some instead (clipped_slot_stages), and the tree is the unbounded one within the bound."""
+    m = soup(3000, seed=2, size=0.3)
+    ref = build(m)
+    with pytest.raises(bt.MemoryLimitError) as e:
+        build(m, 4096, clipped_slot_factor=1.0)
+    need = e.value.required_bytes
+    slot_stages = 0
+    for f in (1.0, 1.1, 1.2, 1.3, 1.5):
+        t = build(m, int(need * f), clipped_slot_factor=1.0)
+        assert t.digest() == ref.digest() and t.stats.peak_bytes <= int(need * f)
+        assert t.stats.clipped_slots_used > 1.0 * 3000  # more than the static slots held
+        slot_stages += t.stats.clipped_slot_stages
+    assert slot_stages > 0
+    assert ref.stats.clipped_slot_stages == 0  # unbounded: the slots grow instead
+
+
 def test_bound_too_small_reports_what_works():
     m = soup(600, seed=4, slivers=20)
     with pytest.raises(bt.MemoryLimitError) as e:
