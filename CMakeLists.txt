@@ -41,8 +41,10 @@ endif()
 message(STATUS "boundtree: CUDA backend ${BOUNDTREE_HAS_CUDA}")
 
 # ---- CCCL (Thrust/CUB/libcu++) for both backends --------------------------------------------
-# From the CUDA toolkit where there is one, else from the pinned nvidia-cuda-cccl wheel
-# (BOUNDTREE_CCCL_INCLUDE may point at any CCCL include directory).
+# From the CUDA toolkit where there is one, else from the nvidia-cuda-cccl wheel pinned in
+# requirements-dev.txt (a CPU-only machine needs no toolkit), looked up with the Python the
+# build was given (Python_EXECUTABLE: the venv's, or scikit-build-core's), else python3.
+# BOUNDTREE_CCCL_INCLUDE may point at any CCCL include directory.
 set(BOUNDTREE_CCCL_INCLUDE "" CACHE PATH "CCCL include directory (holds thrust/, cub/, cuda/)")
 if(NOT BOUNDTREE_CCCL_INCLUDE)
   set(_cccl_hints)
@@ -51,17 +53,22 @@ if(NOT BOUNDTREE_CCCL_INCLUDE)
       list(APPEND _cccl_hints "${d}/cccl" "${d}")
     endforeach()
   endif()
-  execute_process(COMMAND python3 -c "import os,nvidia.cu13 as m;print(os.path.join(os.path.dirname(m.__file__),'include','cccl'))"
+  set(_cccl_python python3)
+  if(Python_EXECUTABLE)
+    set(_cccl_python "${Python_EXECUTABLE}")
+  endif()
+  execute_process(COMMAND "${_cccl_python}" -c "import os,nvidia.cu13 as m;print(os.path.join(list(m.__path__)[0],'include','cccl'))"
                   OUTPUT_VARIABLE _wheel_cccl OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
-  list(APPEND _cccl_hints ${_wheel_cccl} /usr/local/cuda/include/cccl /usr/local/cuda/include)
+  list(APPEND _cccl_hints /usr/local/cuda/include/cccl /usr/local/cuda/include ${_wheel_cccl})
   find_path(_cccl_found thrust/version.h HINTS ${_cccl_hints} NO_DEFAULT_PATH)
   if(_cccl_found)
     set(BOUNDTREE_CCCL_INCLUDE ${_cccl_found} CACHE PATH "CCCL include directory" FORCE)
   endif()
 endif()
 if(NOT BOUNDTREE_CCCL_INCLUDE)
-  message(FATAL_ERROR "CCCL (Thrust) headers not found: install the CUDA toolkit or `pip install nvidia-cuda-cccl`, "
-                      "or pass -DBOUNDTREE_CCCL_INCLUDE=<dir>")
+  message(FATAL_ERROR "CCCL (Thrust) headers not found: install the CUDA toolkit or "
+                      "`pip install -r requirements-dev.txt` (nvidia-cuda-cccl) into the Python given as "
+                      "Python_EXECUTABLE, or pass -DBOUNDTREE_CCCL_INCLUDE=<dir>")
 endif()
 message(STATUS "boundtree: CCCL from ${BOUNDTREE_CCCL_INCLUDE}")
 

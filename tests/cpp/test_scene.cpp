@@ -1,5 +1,7 @@
 // Mesh loaders (every format and variant, every bad-input case) and procedural scenes.
 #include <gtest/gtest.h>
+
+#include <cstdlib>
 #include <omp.h>
 #include <unistd.h>
 
@@ -18,7 +20,11 @@ using namespace boundtree;
 
 namespace {
 
-std::string scenes_dir() { return BOUNDTREE_SCENES_DIR; }
+// BOUNDTREE_SCENES (as for the Python tests), else ../shared/scenes beside the checkout.
+std::string scenes_dir() {
+  const char* env = std::getenv("BOUNDTREE_SCENES");
+  return env && *env ? env : BOUNDTREE_SCENES_DIR;
+}
 
 // A temp file removed at the end of the test.
 struct TempFile {

@@ -1,7 +1,8 @@
 """Table 2: kd-tree construction under memory bounds.
 
 Per scene: unbounded, then 3/4, 1/2 and 1/3 of the unbounded Mpeak, and the smallest bound
-that builds (found from MemoryLimitError.required_bytes and bisection on success/failure);
+that builds (MemoryLimitError.required_bytes, which the builder verified by a build under it;
+bisection on success/failure only where the error names no figure);
 where the smallest bound is above 3/4 of the peak, also two bounds a third and two thirds of
 the way from it to the peak.
 Columns as in the paper: Mbound, #SNS (small node stages), Mpeak, Ttree; plus rollbacks and
