@@ -46,7 +46,7 @@ def random_rays(mesh, n, seed=0):
 def assert_any_hits_are_hits(mesh, o, d, t, prim, tmin=0.0, tmax=np.inf):
     """Every any-hit answer names a triangle the ray really crosses at the t returned, inside
     [tmin, tmax]: Moeller-Trumbore in float64 on the returned triangles (an oracle of its own,
-    with a margin of 1e-5 for float32 edge decisions)."""
+    with margins for float32 that grow with the triangle's length / height ratio)."""
     hit = np.flatnonzero(prim >= 0)
     if hit.size == 0:
         return
@@ -63,9 +63,17 @@ def assert_any_hits_are_hits(mesh, o, d, t, prim, tmin=0.0, tmax=np.inf):
         u = np.einsum("ij,ij->i", s, p) / det
         w = np.einsum("ij,ij->i", dd, q) / det
         t64 = np.einsum("ij,ij->i", e2, q) / det
-    eps = 1e-5
+    # Margins for float32 (the tracers' arithmetic): a few ulps of the coordinates, not of t (a
+    # hit near the origin on a large triangle far from 0 has a small t and an absolute error of
+    # the scene's magnitude), times the triangle's conditioning: on a sliver (long edges, tiny
+    # area) float32 barycentrics and t drift by its length / height ratio.
+    edge2 = np.max(np.stack([np.einsum("ij,ij->i", e, e) for e in (e1, e2, c - b)]), axis=0)
+    area2 = np.linalg.norm(np.cross(e1, e2), axis=1)
+    kappa = np.where(area2 > 0, edge2 / np.maximum(area2, 1e-300), np.inf)
+    scale = np.max(np.abs(np.concatenate([a, b, c, oo], axis=1)), axis=1)
+    eps = 1e-5 * kappa
     ok = (np.abs(det) > 0) & (u >= -eps) & (w >= -eps) & (u + w <= 1 + eps)
-    ok &= np.abs(t64 - t[hit]) <= 1e-4 * np.maximum(np.abs(t64), 1e-3)
+    ok &= np.abs(t64 - t[hit]) <= 1e-4 * np.abs(t64) + 1e-5 * scale * kappa
     ok &= (t[hit] >= tmin) & (t[hit] <= tmax)
     bad = hit[~ok]
     assert bad.size == 0, f"{bad.size}/{hit.size} any-hit answers are not hits, first ray {bad[0]}: prim {prim[bad[0]]} t {t[bad[0]]}"
