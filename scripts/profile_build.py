@@ -48,6 +48,8 @@ def compare_variant(switch, tree, mesh, device, repeats, reference, row):
             tv, _w = build(tree, mesh, device)
             ms.append(tv.stats["build_ms"])
             copy_ms.append(tv._native.stats.get("copy_out_ms", 0.0))
+        tp, _w = build(tree, mesh, device, profile=True)  # where the variant's time goes, label by label
+        prof = {k[3:]: v for k, v in tp._native.stats.items() if k.startswith("ms.")}
     finally:
         if before is None:
             del os.environ[name]
@@ -55,7 +57,7 @@ def compare_variant(switch, tree, mesh, device, repeats, reference, row):
             os.environ[name] = before
     return {"switch": switch, "build_ms": statistics.median(ms), "copy_out_ms": statistics.median(copy_ms),
             "default_vs_variant": statistics.median(ms) / row["build_ms"],
-            "same_tree": tv.digest() == reference.digest()}
+            "same_tree": tv.digest() == reference.digest(), "profile": prof}
 
 
 def main():
@@ -111,9 +113,13 @@ def main():
             for v in row["variants"]:
                 print(f"   {v['switch']}: build {v['build_ms']:.1f} ms (default {v['default_vs_variant']:.2f}x faster), "
                       f"copy_out {v['copy_out_ms']:.1f} ms, same tree: {v['same_tree']}")
+            names = [v["switch"].split("=")[0].replace("BOUNDTREE_", "") + "=" + v["switch"].split("=")[1]
+                     for v in row["variants"]]
+            print("   " + " " * 30 + "".join(f"{n:>22s}" for n in names))
             for k, v in list(row["profile"].items())[: a.top]:
                 calls = tp._native.stats.get("calls." + k)
-                print(f"   {v:9.2f} ms  {int(calls or 0):6d} calls  {k}")
+                alt = "".join(f"{w['profile'].get(k, 0.0):19.2f} ms" for w in row["variants"])
+                print(f"   {v:9.2f} ms  {int(calls or 0):6d} calls  {k:34s}{alt}")
             sys.stdout.flush()
     if a.json:
         with open(a.json, "w") as f:
