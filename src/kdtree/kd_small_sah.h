@@ -75,10 +75,8 @@ BT_INLINE void kd_small_node_sah(const KdSmallNode& nd, const uint64_t* coff, co
 
 // The bits of `mask` whose ref's triangle touches `cell` (core/tri_box_overlap.h): bit i is
 // ref refs[i]; only the bits of `test` are tested, the others of `mask` are known to touch.
-// With `lanes` (the GPU's warp) lane l tests bits l and l + 32 and a ballot gathers them, in
-// every lane; else one thread tests them all (lane 0).
 BT_INLINE uint64_t kd_refs_touching_cell(const TriangleArrays& tris, const KdSlotView& slots, const uint32_t* refs,
-                                         uint64_t mask, uint64_t test, const Aabb& cell, bool lanes, uint32_t lane) {
+                                         uint64_t mask, uint64_t test, const Aabb& cell) {
   auto touches = [&](int i) {
     const KdRef r = slots[refs[i]];
     // A ref box inside the closed cell holds the ref's clipped polygon, part of the triangle:
@@ -93,15 +91,6 @@ BT_INLINE uint64_t kd_refs_touching_cell(const TriangleArrays& tris, const KdSlo
   };
   test &= mask;
   const uint64_t known = mask & ~test;
-#if BT_WARP_CODE
-  if (lanes) {
-    const bool lo = ((test >> lane) & 1u) && touches(int(lane));
-    const bool hi = ((test >> (lane + 32)) & 1u) && touches(int(lane + 32));
-    return known | uint64_t(__ballot_sync(0xffffffffu, lo)) | (uint64_t(__ballot_sync(0xffffffffu, hi)) << 32);
-  }
-#endif
-  (void)lanes;
-  (void)lane;
   uint64_t kept = known;
   for (uint64_t rest = test; rest; rest &= rest - 1) {
     const int i = bt_ctz64(rest);

@@ -89,15 +89,14 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
     // The refs whose triangle touches the cell: the node's mask keeps only those, so its SAH,
     // its children and, for a leaf, its refs count what the cell really holds.
     if (exact) {
-      // On the GPU a warp per node, a lane per two refs: a node's tests (up to 64, each
-      // reading its triangle from the mesh) run side by side instead of in one thread.
-      const bool lanes = warp_kernels(c);
-      parallel_for_lanes(c, "kd small: exact refs", N, [=] BT_HD(uint64_t j, uint32_t lane) {
+      // One thread per node, also on the GPU: below a small root only the few refs that
+      // straddle the parent's plane are tested, so a warp per node left most lanes idle (H100,
+      // instances 8M: 53 ms for the warp version against 15 ms for this one; 2M: 13.7 vs 9.1).
+      parallel_for(c, "kd small: exact refs", N, [=] BT_HD(uint64_t j) {
         KdSmallNode& nd = cur[j];
         const uint32_t* node_refs = refs + (roots[nd.root].ref_off - rbase);
         const uint64_t test = kd_refs_to_test(nd, coff, cmask);
-        const uint64_t kept = kd_refs_touching_cell(tris, slots, node_refs, nd.mask, test, nd.cell, lanes, lane);
-        if (lane == 0) nd.mask = kept;
+        nd.mask = kd_refs_touching_cell(tris, slots, node_refs, nd.mask, test, nd.cell);
       });
     }
     // One item per node; on the GPU its candidates are spread over a warp's lanes (the

@@ -150,10 +150,11 @@ TEST(WarpLanes, BvhChunkPassesEqualOneThread) {
   EXPECT_EQ(cases, 24);
 }
 
-// The exact-reference filter of a small node: the warp's ballots (a lane per two refs) keep
-// the same refs as one thread's loop, for masks with bits in both halves, empty masks and
-// cells that cut through the triangles.
-TEST(WarpLanes, KdExactRefsEqualOneThread) {
+// The exact-reference filter of a small node (one thread per node on both backends: a warp
+// per node measured slower on the H100) keeps exactly the tested refs the triangle-cell
+// predicate accepts and every untested ref of the mask, for masks with bits in both halves,
+// empty masks, slots in a grown chunk and cells that cut through the triangles.
+TEST(KdExactRefs, KeepWhatThePredicateAccepts) {
   std::mt19937_64 rng(17);
   std::uniform_real_distribution<float> u(0.f, 10.f);
   const uint32_t nt = 64;
@@ -193,10 +194,7 @@ TEST(WarpLanes, KdExactRefsEqualOneThread) {
     cell.hi = {a + 1.f + u(rng) * 0.3f, b + 1.f + u(rng) * 0.3f, c + 1.f + u(rng) * 0.3f};
     // Every ref tested, or a random part (the rest of the mask is kept untested).
     const uint64_t test = trial % 3 == 0 ? ~0ull : rng();
-    const uint64_t one = kd_refs_touching_cell(tris, slots, refs.data(), mask, test, cell, false, 0);
-    uint64_t warp[32];
-    run_warp([&](uint32_t lane) { warp[lane] = kd_refs_touching_cell(tris, slots, refs.data(), mask, test, cell, true, lane); });
-    for (int l = 0; l < 32; ++l) EXPECT_EQ(warp[l], one) << "trial " << trial << " lane " << l;
+    const uint64_t one = kd_refs_touching_cell(tris, slots, refs.data(), mask, test, cell);
     EXPECT_EQ(one & ~mask, 0u);
     EXPECT_EQ(one & mask & ~test, mask & ~test);
     for (uint32_t i = 0; i < nt; ++i) {  // each tested bit is the predicate's answer
