@@ -21,10 +21,6 @@ def soup(n, seed=0, size=0.03, slivers=0):
     return bt.Mesh(v, np.arange(len(v), dtype=np.uint32).reshape(-1, 3))
 
 
-def scene_or_soup(name, n, seed=0):
-    return bt.scene(name, triangles=n, seed=seed)
-
-
 def build_kd(mesh, limit=None, **kw):
     """kd-tree on the CPU backend under memory bound `limit` (None: unbounded)."""
     return bt.build_kdtree(mesh, memory_limit=limit, device="cpu", **kw)
@@ -34,7 +30,7 @@ def build_kd(mesh, limit=None, **kw):
 # triangle soup scene and its unbounded kd-tree, built once per module.
 @pytest.fixture(scope="module")
 def mesh():
-    return scene_or_soup("soup", 5000, seed=1)
+    return bt.scene("soup", triangles=5000, seed=1)
 
 
 @pytest.fixture(scope="module")

@@ -57,18 +57,18 @@ def sah_from_node_arrays(tree, traversal_cost=1.0, intersection_cost=1.5):
     if len(nodes) == 0:
         return 0.0
     lo, hi = (np.asarray(b, np.float64)[None, :] for b in tree.bounds())
-    half_area = lambda lo, hi: ((hi - lo)[:, 0] * (hi - lo)[:, 1] + (hi - lo)[:, 1] * (hi - lo)[:, 2] +
-                                (hi - lo)[:, 2] * (hi - lo)[:, 0])
+    def half_area(lo, hi):
+        e = hi - lo
+        return e[:, 0] * e[:, 1] + e[:, 1] * e[:, 2] + e[:, 2] * e[:, 0]
     root = half_area(lo, hi)[0]
     ids = np.zeros(1, np.int64)
     inner_area = leaf_area = 0.0
     while len(ids):
         w0, w1 = nodes[ids, 0], nodes[ids, 1]
         axis, a = w0 & 3, half_area(lo, hi)
-        leaf = axis == 3
+        leaf, k = axis == 3, axis != 3
         leaf_area += float(np.sum((w0[leaf] >> 2) * a[leaf]))
-        inner_area += float(np.sum(a[~leaf]))
-        k = ~leaf
+        inner_area += float(np.sum(a[k]))
         ax, left = axis[k], w0[k] >> 2
         split = w1[k].astype(np.uint32).view(np.float32).astype(np.float64)
         rows = np.arange(len(ax))
