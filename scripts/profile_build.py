@@ -3,12 +3,16 @@
 the synchronised per-label times of every exec-layer call (top labels by total ms).
 
     python3 scripts/profile_build.py [--device cuda] [--tree kd,bvh] [--sizes 1M,4M,8M] [--json FILE]
-                                     [--compare-warp]
+                                     [--compare-warp] [--memory 0.8x ...]
 
 --compare NAME=VALUE (repeatable) also times the same builds with that environment switch in
 the same run and checks that the trees are equal: BOUNDTREE_WARP_KERNELS=0 (the GPU's one-thread
 twins of its warp-cooperative kernels; --compare-warp for short), BOUNDTREE_STAGED_COPIES=0
 (large host <-> GPU copies straight from pageable memory rather than through pinned chunks).
+
+--memory BOUND (repeatable) also profiles each build under a bound: '0.8x' of that tree's
+unbounded peak_bytes, or bytes ('150MB'); it says where a bounded build's extra time goes (the
+PBFS small node stages).
 
 Scenes are instanced copies of the procedural terrain (``boundtree.scene("instances", n)``).
 Profiled builds synchronise after every labelled call, so their total is slower than an
@@ -37,7 +41,7 @@ def build(tree, mesh, device, **kw):
     return t, (time.perf_counter() - t0) * 1e3
 
 
-def compare_variant(switch, tree, mesh, device, repeats, reference, row):
+def compare_variant(switch, tree, mesh, device, repeats, reference, row, **kw):
     """The same build with one environment switch set, against the default row."""
     name, _, value = switch.partition("=")
     before = os.environ.get(name)
@@ -45,10 +49,10 @@ def compare_variant(switch, tree, mesh, device, repeats, reference, row):
     try:
         ms, copy_ms = [], []
         for _ in range(repeats):
-            tv, _w = build(tree, mesh, device)
+            tv, _w = build(tree, mesh, device, **kw)
             ms.append(tv.stats["build_ms"])
             copy_ms.append(tv._native.stats.get("copy_out_ms", 0.0))
-        tp, _w = build(tree, mesh, device, profile=True)  # where the variant's time goes, label by label
+        tp, _w = build(tree, mesh, device, profile=True, **kw)  # where the variant's time goes, label by label
         prof = {k[3:]: v for k, v in tp._native.stats.items() if k.startswith("ms.")}
     finally:
         if before is None:
@@ -58,6 +62,68 @@ def compare_variant(switch, tree, mesh, device, repeats, reference, row):
     return {"switch": switch, "build_ms": statistics.median(ms), "copy_out_ms": statistics.median(copy_ms),
             "default_vs_variant": statistics.median(ms) / row["build_ms"],
             "same_tree": tv.digest() == reference.digest(), "profile": prof}
+
+
+def profile_row(a, tree, mesh, bound_label, **kw):
+    """Times and profiles one build configuration; prints its table and returns its row."""
+    build(tree, mesh, a.device, **kw)  # warm-up (module load, first reservation)
+    walls, ms = [], []
+    for _ in range(a.repeats):
+        t, w = build(tree, mesh, a.device, **kw)
+        walls.append(w)
+        ms.append(t.stats["build_ms"])
+    st = dict(t._native.stats)
+    if st.get("tree_on_device"):
+        # A tree left on the GPU: its host arrays come on first host use, outside build_ms.
+        st["host_fetch_ms"] = t._native.fetch_host_arrays()
+    tp, wp = build(tree, mesh, a.device, profile=True, **kw)
+    prof = {k[3:]: v for k, v in tp._native.stats.items() if k.startswith("ms.")}
+    row = {
+        "tree": tree, "scene": a.scene, "triangles": mesh.num_triangles, "bound": bound_label,
+        "memory_limit": kw.get("memory_limit"),
+        "backend": st.get("backend"), "wall_ms": statistics.median(walls),
+        "build_ms": statistics.median(ms),
+        "mtri_s": mesh.num_triangles / statistics.median(ms) / 1e3,
+        "profiled_wall_ms": wp, "labels_ms": sum(prof.values()),
+        "stats": {k: v for k, v in st.items() if k.endswith("_ms") or k in (
+            "large_iterations", "small_node_stages", "small_roots", "rollbacks", "nodes", "peak_bytes", "batches",
+            "pool_allocations")},
+        "profile": dict(sorted(prof.items(), key=lambda kv: -kv[1])),
+        "calls": {k: int(tp._native.stats.get("calls." + k) or 0) for k in prof},
+        "digest": t.digest(),
+    }
+    row["variants"] = [compare_variant(sw, tree, mesh, a.device, a.repeats, t, row, **kw) for sw in a.compare]
+    where = "" if bound_label == "unbounded" else f" under {bound_label} ({kw['memory_limit'] / 2**20:.1f} MiB)"
+    print(f"\n== {tree} {a.scene} {mesh.num_triangles:,} tris on {row['backend']}{where}: "
+          f"build {row['build_ms']:.1f} ms ({row['mtri_s']:.1f} Mtri/s), wall {row['wall_ms']:.1f} ms; "
+          f"profiled {wp:.1f} ms, labels sum {row['labels_ms']:.1f} ms, "
+          f"{sum(row['calls'].values())} labelled calls ({row['calls'].get('exec: copy to host', 0)} copies to the host)")
+    print("   " + ", ".join(f"{k}={v:.1f}" if isinstance(v, float) else f"{k}={v}"
+                           for k, v in row["stats"].items()))
+    for v in row["variants"]:
+        print(f"   {v['switch']}: build {v['build_ms']:.1f} ms (default {v['default_vs_variant']:.2f}x faster), "
+              f"copy_out {v['copy_out_ms']:.1f} ms, same tree: {v['same_tree']}")
+    names = [v["switch"].split("=")[0].replace("BOUNDTREE_", "") + "=" + v["switch"].split("=")[1]
+             for v in row["variants"]]
+    print("   " + " " * 30 + "".join(f"{n:>22s}" for n in names))
+    for k, v in list(row["profile"].items())[: a.top]:
+        calls = tp._native.stats.get("calls." + k)
+        alt = "".join(f"{w['profile'].get(k, 0.0):19.2f} ms" for w in row["variants"])
+        print(f"   {v:9.2f} ms  {int(calls or 0):6d} calls  {k:34s}{alt}")
+    sys.stdout.flush()
+    return row
+
+
+def bound_bytes(spec, unbounded_peak):
+    """A --memory bound: '0.8x' (of the unbounded build's peak_bytes) or bytes ('150MB', '2e8')."""
+    spec = spec.strip()
+    if spec.endswith("x"):
+        return int(float(spec[:-1]) * unbounded_peak)
+    units = {"KB": 1e3, "MB": 1e6, "GB": 1e9, "KIB": 2**10, "MIB": 2**20, "GIB": 2**30}
+    for u, m in sorted(units.items(), key=lambda kv: -len(kv[0])):
+        if spec.upper().endswith(u):
+            return int(float(spec[: -len(u)]) * m)
+    return int(float(spec))
 
 
 def main():
@@ -71,6 +137,8 @@ def main():
     ap.add_argument("--json")
     ap.add_argument("--compare", action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--compare-warp", action="store_true")
+    ap.add_argument("--memory", action="append", default=[], metavar="BOUND",
+                    help="also profile under this bound: '0.8x' of the unbounded peak, or bytes ('150MB')")
     a = ap.parse_args()
     if a.compare_warp:
         a.compare.append("BOUNDTREE_WARP_KERNELS=0")
@@ -79,48 +147,19 @@ def main():
         n = parse_size(size)
         mesh = boundtree.scene(a.scene, n)
         for tree in a.tree.split(","):
-            build(tree, mesh, a.device)  # warm-up (module load, first reservation)
-            walls, ms = [], []
-            for _ in range(a.repeats):
-                t, w = build(tree, mesh, a.device)
-                walls.append(w)
-                ms.append(t.stats["build_ms"])
-            st = dict(t._native.stats)
-            if st.get("tree_on_device"):
-                # A tree left on the GPU: its host arrays come on first host use, outside build_ms.
-                st["host_fetch_ms"] = t._native.fetch_host_arrays()
-            tp, wp = build(tree, mesh, a.device, profile=True)
-            prof = {k[3:]: v for k, v in tp._native.stats.items() if k.startswith("ms.")}
-            row = {
-                "tree": tree, "scene": a.scene, "triangles": mesh.num_triangles,
-                "backend": st.get("backend"), "wall_ms": statistics.median(walls),
-                "build_ms": statistics.median(ms),
-                "mtri_s": mesh.num_triangles / statistics.median(ms) / 1e3,
-                "profiled_wall_ms": wp, "labels_ms": sum(prof.values()),
-                "stats": {k: v for k, v in st.items() if k.endswith("_ms") or k in (
-                    "large_iterations", "small_node_stages", "nodes", "peak_bytes", "batches", "pool_allocations")},
-                "profile": dict(sorted(prof.items(), key=lambda kv: -kv[1])),
-                "calls": {k: int(tp._native.stats.get("calls." + k) or 0) for k in prof},
-            }
-            row["variants"] = [compare_variant(sw, tree, mesh, a.device, a.repeats, t, row) for sw in a.compare]
+            row = profile_row(a, tree, mesh, "unbounded")
             out.append(row)
-            print(f"\n== {tree} {a.scene} {mesh.num_triangles:,} tris on {row['backend']}: "
-                  f"build {row['build_ms']:.1f} ms ({row['mtri_s']:.1f} Mtri/s), wall {row['wall_ms']:.1f} ms; "
-                  f"profiled {wp:.1f} ms, labels sum {row['labels_ms']:.1f} ms, "
-                  f"{sum(row['calls'].values())} labelled calls ({row['calls'].get('exec: copy to host', 0)} copies to the host)")
-            print("   " + ", ".join(f"{k}={v:.1f}" if isinstance(v, float) else f"{k}={v}"
-                                   for k, v in row["stats"].items()))
-            for v in row["variants"]:
-                print(f"   {v['switch']}: build {v['build_ms']:.1f} ms (default {v['default_vs_variant']:.2f}x faster), "
-                      f"copy_out {v['copy_out_ms']:.1f} ms, same tree: {v['same_tree']}")
-            names = [v["switch"].split("=")[0].replace("BOUNDTREE_", "") + "=" + v["switch"].split("=")[1]
-                     for v in row["variants"]]
-            print("   " + " " * 30 + "".join(f"{n:>22s}" for n in names))
-            for k, v in list(row["profile"].items())[: a.top]:
-                calls = tp._native.stats.get("calls." + k)
-                alt = "".join(f"{w['profile'].get(k, 0.0):19.2f} ms" for w in row["variants"])
-                print(f"   {v:9.2f} ms  {int(calls or 0):6d} calls  {k:34s}{alt}")
-            sys.stdout.flush()
+            for spec in a.memory:
+                # Same scene and tree under a bound: where the bounded build's extra time goes.
+                lim = bound_bytes(spec, row["stats"]["peak_bytes"])
+                try:
+                    r = profile_row(a, tree, mesh, spec, memory_limit=lim)
+                except boundtree.MemoryLimitError as e:
+                    print(f"\n== {tree} {mesh.num_triangles:,} tris under {spec}: {e}")
+                    continue
+                r["same_tree_as_unbounded"] = r["digest"] == row["digest"]
+                print(f"   same tree as unbounded: {r['same_tree_as_unbounded']}")
+                out.append(r)
     if a.json:
         with open(a.json, "w") as f:
             json.dump(out, f, indent=1)

@@ -2,8 +2,9 @@
 //
 // A level is a contiguous run of node ids whose primitive ranges [begin, begin+count) are
 // disjoint and increasing. Every node is decided by the rules of bvh_common.h from its own
-// primitives only. Nodes of at most kBvhChunk primitives are handled whole by one warp on the
-// GPU, one thread otherwise (bounds, bins, sweep, stable partition). Larger nodes are cut into
+// primitives only. Nodes of at most kBvhTiny primitives are handled whole by one thread
+// (bvh_tiny_node.h), nodes of at most kBvhChunk by one warp on the GPU, one thread otherwise
+// (bounds, bins, sweep, stable partition). Larger nodes are cut into
 // chunks of kBvhChunk primitives: per-chunk bounds and bins, exact per-(node, axis, bin)
 // reductions over the chunks, one sweep per node, then a stable partition by an exclusive scan
 // of per-chunk left counts. The chunk size only changes how work is spread, never the tree.
@@ -13,6 +14,7 @@
 #include <thrust/scan.h>
 
 #include "bvh/bvh_common.h"
+#include "bvh/bvh_tiny_node.h"
 #include "exec/exec.h"
 
 namespace boundtree {
@@ -51,8 +53,25 @@ inline BvhLevel bvh_root_level(Context& c, uint64_t n) {
   return lv;
 }
 
-// Bytes per chunk of large nodes (for memory estimates).
-inline uint64_t bvh_chunk_bytes(uint32_t bins) { return 2 * sizeof(Aabb) + 3 * 4 + 3ull * bins * sizeof(BvhBin); }
+// A large node's box and centroid box, as the chunk bounds pass stores them (cb[2k], cb[2k+1]).
+struct BvhBoxPair {
+  Aabb box, cbox;
+};
+struct BvhBoxPairMerge {
+  BT_INLINE BvhBoxPair operator()(const BvhBoxPair& a, const BvhBoxPair& b) const {
+    BvhBoxPair r = a;
+    r.box.grow(b.box);
+    r.cbox.grow(b.cbox);
+    return r;
+  }
+};
+static_assert(sizeof(BvhBoxPair) == 2 * sizeof(Aabb), "a chunk's two boxes are one BvhBoxPair");
+
+// Bytes per chunk of large nodes (for memory estimates): its boxes, owner, left count and
+// offset, bins, and half a large node's reduced bounds (a large node has two chunks or more).
+inline uint64_t bvh_chunk_bytes(uint32_t bins) {
+  return 2 * sizeof(Aabb) + 3 * 4 + 3ull * bins * sizeof(BvhBin) + (sizeof(BvhBoxPair) + 4 + 1) / 2;
+}
 
 // The primitives [begin, end) of chunk k of a large node whose first chunk is first_chunk.
 struct BvhChunkRange {
@@ -470,29 +489,32 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
   const BvhPrims PP = P;
   BvhNode* on = out_nodes;
 
-  // Small nodes: a warp each on the GPU, one thread each otherwise.
-  if (warp_kernels(c)) {
-    parallel_for_lanes(c, "bvh/small_nodes", S, [=] BT_HD(uint64_t s, uint32_t lane) {
-      uint32_t cnt = nc[s];
-      if (cnt <= kBvhChunk) {
-        if (lane == 0) nch[s] = 0;
-        bvh_small_node_lanes(prm, PP, nb[s], cnt, &on[s], &sp[s], lane);
-      } else if (lane == 0) {
-        nch[s] = (cnt + kBvhChunk - 1) / kBvhChunk;
-        sp[s] = kBvhPending;
-      }
+  // Small nodes. Tiny ones (at most kBvhTiny primitives, most nodes of the deep levels) take a
+  // thread each, in registers; the other small ones a warp each on the GPU (one thread on the
+  // CPU), gathered first so that no warp is spent on a tiny or a large node.
+  {
+    Buffer<uint32_t> small_ids(c, S, "bvh level: small node ids");  // freed before the large nodes
+    uint32_t* sid = small_ids.data();
+    parallel_for(c, "bvh/tiny_nodes", S, [=] BT_HD(uint64_t s) {
+      const uint32_t cnt = nc[s];
+      nch[s] = cnt > kBvhChunk ? (cnt + kBvhChunk - 1) / kBvhChunk : 0u;
+      if (cnt > kBvhChunk) sp[s] = kBvhPending;
+      else if (cnt <= kBvhTiny) bvh_tiny_node(prm, PP, nb[s], cnt, &on[s], &sp[s]);
     });
-  } else {
-    parallel_for(c, "bvh/small_nodes", S, [=] BT_HD(uint64_t s) {
-      uint32_t cnt = nc[s];
-      if (cnt <= kBvhChunk) {
-        nch[s] = 0;
-        bvh_small_node(prm, PP, nb[s], cnt, &on[s], &sp[s]);
-      } else {
-        nch[s] = (cnt + kBvhChunk - 1) / kBvhChunk;
-        sp[s] = kBvhPending;
-      }
-    });
+    const uint64_t m = compact_indices(c, "bvh/small_select", S, [=] BT_HD(uint32_t s) {
+      return nc[s] > kBvhTiny && nc[s] <= kBvhChunk;
+    }, sid);
+    if (warp_kernels(c)) {
+      parallel_for_lanes(c, "bvh/small_nodes", m, [=] BT_HD(uint64_t i, uint32_t lane) {
+        const uint32_t s = sid[i];
+        bvh_small_node_lanes(prm, PP, nb[s], nc[s], &on[s], &sp[s], lane);
+      });
+    } else {
+      parallel_for(c, "bvh/small_nodes", m, [=] BT_HD(uint64_t i) {
+        const uint32_t s = sid[i];
+        bvh_small_node(prm, PP, nb[s], nc[s], &on[s], &sp[s]);
+      });
+    }
   }
 
   // Large nodes, chunk by chunk.
@@ -524,22 +546,29 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
           cb[2 * k + 1] = cbox;
         }
       });
-      // Node bounds (exact min/max over chunks) into the node and the first chunk's slot;
-      // LBVH split where it applies.
-      parallel_for(c, "bvh/large_bounds", S, [=] BT_HD(uint64_t s) {
-        uint32_t n = nch[s];
-        if (!n) return;
-        uint32_t k0 = off[s];
-        Aabb box = Aabb::empty(), cbox = Aabb::empty();
-        for (uint32_t k = k0; k < k0 + n; ++k) { box.grow(cb[2 * k]); cbox.grow(cb[2 * k + 1]); }
-        cb[2 * k0] = box;
-        cb[2 * k0 + 1] = cbox;
-        on[s].box = box;
-        if (PP.morton && bvh_use_morton(prm, depth, nc[s])) {
-          uint32_t m = bvh_morton_split(PP.morton, nb[s], nb[s] + nc[s]);
-          if (m) sp[s] = m;
-        }
-      });
+      // Node bounds: the chunks' boxes reduced per node (exact min/max, a segmented reduction:
+      // the chunks of a node are contiguous), into the node and its first chunk's slot; LBVH
+      // split where it applies. Every large node has at least two chunks.
+      {
+        const uint64_t L_max = (K + 1) / 2;
+        Buffer<uint32_t> large_ids(c, L_max, "bvh level: large node ids");
+        Buffer<BvhBoxPair> large_box(c, L_max, "bvh level: large node bounds");
+        uint32_t* lid = large_ids.data();
+        BvhBoxPair* lbox = large_box.data();
+        const uint64_t L = reduce_by_key(c, "bvh/large_bounds_reduce", own, reinterpret_cast<const BvhBoxPair*>(cb), K,
+                                         lid, lbox, BvhBoxPairMerge());
+        parallel_for(c, "bvh/large_bounds", L, [=] BT_HD(uint64_t i) {
+          const uint32_t s = lid[i];
+          const uint32_t k0 = off[s];
+          cb[2 * k0] = lbox[i].box;
+          cb[2 * k0 + 1] = lbox[i].cbox;
+          on[s].box = lbox[i].box;
+          if (PP.morton && bvh_use_morton(prm, depth, nc[s])) {
+            uint32_t m = bvh_morton_split(PP.morton, nb[s], nb[s] + nc[s]);
+            if (m) sp[s] = m;
+          }
+        });
+      }
       const uint32_t NB = prm.bins;
       Buffer<BvhBin> chbins(c, K * 3 * NB, "bvh level: chunk bins");
       BvhBin* bins = chbins.data();

@@ -346,6 +346,17 @@ uint64_t compact(Context& c, const char* label, const T* in, const F* flags, uin
   return uint64_t(end - out);
 }
 
+// Stream compaction of indices: writes every i in [0, n) with keep(i), in order; returns the
+// count (a host sync).
+template <class Keep>
+uint64_t compact_indices(Context& c, const char* label, uint64_t n, Keep keep, uint32_t* out) {
+  if (n == 0) return 0;
+  ScopedLabel l(c, label);
+  uint32_t* end = thrust::copy_if(policy(c), thrust::counting_iterator<uint32_t>(0),
+                                  thrust::counting_iterator<uint32_t>(uint32_t(n)), out, keep);
+  return uint64_t(end - out);
+}
+
 template <class T>
 void fill(Context& c, T* p, uint64_t n, T value) {
   if (n == 0) return;

@@ -1,7 +1,7 @@
 // The GPU's warp-per-node code against the one-thread code it must equal, on the host through
 // the warp emulation: the BVH small-node pass (bounds, bins, sweep, leaf rule, stable
-// partition), the kd-tree small-node SAH choice and lanes_argmin, on random, tied and
-// degenerate inputs.
+// partition) and its in-register tiny-node twin, the kd-tree small-node SAH choice and
+// lanes_argmin, on random, tied and degenerate inputs.
 #include "warp_emulation.h"  // first: selects the emulated backend namespace
 
 #include <gtest/gtest.h>
@@ -74,6 +74,46 @@ TEST(WarpLanes, BvhSmallNodeEqualsOneThread) {
         ++cases;
       }
   EXPECT_GT(cases, 100);
+}
+
+// The one-thread, in-register pass for tiny nodes (bvh_tiny_node.h) against the binned pass it
+// stands in for: the same box, split position and partition, bit for bit, for every size it
+// takes, every kind of input and bin counts from 2 to 64.
+TEST(WarpLanes, BvhTinyNodeEqualsSmallNode) {
+  std::mt19937 rng(5);
+  int cases = 0, splits = 0;
+  for (uint32_t c = 1; c <= kBvhTiny; ++c)
+    for (int kind = 0; kind < 4; ++kind)
+      for (uint32_t bins : {2u, 3u, 7u, 16u, 32u, 64u})
+        for (int rep = 0; rep < 8; ++rep) {
+          BvhParams p;
+          p.bins = bins;
+          p.max_leaf = 1 + (rep % 8);
+          p.ci = kind == 1 ? 1.f : 1.5f;
+          const uint32_t off = 2;
+          std::vector<Aabb> boxes = node_boxes(rng, c, kind);
+          std::vector<Aabb> a1(off + c), a2(off + c), t1(off + c), t2(off + c);
+          std::vector<uint32_t> i1(off + c), i2(off + c), u1(off + c), u2(off + c);
+          for (uint32_t k = 0; k < c; ++k) {
+            a1[off + k] = a2[off + k] = boxes[k];
+            i1[off + k] = i2[off + k] = 500 + k;
+          }
+          BvhPrims P1{a1.data(), i1.data(), nullptr, t1.data(), u1.data()};
+          BvhPrims P2{a2.data(), i2.data(), nullptr, t2.data(), u2.data()};
+          BvhNode n1{}, n2{};
+          uint32_t s1 = 0, s2 = 0;
+          bvh_small_node(p, P1, off, c, &n1, &s1);
+          bvh_tiny_node(p, P2, off, c, &n2, &s2);
+          SCOPED_TRACE("c=" + std::to_string(c) + " kind=" + std::to_string(kind) + " bins=" + std::to_string(bins));
+          EXPECT_TRUE(same_bits(&n1.box, &n2.box, sizeof(Aabb)));
+          EXPECT_EQ(s1, s2);
+          EXPECT_TRUE(same_bits(a1.data() + off, a2.data() + off, c * sizeof(Aabb)));
+          EXPECT_EQ(i1, i2);
+          if (s1 != kBvhLeafMarker && s1 != off + c / 2) ++splits;  // an SAH split, partitioned
+          ++cases;
+        }
+  EXPECT_EQ(cases, 8 * 4 * 6 * 8);
+  EXPECT_GT(splits, 200);  // most cases reach the partition, not only the leaf rule
 }
 
 // A large node's chunk: the warp's bins (lane j gathers bin j) equal the one-thread pass's,
