@@ -84,11 +84,23 @@ inline bool warp_kernels_setting() {
 #endif
 }
 
+// Above how many items a pass that has both forms runs its one-thread twin even where warp
+// kernels are on (warp_kernels_for): a warp per item pays for its shuffles and idle lanes,
+// which a wide level's threads avoid while still filling the GPU (H100, kd-tree small stage
+// SAH on instances 8M: warp 42 ms against one thread 19; at 2M, narrower levels: 11.4 against
+// 13.0). BOUNDTREE_WARP_ITEMS_MAX=N sets it, so that one GPU run can compare thresholds; the
+// trees are the same either way.
+inline uint64_t warp_items_max_setting() {
+  const char* e = std::getenv("BOUNDTREE_WARP_ITEMS_MAX");
+  return e && *e ? std::strtoull(e, nullptr, 10) : (1ull << 18);
+}
+
 struct Context {
   MemoryPool* pool = nullptr;
   Timings* timings = nullptr;
   bool profile = false;
   bool warp_kernels = warp_kernels_setting();
+  uint64_t warp_items_max = warp_items_max_setting();
 #if defined(BOUNDTREE_CUDA_BACKEND)
   cudaStream_t stream = 0;
 #endif
@@ -166,6 +178,9 @@ constexpr uint32_t kLanes = 1;
 // item of parallel_for_lanes, or 1 with the one-thread twins.
 inline bool warp_kernels(const Context& c) { return c.warp_kernels; }
 inline uint32_t item_lanes(const Context& c) { return c.warp_kernels ? kLanes : 1u; }
+// Whether a pass of `items` items that has both forms runs warp-cooperatively
+// (Context::warp_items_max).
+inline bool warp_kernels_for(const Context& c, uint64_t items) { return c.warp_kernels && items <= c.warp_items_max; }
 
 template <class F>
 void parallel_for_lanes(Context& c, const char* label, uint64_t n, F body) {
@@ -187,6 +202,17 @@ void parallel_for_lanes(Context& c, const char* label, uint64_t n, F body) {
   return;
 #endif
   thrust::for_each_n(policy(c), thrust::counting_iterator<uint64_t>(0), n, [=] BT_HD(uint64_t i) { body(i, 0u); });
+}
+
+// parallel_for_lanes where `warp`, else one thread per item (body(i, 0)): for passes that pick
+// their form per call (warp_kernels_for).
+template <class F>
+void parallel_for_items(Context& c, const char* label, uint64_t n, bool warp, F body) {
+  if (warp) {
+    parallel_for_lanes(c, label, n, body);
+    return;
+  }
+  parallel_for(c, label, n, [=] BT_HD(uint64_t i) { body(i, 0u); });
 }
 
 // The lanes' lowest (cost, index) pair, lexicographically (lowest index on equal costs), in

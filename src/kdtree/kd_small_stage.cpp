@@ -101,9 +101,11 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
     }
     // One item per node; on the GPU its candidates are spread over a warp's lanes (the
     // candidate arrays of a root are read coalesced) and the lanes agree on the lowest
-    // (cost, index), the choice one thread makes scanning all of them in order.
-    const uint32_t lanes = item_lanes(c);
-    parallel_for_lanes(c, "kd small: SAH", N + 1, [=] BT_HD(uint64_t j, uint32_t lane) {
+    // (cost, index), the choice one thread makes scanning all of them in order. Wide levels
+    // take a thread per node (warp_kernels_for).
+    const bool warp = warp_kernels_for(c, N);
+    const uint32_t lanes = warp ? item_lanes(c) : 1u;
+    parallel_for_items(c, "kd small: SAH", N + 1, warp, [=] BT_HD(uint64_t j, uint32_t lane) {
       if (j == N) {
         if (lane == 0) pre[N] = 0;
         return;
@@ -211,9 +213,9 @@ void kd_small_group(KdBuild& b, uint64_t r0, uint64_t R, uint64_t p0, uint64_t M
   KdCandMask* cmask = cmask_b.data();
   KdCandEnds* cend = cend_b.data();
   // Per root and axis a sorted, duplicate-free list (<= 128 positions per axis), written at the
-  // root's offset (exactly its queued count): a warp per root on the GPU, else one thread's
-  // insertions.
-  if (warp_kernels(c)) {
+  // root's offset (exactly its queued count): a warp per root on the GPU, else (and for many
+  // roots: warp_kernels_for) one thread's insertions.
+  if (warp_kernels_for(c, R)) {
     parallel_for_lanes(c, "kd small: sort candidates", R, [=] BT_HD(uint64_t r, uint32_t lane) {
       const KdTask t = roots[r];
       const Aabb* rb = rbox + (t.ref_off - rbase);
