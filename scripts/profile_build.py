@@ -48,6 +48,11 @@ def compare_variant(switch, tree, mesh, device, repeats, reference, row, **kw):
     os.environ[name] = value
     try:
         ms, copy_ms = [], []
+        try:
+            build(tree, mesh, device, **kw)
+        except boundtree.MemoryLimitError as e:  # a switch can move the smallest bound
+            return {"switch": switch, "error": str(e), "build_ms": float("nan"), "copy_out_ms": float("nan"),
+                    "default_vs_variant": float("nan"), "same_tree": None, "profile": {}}
         for _ in range(repeats):
             tv, _w = build(tree, mesh, device, **kw)
             ms.append(tv.stats["build_ms"])
@@ -61,7 +66,8 @@ def compare_variant(switch, tree, mesh, device, repeats, reference, row, **kw):
             os.environ[name] = before
     return {"switch": switch, "build_ms": statistics.median(ms), "copy_out_ms": statistics.median(copy_ms),
             "default_vs_variant": statistics.median(ms) / row["build_ms"],
-            "same_tree": tv.digest() == reference.digest(), "profile": prof}
+            "same_tree": tv.digest() == reference.digest(), "profile": prof,
+            "small_node_stages": tv._native.stats.get("small_node_stages"), "peak_bytes": tv._native.stats.get("peak_bytes")}
 
 
 def profile_row(a, tree, mesh, bound_label, **kw):
@@ -101,8 +107,12 @@ def profile_row(a, tree, mesh, bound_label, **kw):
     print("   " + ", ".join(f"{k}={v:.1f}" if isinstance(v, float) else f"{k}={v}"
                            for k, v in row["stats"].items()))
     for v in row["variants"]:
+        if v.get("error"):
+            print(f"   {v['switch']}: {v['error']}")
+            continue
         print(f"   {v['switch']}: build {v['build_ms']:.1f} ms (default {v['default_vs_variant']:.2f}x faster), "
-              f"copy_out {v['copy_out_ms']:.1f} ms, same tree: {v['same_tree']}")
+              f"copy_out {v['copy_out_ms']:.1f} ms, same tree: {v['same_tree']}, "
+              f"small node stages {v['small_node_stages']}, peak {(v['peak_bytes'] or 0) / 2**20:.1f} MiB")
     names = [v["switch"].split("=")[0].replace("BOUNDTREE_", "") + "=" + v["switch"].split("=")[1]
              for v in row["variants"]]
     print("   " + " " * 30 + "".join(f"{n:>22s}" for n in names))

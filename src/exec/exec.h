@@ -86,13 +86,13 @@ inline bool warp_kernels_setting() {
 
 // Above how many items a pass that has both forms runs its one-thread twin even where warp
 // kernels are on (warp_kernels_for): a warp per item pays for its shuffles and idle lanes,
-// which a wide level's threads avoid while still filling the GPU (H100, kd-tree small stage
-// SAH on instances 8M: warp 42 ms against one thread 19; at 2M, narrower levels: 11.4 against
-// 13.0). BOUNDTREE_WARP_ITEMS_MAX=N sets it, so that one GPU run can compare thresholds; the
-// trees are the same either way.
+// which a wide level's threads avoid while still filling the GPU. Each pass names its own
+// threshold, measured (H100/H200 profiles, instances 2M and 8M); BOUNDTREE_WARP_ITEMS_MAX=N
+// replaces them all, so that one GPU run can compare thresholds. The trees are the same
+// either way.
 inline uint64_t warp_items_max_setting() {
   const char* e = std::getenv("BOUNDTREE_WARP_ITEMS_MAX");
-  return e && *e ? std::strtoull(e, nullptr, 10) : (1ull << 18);
+  return e && *e ? std::strtoull(e, nullptr, 10) : 0;  // 0: each pass's own threshold
 }
 
 struct Context {
@@ -178,9 +178,11 @@ constexpr uint32_t kLanes = 1;
 // item of parallel_for_lanes, or 1 with the one-thread twins.
 inline bool warp_kernels(const Context& c) { return c.warp_kernels; }
 inline uint32_t item_lanes(const Context& c) { return c.warp_kernels ? kLanes : 1u; }
-// Whether a pass of `items` items that has both forms runs warp-cooperatively
-// (Context::warp_items_max).
-inline bool warp_kernels_for(const Context& c, uint64_t items) { return c.warp_kernels && items <= c.warp_items_max; }
+// Whether a pass of `items` items that has both forms runs warp-cooperatively: at most
+// `items_max` items (the pass's measured threshold; Context::warp_items_max overrides it).
+inline bool warp_kernels_for(const Context& c, uint64_t items, uint64_t items_max) {
+  return c.warp_kernels && items <= (c.warp_items_max ? c.warp_items_max : items_max);
+}
 
 template <class F>
 void parallel_for_lanes(Context& c, const char* label, uint64_t n, F body) {

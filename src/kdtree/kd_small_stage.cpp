@@ -20,6 +20,7 @@
 // only those are tested (kd_refs_to_test); at a small root a ref box inside the cell needs no
 // mesh read.
 #include <algorithm>
+#include <cstdlib>
 #include <vector>
 
 #include "core/tri_box_overlap.h"
@@ -101,9 +102,10 @@ void kd_small_bfs_group(KdBuild& b, KdSmallNode* first, uint64_t R, const KdTask
     }
     // One item per node; on the GPU its candidates are spread over a warp's lanes (the
     // candidate arrays of a root are read coalesced) and the lanes agree on the lowest
-    // (cost, index), the choice one thread makes scanning all of them in order. Wide levels
-    // take a thread per node (warp_kernels_for).
-    const bool warp = warp_kernels_for(c, N);
+    // (cost, index), the choice one thread makes scanning all of them in order. Levels of more
+    // than 64K nodes take a thread per node (warp_kernels_for; H100 SAH totals: instances 8M
+    // 42 ms all warp, 19 all one-thread, 16.8 split at 64K; 2M 11.4, 13.0 and 7.6).
+    const bool warp = warp_kernels_for(c, N, 1u << 16);
     const uint32_t lanes = warp ? item_lanes(c) : 1u;
     parallel_for_items(c, "kd small: SAH", N + 1, warp, [=] BT_HD(uint64_t j, uint32_t lane) {
       if (j == N) {
@@ -213,9 +215,10 @@ void kd_small_group(KdBuild& b, uint64_t r0, uint64_t R, uint64_t p0, uint64_t M
   KdCandMask* cmask = cmask_b.data();
   KdCandEnds* cend = cend_b.data();
   // Per root and axis a sorted, duplicate-free list (<= 128 positions per axis), written at the
-  // root's offset (exactly its queued count): a warp per root on the GPU, else (and for many
-  // roots: warp_kernels_for) one thread's insertions.
-  if (warp_kernels_for(c, R)) {
+  // root's offset (exactly its queued count): a warp per root on the GPU, else (and for groups
+  // of more than 16K roots: warp_kernels_for) one thread's insertions (H100: instances 8M, about
+  // 40K roots a group, 22 ms warp against 14 one-thread; 2M, about 10K a group, 6.9 against 13).
+  if (warp_kernels_for(c, R, 1u << 14)) {
     parallel_for_lanes(c, "kd small: sort candidates", R, [=] BT_HD(uint64_t r, uint32_t lane) {
       const KdTask t = roots[r];
       const Aabb* rb = rbox + (t.ref_off - rbase);
@@ -292,6 +295,15 @@ void kd_small_group(KdBuild& b, uint64_t r0, uint64_t R, uint64_t p0, uint64_t M
   kd_small_bfs_group(b, level0.data(), R, roots, refs, rbase, coff, cpos, cmask, cend);
 }
 
+// The fewest refs a group of a small node stage takes (below it, a stage is one group): each
+// group is a BFS of its own, so a stage of few refs cut in eight pays eight rounds of per-level
+// launches and host reads. BOUNDTREE_KD_GROUP_MIN_REFS=N sets it, so that one GPU run can
+// compare group sizes (their peaks and times); the trees are the same either way.
+inline uint64_t kd_group_min_refs() {  // read per stage: a profile switches it between builds
+  const char* e = std::getenv("BOUNDTREE_KD_GROUP_MIN_REFS");
+  return e && *e ? std::strtoull(e, nullptr, 10) : uint64_t(16384);
+}
+
 void kd_small_stage(KdBuild& b, uint64_t R, uint64_t MR) {
   Context& c = b.ctx;
   const uint32_t* refs = b.pend_refs.data() + b.pref_head;
@@ -304,7 +316,7 @@ void kd_small_stage(KdBuild& b, uint64_t R, uint64_t MR) {
   // grouping (only the order the nodes are stored in does, as with any PBFS schedule); the
   // scheduler's exact size (all of the stage's precomputed data at once) stays an upper bound
   // of what it allocates.
-  const uint64_t group_refs = std::min<uint64_t>(std::max<uint64_t>(MR / 8, 16384), 1ull << 22);
+  const uint64_t group_refs = std::min<uint64_t>(std::max<uint64_t>(MR / 8, kd_group_min_refs()), 1ull << 22);
   for (uint64_t r0 = 0, p0 = 0; r0 < R;) {
     uint64_t r1 = r0, grefs = 0;
     while (r1 < R && (r1 == r0 || grefs + b.pend_counts[r1] <= group_refs)) grefs += b.pend_counts[r1++];
