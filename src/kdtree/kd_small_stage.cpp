@@ -297,11 +297,15 @@ void kd_small_group(KdBuild& b, uint64_t r0, uint64_t R, uint64_t p0, uint64_t M
 
 // The fewest refs a group of a small node stage takes (below it, a stage is one group): each
 // group is a BFS of its own, so a stage of few refs cut in eight pays eight rounds of per-level
-// launches and host reads. BOUNDTREE_KD_GROUP_MIN_REFS=N sets it, so that one GPU run can
-// compare group sizes (their peaks and times); the trees are the same either way.
+// launches and host reads. Measured on an H200, instances 1M under 0.9x of its unbounded peak
+// (5 small node stages): 16K refs (eight groups a stage) 111.7 ms, 256K 62.3 ms (peak 144.0 ->
+// 150.3 MiB, same stages; the unbounded build takes 60), 1M 55.3 ms (6 stages, 172.9 MiB).
+// Unbounded builds of 1M triangles and more keep eighths (MR / 8 is larger).
+// BOUNDTREE_KD_GROUP_MIN_REFS=N sets it, so that one GPU run can compare group sizes (their
+// peaks and times); the trees are the same either way.
 inline uint64_t kd_group_min_refs() {  // read per stage: a profile switches it between builds
   const char* e = std::getenv("BOUNDTREE_KD_GROUP_MIN_REFS");
-  return e && *e ? std::strtoull(e, nullptr, 10) : uint64_t(16384);
+  return e && *e ? std::strtoull(e, nullptr, 10) : uint64_t(1) << 18;
 }
 
 void kd_small_stage(KdBuild& b, uint64_t R, uint64_t MR) {
@@ -309,7 +313,8 @@ void kd_small_stage(KdBuild& b, uint64_t R, uint64_t MR) {
   const uint32_t* refs = b.pend_refs.data() + b.pref_head;
   // The stage runs over consecutive groups of its roots, one group's precomputation and BFS
   // after another: the candidates and the widest BFS level of a group are only its share
-  // (about 1/8 of the stage, at most 2^22 refs) and its room is free again for the next group.
+  // (about 1/8 of the stage, at least kd_group_min_refs and at most 2^22 refs) and its room is
+  // free again for the next group.
   // Each group is a BFS of its own (a round of launches and one host read per level on the
   // GPU); 1/16 gave no smaller peak on the shared scans (turbineblade 155 B/tri both, igea 155
   // vs 158). Every subtree depends only on its root, so the tree does not depend on the
