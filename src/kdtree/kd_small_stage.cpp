@@ -295,17 +295,22 @@ void kd_small_group(KdBuild& b, uint64_t r0, uint64_t R, uint64_t p0, uint64_t M
   kd_small_bfs_group(b, level0.data(), R, roots, refs, rbase, coff, cpos, cmask, cend);
 }
 
-// The fewest refs a group of a small node stage takes (below it, a stage is one group): each
+// The fewest refs a group of a small node stage takes (below it, a stage is one group). Each
 // group is a BFS of its own, so a stage of few refs cut in eight pays eight rounds of per-level
-// launches and host reads. Measured on an H200, instances 1M under 0.9x of its unbounded peak
-// (5 small node stages): 16K refs (eight groups a stage) 111.7 ms, 256K 62.3 ms (peak 144.0 ->
-// 150.3 MiB, same stages; the unbounded build takes 60), 1M 55.3 ms (6 stages, 172.9 MiB).
-// Unbounded builds of 1M triangles and more keep eighths (MR / 8 is larger).
-// BOUNDTREE_KD_GROUP_MIN_REFS=N sets it, so that one GPU run can compare group sizes (their
-// peaks and times); the trees are the same either way.
-inline uint64_t kd_group_min_refs() {  // read per stage: a profile switches it between builds
+// launches and host reads; a larger group holds more candidates and a wider BFS level at once.
+// Under a bound the scheduler keeps that within the bound, so bounded builds take groups of at
+// least 256K refs. Measured on an H200, instances 1M under 0.9x of its unbounded peak (5 small
+// node stages): groups of 16K refs at least (eight a stage) 111.7 ms, 256K 62.3 ms (peak 144.0
+// -> 150.3 MiB, same stages; the unbounded build takes 60), 1M 55.3 ms (6 stages, 172.9 MiB);
+// Table 2 at the minimum bound: lucy x9 2.38x -> 1.43x the unbounded time, turbineblade x9
+// 2.15x -> 1.25x. Unbounded builds keep 16K, the lowest peak (with 256K, lucy x9's unbounded
+// peak rose from 177 to 195 bytes per triangle; from 1M triangles on MR / 8 is larger anyway).
+// BOUNDTREE_KD_GROUP_MIN_REFS=N sets it for both, so that one GPU run can compare group sizes
+// (their peaks and times); the trees are the same either way.
+inline uint64_t kd_group_min_refs(bool bounded) {  // read per stage: a profile switches it between builds
   const char* e = std::getenv("BOUNDTREE_KD_GROUP_MIN_REFS");
-  return e && *e ? std::strtoull(e, nullptr, 10) : uint64_t(1) << 18;
+  if (e && *e) return std::strtoull(e, nullptr, 10);
+  return bounded ? uint64_t(1) << 18 : uint64_t(1) << 14;
 }
 
 void kd_small_stage(KdBuild& b, uint64_t R, uint64_t MR) {
@@ -321,7 +326,7 @@ void kd_small_stage(KdBuild& b, uint64_t R, uint64_t MR) {
   // grouping (only the order the nodes are stored in does, as with any PBFS schedule); the
   // scheduler's exact size (all of the stage's precomputed data at once) stays an upper bound
   // of what it allocates.
-  const uint64_t group_refs = std::min<uint64_t>(std::max<uint64_t>(MR / 8, kd_group_min_refs()), 1ull << 22);
+  const uint64_t group_refs = std::min<uint64_t>(std::max<uint64_t>(MR / 8, kd_group_min_refs(b.opt.memory_limit != 0)), 1ull << 22);
   for (uint64_t r0 = 0, p0 = 0; r0 < R;) {
     uint64_t r1 = r0, grefs = 0;
     while (r1 < R && (r1 == r0 || grefs + b.pend_counts[r1] <= group_refs)) grefs += b.pend_counts[r1++];
