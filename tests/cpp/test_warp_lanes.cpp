@@ -40,6 +40,31 @@ std::vector<Aabb> node_boxes(std::mt19937& rng, uint32_t c, int kind) {
 
 bool same_bits(const void* a, const void* b, size_t n) { return std::memcmp(a, b, n) == 0; }
 
+// Runs the one-thread binned pass (bvh_small_node) and `other` on two copies of one node of
+// boxes starting at `off`, and checks that both give the same box, split position and
+// partition, bit for bit. Returns the split position.
+template <class Other>
+uint32_t expect_same_node_pass(const BvhParams& p, const std::vector<Aabb>& boxes, uint32_t off, Other other) {
+  const uint32_t c = uint32_t(boxes.size());
+  std::vector<Aabb> a1(off + c), a2(off + c), t1(off + c), t2(off + c);
+  std::vector<uint32_t> i1(off + c), i2(off + c), u1(off + c), u2(off + c);
+  for (uint32_t k = 0; k < c; ++k) {
+    a1[off + k] = a2[off + k] = boxes[k];
+    i1[off + k] = i2[off + k] = 1000 + k;
+  }
+  BvhPrims P1{a1.data(), i1.data(), nullptr, t1.data(), u1.data()};
+  BvhPrims P2{a2.data(), i2.data(), nullptr, t2.data(), u2.data()};
+  BvhNode n1{}, n2{};
+  uint32_t s1 = 0, s2 = 0;
+  bvh_small_node(p, P1, off, c, &n1, &s1);
+  other(P2, off, c, &n2, &s2);
+  EXPECT_TRUE(same_bits(&n1.box, &n2.box, sizeof(Aabb)));
+  EXPECT_EQ(s1, s2);
+  EXPECT_TRUE(same_bits(a1.data() + off, a2.data() + off, c * sizeof(Aabb)));
+  EXPECT_EQ(i1, i2);
+  return s1;
+}
+
 TEST(WarpLanes, BvhSmallNodeEqualsOneThread) {
   std::mt19937 rng(7);
   const uint32_t sizes[] = {1, 2, 3, 5, 8, 9, 31, 32, 33, 64, 100, 127, 128, 129, 200, 256};
@@ -52,25 +77,12 @@ TEST(WarpLanes, BvhSmallNodeEqualsOneThread) {
         p.bins = bins;
         p.max_leaf = 1 + (c % 8);
         p.ci = kind == 1 ? 1.f : 1.5f;
-        const uint32_t off = 3;  // the node does not start at 0
-        std::vector<Aabb> boxes = node_boxes(rng, c, kind);
-        std::vector<Aabb> a1(off + c), a2(off + c), t1(off + c), t2(off + c);
-        std::vector<uint32_t> i1(off + c), i2(off + c), u1(off + c), u2(off + c);
-        for (uint32_t k = 0; k < c; ++k) {
-          a1[off + k] = a2[off + k] = boxes[k];
-          i1[off + k] = i2[off + k] = 1000 + k;
-        }
-        BvhPrims P1{a1.data(), i1.data(), nullptr, t1.data(), u1.data()};
-        BvhPrims P2{a2.data(), i2.data(), nullptr, t2.data(), u2.data()};
-        BvhNode n1{}, n2{};
-        uint32_t s1 = 0, s2 = 0;
-        bvh_small_node(p, P1, off, c, &n1, &s1);
-        run_warp([&](uint32_t lane) { bvh_small_node_lanes(p, P2, off, c, &n2, &s2, lane); });
         SCOPED_TRACE("c=" + std::to_string(c) + " kind=" + std::to_string(kind) + " bins=" + std::to_string(bins));
-        EXPECT_TRUE(same_bits(&n1.box, &n2.box, sizeof(Aabb)));
-        EXPECT_EQ(s1, s2);
-        EXPECT_TRUE(same_bits(a1.data() + off, a2.data() + off, c * sizeof(Aabb)));
-        EXPECT_EQ(i1, i2);
+        // The node does not start at 0.
+        expect_same_node_pass(p, node_boxes(rng, c, kind), 3, [&](const BvhPrims& P, uint32_t b, uint32_t n, BvhNode* nd,
+                                                                   uint32_t* sp) {
+          run_warp([&](uint32_t lane) { bvh_small_node_lanes(p, P, b, n, nd, sp, lane); });
+        });
         ++cases;
       }
   EXPECT_GT(cases, 100);
@@ -90,26 +102,11 @@ TEST(WarpLanes, BvhTinyNodeEqualsSmallNode) {
           p.bins = bins;
           p.max_leaf = 1 + (rep % 8);
           p.ci = kind == 1 ? 1.f : 1.5f;
-          const uint32_t off = 2;
-          std::vector<Aabb> boxes = node_boxes(rng, c, kind);
-          std::vector<Aabb> a1(off + c), a2(off + c), t1(off + c), t2(off + c);
-          std::vector<uint32_t> i1(off + c), i2(off + c), u1(off + c), u2(off + c);
-          for (uint32_t k = 0; k < c; ++k) {
-            a1[off + k] = a2[off + k] = boxes[k];
-            i1[off + k] = i2[off + k] = 500 + k;
-          }
-          BvhPrims P1{a1.data(), i1.data(), nullptr, t1.data(), u1.data()};
-          BvhPrims P2{a2.data(), i2.data(), nullptr, t2.data(), u2.data()};
-          BvhNode n1{}, n2{};
-          uint32_t s1 = 0, s2 = 0;
-          bvh_small_node(p, P1, off, c, &n1, &s1);
-          bvh_tiny_node(p, P2, off, c, &n2, &s2);
           SCOPED_TRACE("c=" + std::to_string(c) + " kind=" + std::to_string(kind) + " bins=" + std::to_string(bins));
-          EXPECT_TRUE(same_bits(&n1.box, &n2.box, sizeof(Aabb)));
-          EXPECT_EQ(s1, s2);
-          EXPECT_TRUE(same_bits(a1.data() + off, a2.data() + off, c * sizeof(Aabb)));
-          EXPECT_EQ(i1, i2);
-          if (s1 != kBvhLeafMarker && s1 != off + c / 2) ++splits;  // an SAH split, partitioned
+          const uint32_t off = 2;
+          const uint32_t s = expect_same_node_pass(p, node_boxes(rng, c, kind), off,
+              [&](const BvhPrims& P, uint32_t b, uint32_t n, BvhNode* nd, uint32_t* sp) { bvh_tiny_node(p, P, b, n, nd, sp); });
+          if (s != kBvhLeafMarker && s != off + c / 2) ++splits;  // an SAH split, partitioned
           ++cases;
         }
   EXPECT_EQ(cases, 8 * 4 * 6 * 8);
