@@ -79,6 +79,20 @@ BT_INLINE BvhBinFrame bvh_bin_frame(const Aabb& cbox, uint32_t bins) {
   return f;
 }
 
+// A node's chosen partition (axis << 16 | bin, as the sweep stores it) with the binning of its
+// centroid box, so that every pass that counts or moves a node's primitives (small, tiny and
+// large nodes) classifies them alike.
+struct BvhPartitionPlane {
+  int axis;
+  uint32_t bin, bins;
+  float lo, scale;
+  BT_INLINE bool left(const Aabb& a) const { return bvh_bin_of(bvh_centroid(a)[axis], lo, scale, bins) <= bin; }
+};
+BT_INLINE BvhPartitionPlane bvh_partition_plane(uint32_t code, const Aabb& cbox, uint32_t bins) {
+  int axis = int(code >> 16);
+  return {axis, code & 0xffffu, bins, cbox.lo[axis], bvh_axis_scale(cbox, axis, bins)};
+}
+
 // SAH of a split relative to its node: ct + ci * (aL*nL + aR*nR) / a.
 BT_INLINE float bvh_split_cost(const BvhParams& p, float a, float al, uint32_t nl, float ar, uint32_t nr) {
   float s = al * float(nl) + ar * float(nr);

@@ -82,19 +82,6 @@ BT_INLINE BvhChunkRange bvh_chunk_range(uint32_t node_begin, uint32_t node_count
   return {cs, cs + kBvhChunk < e ? cs + kBvhChunk : e};
 }
 
-// A large node's chosen partition (axis << 16 | bin, as the sweep stores it) with the binning
-// of its centroid box, so that counting and scattering classify primitives alike.
-struct BvhPartitionPlane {
-  int axis;
-  uint32_t bin, bins;
-  float lo, scale;
-  BT_INLINE bool left(const Aabb& a) const { return bvh_bin_of(bvh_centroid(a)[axis], lo, scale, bins) <= bin; }
-};
-BT_INLINE BvhPartitionPlane bvh_partition_plane(uint32_t code, const Aabb& cbox, uint32_t bins) {
-  int axis = int(code >> 16);
-  return {axis, code & 0xffffu, bins, cbox.lo[axis], bvh_axis_scale(cbox, axis, bins)};
-}
-
 // The bins of primitives [b, e) on all three axes of centroid box cbox, into out[axis * nb + j]
 // (empty bins on an axis of zero extent). One thread, one pass over the primitives: each box
 // is read once for the three axes.

@@ -72,18 +72,13 @@ BT_INLINE void bvh_tiny_node(const BvhParams& p, const Prims& P, uint32_t b, uin
   uint32_t id[kBvhTiny];
   BT_UNROLL
   for (uint32_t i = 0; i < kBvhTiny; ++i) id[i] = i < c ? P.ids[b + i] : 0u;
-  // The partition plane of bvh_small_node: the bin on the chosen axis, as the frame gives it
-  // (selected, not indexed, so that the frame stays in registers).
-  const int axis = best.axis;
-  const float lo = axis == 0 ? frame.lo[0] : axis == 1 ? frame.lo[1] : frame.lo[2];
-  const float scale = axis == 0 ? frame.scale[0] : axis == 1 ? frame.scale[1] : frame.scale[2];
+  // The partition plane of bvh_small_node.
+  const BvhPartitionPlane plane = bvh_partition_plane((uint32_t(best.axis) << 16) | best.bin, cbox, p.bins);
   uint32_t li = b, ri = b + best.left;
   BT_UNROLL
   for (uint32_t i = 0; i < kBvhTiny; ++i) {
     if (i >= c) continue;
-    const Vec3 cen = bvh_centroid(a[i]);
-    const float x = axis == 0 ? cen.x : axis == 1 ? cen.y : cen.z;
-    const uint32_t d = bvh_bin_of(x, lo, scale, p.bins) <= best.bin ? li++ : ri++;
+    const uint32_t d = plane.left(a[i]) ? li++ : ri++;
     P.aabb[d] = a[i];
     P.ids[d] = id[i];
   }
