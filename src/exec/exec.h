@@ -90,9 +90,14 @@ inline bool warp_kernels_setting() {
 // threshold, measured (H100/H200 profiles, instances 2M and 8M); BOUNDTREE_WARP_ITEMS_MAX=N
 // replaces them all, so that one GPU run can compare thresholds. The trees are the same
 // either way.
+// A count from the environment variable `name` (for the tuning switches profiles compare), or
+// `unset` where it is not set.
+inline uint64_t env_count(const char* name, uint64_t unset) {
+  const char* e = std::getenv(name);
+  return e && *e ? std::strtoull(e, nullptr, 10) : unset;
+}
 inline uint64_t warp_items_max_setting() {
-  const char* e = std::getenv("BOUNDTREE_WARP_ITEMS_MAX");
-  return e && *e ? std::strtoull(e, nullptr, 10) : 0;  // 0: each pass's own threshold
+  return env_count("BOUNDTREE_WARP_ITEMS_MAX", 0);  // 0: each pass's own threshold
 }
 
 struct Context {

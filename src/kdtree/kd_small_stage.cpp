@@ -20,7 +20,6 @@
 // only those are tested (kd_refs_to_test); at a small root a ref box inside the cell needs no
 // mesh read.
 #include <algorithm>
-#include <cstdlib>
 #include <vector>
 
 #include "core/tri_box_overlap.h"
@@ -302,15 +301,14 @@ void kd_small_group(KdBuild& b, uint64_t r0, uint64_t R, uint64_t p0, uint64_t M
 // least 256K refs. Measured on an H200, instances 1M under 0.9x of its unbounded peak (5 small
 // node stages): groups of 16K refs at least (eight a stage) 111.7 ms, 256K 62.3 ms (peak 144.0
 // -> 150.3 MiB, same stages; the unbounded build takes 60), 1M 55.3 ms (6 stages, 172.9 MiB);
-// Table 2 at the minimum bound: lucy x9 2.38x -> 1.43x the unbounded time, turbineblade x9
-// 2.15x -> 1.25x. Unbounded builds keep 16K, the lowest peak (with 256K, lucy x9's unbounded
-// peak rose from 177 to 195 bytes per triangle; from 1M triangles on MR / 8 is larger anyway).
+// Table 2 at the minimum bound: lucy x9 2.38x (H100, the day before) -> 1.42x (H200) the
+// unbounded time, turbineblade x9 2.15x -> 1.24x. Unbounded builds keep 16K, the lowest peak
+// (with 256K, lucy x9's unbounded peak rose from 177 to 195 bytes per triangle; from 1M
+// triangles on MR / 8 is larger anyway).
 // BOUNDTREE_KD_GROUP_MIN_REFS=N sets it for both, so that one GPU run can compare group sizes
 // (their peaks and times); the trees are the same either way.
 inline uint64_t kd_group_min_refs(bool bounded) {  // read per stage: a profile switches it between builds
-  const char* e = std::getenv("BOUNDTREE_KD_GROUP_MIN_REFS");
-  if (e && *e) return std::strtoull(e, nullptr, 10);
-  return bounded ? uint64_t(1) << 18 : uint64_t(1) << 14;
+  return env_count("BOUNDTREE_KD_GROUP_MIN_REFS", bounded ? uint64_t(1) << 18 : uint64_t(1) << 14);
 }
 
 void kd_small_stage(KdBuild& b, uint64_t R, uint64_t MR) {
