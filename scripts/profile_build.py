@@ -11,8 +11,8 @@ twins of its warp-cooperative kernels; --compare-warp for short), BOUNDTREE_STAG
 (large host <-> GPU copies straight from pageable memory rather than through pinned chunks).
 
 --memory BOUND (repeatable) also profiles each build under a bound: '0.8x' of that tree's
-unbounded peak_bytes, or bytes ('150MB'); it says where a bounded build's extra time goes (the
-PBFS small node stages).
+unbounded peak_bytes, or a memory_limit ('150MB', as the library reads it); it says where a
+bounded build's extra time goes (the PBFS small node stages).
 
 Scenes are instanced copies of the procedural terrain (``boundtree.scene("instances", n)``).
 Profiled builds synchronise after every labelled call, so their total is slower than an
@@ -125,15 +125,12 @@ def profile_row(a, tree, mesh, bound_label, **kw):
 
 
 def bound_bytes(spec, unbounded_peak):
-    """A --memory bound: '0.8x' (of the unbounded build's peak_bytes) or bytes ('150MB', '2e8')."""
+    """A --memory bound: '0.8x' (of the unbounded build's peak_bytes) or what memory_limit takes
+    ('150MB', '2e8'; boundtree.parse_memory)."""
     spec = spec.strip()
     if spec.endswith("x"):
         return int(float(spec[:-1]) * unbounded_peak)
-    units = {"KB": 1e3, "MB": 1e6, "GB": 1e9, "KIB": 2**10, "MIB": 2**20, "GIB": 2**30}
-    for u, m in sorted(units.items(), key=lambda kv: -len(kv[0])):
-        if spec.upper().endswith(u):
-            return int(float(spec[: -len(u)]) * m)
-    return int(float(spec))
+    return boundtree.parse_memory(spec)
 
 
 def main():
@@ -148,7 +145,7 @@ def main():
     ap.add_argument("--compare", action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--compare-warp", action="store_true")
     ap.add_argument("--memory", action="append", default=[], metavar="BOUND",
-                    help="also profile under this bound: '0.8x' of the unbounded peak, or bytes ('150MB')")
+                    help="also profile under this bound: '0.8x' of the unbounded peak, or a memory_limit such as '150MB'")
     a = ap.parse_args()
     if a.compare_warp:
         a.compare.append("BOUNDTREE_WARP_KERNELS=0")
