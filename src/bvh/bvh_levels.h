@@ -10,6 +10,8 @@
 // of per-chunk left counts. The chunk size only changes how work is spread, never the tree.
 #pragma once
 
+#include <cfloat>
+
 #include <thrust/functional.h>
 #include <thrust/scan.h>
 
@@ -103,28 +105,93 @@ BT_INLINE void bvh_chunk_bins(const Aabb* aabb, uint32_t b, uint32_t e, const Aa
   }
 }
 
-// bvh_chunk_bins by the 32 lanes of a warp (nb <= 32): lane j gathers bin j of each axis in
-// registers, reading every box once for the three axes (the same address in all lanes). Exact
-// min/max and integer counts: the same bins (empty on an axis of zero extent).
-BT_INLINE void bvh_chunk_bins_lanes(const Aabb* aabb, uint32_t b, uint32_t e, const Aabb& cbox, uint32_t nb,
-                                    BvhBin* out, uint32_t lane) {
-  const BvhBinFrame frame = bvh_bin_frame(cbox, nb);
-  BvhBin mine[3];
-  BT_UNROLL
-  for (int axis = 0; axis < 3; ++axis) mine[axis] = BvhBin{Aabb::empty(), 0};
-  for (uint32_t i = b; i < e; ++i) {
+#if BT_WARP_CODE
+// A warp's bins in its shared memory (exec/warp_shared.h): bin j of axis a is slot a * nb + j,
+// and word w of slot s sits at sh[w * kBvhSharedBinSlots + s] (lo.xyz and hi.xyz as ordered
+// words, then the count), so that lanes merging into neighbouring bins hit different banks.
+constexpr uint32_t kBvhSharedBinSlots = 3 * kBvhMaxBins;
+static_assert(7 * kBvhSharedBinSlots <= kWarpSharedWords, "a warp's bins fit its shared memory");
+
+// Merges `count` primitives of bin slot s, whose boxes' union is `box`, into the shared bins.
+BT_INLINE void bvh_shared_bin_merge(uint32_t* sh, uint32_t s, const Aabb& box, uint32_t count) {
+  constexpr uint32_t K = kBvhSharedBinSlots;
+  shared_min(sh + 0 * K + s, ordered_bits(box.lo.x));
+  shared_min(sh + 1 * K + s, ordered_bits(box.lo.y));
+  shared_min(sh + 2 * K + s, ordered_bits(box.lo.z));
+  shared_max(sh + 3 * K + s, ordered_bits(box.hi.x));
+  shared_max(sh + 4 * K + s, ordered_bits(box.hi.y));
+  shared_max(sh + 5 * K + s, ordered_bits(box.hi.z));
+  shared_add(sh + 6 * K + s, count);
+}
+BT_INLINE BvhBin bvh_shared_bin(const uint32_t* sh, uint32_t s) {
+  constexpr uint32_t K = kBvhSharedBinSlots;
+  BvhBin r;
+  r.box.lo = {ordered_float(sh[0 * K + s]), ordered_float(sh[1 * K + s]), ordered_float(sh[2 * K + s])};
+  r.box.hi = {ordered_float(sh[3 * K + s]), ordered_float(sh[4 * K + s]), ordered_float(sh[5 * K + s])};
+  r.count = sh[6 * K + s];
+  return r;
+}
+
+// The bins of primitives [b, e) on the three axes of `frame` (bvh_chunk_bins' bins) in the
+// warp's shared memory, by the lanes together: each lane takes a contiguous run of the
+// primitives and merges each axis's runs of one bin before one atomic merge (primitives in
+// build order are spatially coherent: most neighbours share their bins). Exact min/max and
+// integer counts, in any order of arrival: the one-thread bins. Empty bins (and every bin of
+// an axis of zero extent) stay Aabb::empty() with count 0.
+BT_INLINE void bvh_bins_shared_lanes(const Aabb* aabb, uint32_t b, uint32_t e, const BvhBinFrame& frame,
+                                     uint32_t* sh, uint32_t lane) {
+  constexpr uint32_t K = kBvhSharedBinSlots;
+  const uint32_t nb = frame.bins;
+  const uint32_t empty_lo = ordered_bits(FLT_MAX), empty_hi = ordered_bits(-FLT_MAX);
+  for (uint32_t s = lane; s < 3 * nb; s += 32) {
+    sh[0 * K + s] = sh[1 * K + s] = sh[2 * K + s] = empty_lo;
+    sh[3 * K + s] = sh[4 * K + s] = sh[5 * K + s] = empty_hi;
+    sh[6 * K + s] = 0;
+  }
+  __syncwarp();
+  const uint32_t per = (e - b + 31) / 32;
+  const uint32_t rb = b + lane * per < e ? b + lane * per : e, re = rb + per < e ? rb + per : e;
+  uint32_t run_bin[3] = {0, 0, 0}, run_count[3] = {0, 0, 0};
+  Aabb run_box[3];
+  for (uint32_t i = rb; i < re; ++i) {
     const Aabb a = aabb[i];
-    const Vec3 c = bvh_centroid(a);
+    const Vec3 cen = bvh_centroid(a);
     BT_UNROLL
-    for (int axis = 0; axis < 3; ++axis)
-      if (frame.binned(axis) && frame.bin(c, axis) == lane) {
-        mine[axis].box.grow(a);
-        mine[axis].count++;
+    for (int axis = 0; axis < 3; ++axis) {
+      if (!frame.binned(axis)) continue;
+      const uint32_t k = frame.bin(cen, axis);
+      if (run_count[axis] && k != run_bin[axis]) {
+        bvh_shared_bin_merge(sh, uint32_t(axis) * nb + run_bin[axis], run_box[axis], run_count[axis]);
+        run_count[axis] = 0;
       }
+      if (run_count[axis] == 0) {
+        run_bin[axis] = k;
+        run_box[axis] = a;
+      } else {
+        run_box[axis].grow(a);
+      }
+      ++run_count[axis];
+    }
   }
   BT_UNROLL
   for (int axis = 0; axis < 3; ++axis)
-    if (lane < nb) out[axis * nb + lane] = mine[axis];
+    if (run_count[axis]) bvh_shared_bin_merge(sh, uint32_t(axis) * nb + run_bin[axis], run_box[axis], run_count[axis]);
+  __syncwarp();
+}
+#endif
+
+// bvh_chunk_bins by the 32 lanes of a warp, through its shared memory (bvh_bins_shared_lanes):
+// the same bins. One thread (lane 0) where there is no warp code.
+BT_INLINE void bvh_chunk_bins_lanes(const Aabb* aabb, uint32_t b, uint32_t e, const Aabb& cbox, uint32_t nb,
+                                    BvhBin* out, uint32_t lane) {
+#if BT_WARP_CODE
+  uint32_t* sh = warp_shared_words();
+  bvh_bins_shared_lanes(aabb, b, e, bvh_bin_frame(cbox, nb), sh, lane);
+  for (uint32_t s = lane; s < 3 * nb; s += 32) out[s] = bvh_shared_bin(sh, s);
+  __syncwarp();  // every lane has read before the warp's next item reuses the bins
+#else
+  if (lane == 0) bvh_chunk_bins(aabb, b, e, cbox, nb, out);
+#endif
 }
 
 // A box through a warp shuffle, one coordinate at a time (the warp helpers below).
@@ -358,6 +425,119 @@ BT_INLINE void bvh_bin_scans_lanes(const Aabb& box, uint32_t cnt, Aabb& left, ui
 #endif
 }
 
+// One axis of a binned sweep by the 32 lanes of a warp, lane j holding the axis's bins j (`mine`,
+// `cnt`) and 32 + j (`mine2`, `cnt2`; empty where nb <= 32): prefix/suffix scans of the bins
+// by shuffles and the (cost, axis, bin) minimum by lanes_argmin, folded into (best_cost,
+// best_index = axis * kBvhMaxBins + bin; -1: none yet) in every lane. The splits offered are
+// bvh_sweep_axis' (between occupied bins), with the same costs and tie order.
+BT_INLINE void bvh_sweep_axis_lanes(const BvhParams& p, float area, uint32_t nb, int axis, const Aabb& mine,
+                                    uint32_t cnt, const Aabb& mine2, uint32_t cnt2, float& best_cost,
+                                    int32_t& best_index, uint32_t lane) {
+#if BT_WARP_CODE
+  const bool two = nb > 32;  // the same in every lane
+  Aabb left, right, left2 = Aabb::empty(), right2 = Aabb::empty();
+  uint32_t lc, rc, lc2 = 0, rc2 = 0;
+  bvh_bin_scans_lanes(mine, cnt, left, lc, right, rc, lane);
+  if (two) bvh_bin_scans_lanes(mine2, cnt2, left2, lc2, right2, rc2, lane);
+  // Split after bin `lane`: left = bins 0..lane, right = bins lane+1..nb-1 (the upper half's
+  // bins all right of it: right2 of lane 0 holds them all).
+  Aabb r1 = bvh_shuffle_box(right, [](float v) { return __shfl_down_sync(0xffffffffu, v, 1); });
+  uint32_t rc1 = __shfl_down_sync(0xffffffffu, rc, 1);
+  if (lane == 31) { r1 = Aabb::empty(); rc1 = 0; }
+  const Aabb upper = bvh_shuffle_box(right2, [](float v) { return __shfl_sync(0xffffffffu, v, 0); });
+  const uint32_t upper_count = __shfl_sync(0xffffffffu, rc2, 0);
+  r1.grow(upper);
+  rc1 += upper_count;
+  // No split here: (inf, kNone), so that a real split of infinite cost still wins, as
+  // BvhSplit::offer takes one when nothing better exists; NaN is never offered.
+  constexpr int32_t kNone = 1 << 30;
+  float cost = INFINITY;
+  int32_t index = kNone;
+  if (lane + 1 < nb && lc != 0 && rc1 != 0) {
+    float sc = bvh_split_cost(p, area, left.half_area(), lc, r1.half_area(), rc1);
+    if (sc == sc) { cost = sc; index = axis * int32_t(kBvhMaxBins) + int32_t(lane); }
+  }
+  if (two) {
+    // Split after bin 32 + lane: left = the lower half and bins 32..32+lane.
+    const Aabb lower = bvh_shuffle_box(left, [](float v) { return __shfl_sync(0xffffffffu, v, 31); });
+    const uint32_t lower_count = __shfl_sync(0xffffffffu, lc, 31);
+    Aabb l2 = left2;
+    l2.grow(lower);
+    const uint32_t l2c = lc2 + lower_count;
+    Aabb r2 = bvh_shuffle_box(right2, [](float v) { return __shfl_down_sync(0xffffffffu, v, 1); });
+    uint32_t r2c = __shfl_down_sync(0xffffffffu, rc2, 1);
+    if (lane == 31) { r2 = Aabb::empty(); r2c = 0; }
+    if (lane + 33 < nb && l2c != 0 && r2c != 0) {
+      float sc = bvh_split_cost(p, area, l2.half_area(), l2c, r2.half_area(), r2c);
+      if (sc == sc && sc < cost) { cost = sc; index = axis * int32_t(kBvhMaxBins) + int32_t(lane + 32); }
+    }
+  }
+  lanes_argmin(cost, index);
+  if (index != kNone && (cost < best_cost || best_index < 0)) { best_cost = cost; best_index = index; }
+#else
+  (void)p; (void)area; (void)nb; (void)axis; (void)mine; (void)cnt; (void)mine2; (void)cnt2; (void)best_cost;
+  (void)best_index; (void)lane;
+#endif
+}
+
+// The large-node sweep (bvh/large_sweep) of one node by one thread: its bins reduced over its
+// chunks (`bins`: 3 * nb, axis-major) swept by bvh_sweep_axis, then the leaf rule. Writes the
+// split position (kBvhLeafMarker for a leaf) and the partition code (axis << 16 | bin, or
+// kBvhNoPartition where no primitive moves).
+BT_INLINE void bvh_large_sweep(const BvhParams& p, const BvhBin* bins, uint32_t nb, float area, uint32_t begin,
+                               uint32_t count, uint32_t* split_pos, uint32_t* partition) {
+  BvhSplit best = BvhSplit::none();
+  for (int axis = 0; axis < 3; ++axis) {
+    const BvhBin* axis_bins = bins + uint32_t(axis) * nb;
+    bvh_sweep_axis(p, area, axis, axis_bins, bvh_occupied_bins(axis_bins, nb), best);
+  }
+  *partition = kBvhNoPartition;
+  if (bvh_make_leaf(p, count, best.axis >= 0, best.cost)) { *split_pos = kBvhLeafMarker; return; }
+  if (best.axis < 0) { *split_pos = begin + count / 2; return; }
+  *split_pos = begin + best.left;
+  *partition = (uint32_t(best.axis) << 16) | best.bin;
+}
+
+// The large-node sweep (bvh/large_sweep) of one node by the lanes of a warp: its bins reduced
+// over its chunks (`bins`: 3 * nb, axis-major) swept by bvh_sweep_axis_lanes, then the leaf rule
+// and the split's left count. Writes, from lane 0, the split position (kBvhLeafMarker for a
+// leaf) and the partition code: bvh_large_sweep's.
+BT_INLINE void bvh_large_sweep_lanes(const BvhParams& p, const BvhBin* bins, uint32_t nb, float area, uint32_t begin,
+                                     uint32_t count, uint32_t* split_pos, uint32_t* partition, uint32_t lane) {
+#if BT_WARP_CODE
+  float best_cost = INFINITY;
+  int32_t best_index = -1;
+  BT_UNROLL
+  for (int axis = 0; axis < 3; ++axis) {
+    const BvhBin* ab = bins + uint32_t(axis) * nb;
+    const BvhBin lo = lane < nb ? ab[lane] : BvhBin{Aabb::empty(), 0};
+    const BvhBin hi = lane + 32 < nb ? ab[lane + 32] : BvhBin{Aabb::empty(), 0};
+    bvh_sweep_axis_lanes(p, area, nb, axis, lo.box, lo.count, hi.box, hi.count, best_cost, best_index, lane);
+  }
+  const bool has_split = best_index >= 0;
+  uint32_t code = kBvhNoPartition, pos;
+  if (bvh_make_leaf(p, count, has_split, best_cost)) {
+    pos = kBvhLeafMarker;
+  } else if (!has_split) {
+    pos = begin + count / 2;
+  } else {
+    const int axis = best_index / int32_t(kBvhMaxBins);
+    const uint32_t bin = uint32_t(best_index % int32_t(kBvhMaxBins));
+    const BvhBin* ab = bins + uint32_t(axis) * nb;
+    uint32_t left = (lane <= bin && lane < nb ? ab[lane].count : 0u) + (lane + 32 <= bin && lane + 32 < nb ? ab[lane + 32].count : 0u);
+    for (int m = 16; m > 0; m >>= 1) left += __shfl_xor_sync(0xffffffffu, left, m);
+    pos = begin + left;
+    code = (uint32_t(axis) << 16) | bin;
+  }
+  if (lane == 0) {
+    *split_pos = pos;
+    *partition = code;
+  }
+#else
+  (void)p; (void)bins; (void)nb; (void)area; (void)begin; (void)count; (void)split_pos; (void)partition; (void)lane;
+#endif
+}
+
 // bvh_small_node (c <= kBvhChunk) with the node's work spread over the 32 lanes of a warp
 // (lane j owns bins j and 32 + j): strided bounds, per-lane bins, prefix/suffix scans of the
 // bins by shuffles, the (cost, axis, bin) minimum by lanes_argmin and a stable ballot partition
@@ -371,71 +551,30 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
   if (lane == 0) out->box = box;
   const float area = box.half_area();
   const uint32_t nb = p.bins;
-  const bool two = nb > 32;  // the same in every lane
   float best_cost = INFINITY;
   int32_t best_index = -1;  // axis * kBvhMaxBins + bin
   if (c > 1) {
-    // Bins lane and 32 + lane of each axis, one pass over the primitives for the three axes.
+    // Bins lane and 32 + lane of each axis, gathered in the warp's shared memory.
     const BvhBinFrame frame = bvh_bin_frame(cbox, nb);
+    uint32_t* sh = warp_shared_words();
+    bvh_bins_shared_lanes(P.aabb, b, b + c, frame, sh, lane);
     Aabb mine[3], mine2[3];
     uint32_t cnt[3], cnt2[3];
     BT_UNROLL
     for (int axis = 0; axis < 3; ++axis) {
-      mine[axis] = mine2[axis] = Aabb::empty();
-      cnt[axis] = cnt2[axis] = 0;
+      const BvhBin lo = lane < nb ? bvh_shared_bin(sh, uint32_t(axis) * nb + lane) : BvhBin{Aabb::empty(), 0};
+      const BvhBin hi = lane + 32 < nb ? bvh_shared_bin(sh, uint32_t(axis) * nb + lane + 32) : BvhBin{Aabb::empty(), 0};
+      mine[axis] = lo.box;
+      cnt[axis] = lo.count;
+      mine2[axis] = hi.box;
+      cnt2[axis] = hi.count;
     }
-    for (uint32_t i = b; i < b + c; ++i) {
-      const Aabb a = P.aabb[i];
-      const Vec3 cen = bvh_centroid(a);
-      BT_UNROLL
-      for (int axis = 0; axis < 3; ++axis) {
-        const uint32_t k = frame.bin(cen, axis);
-        if (k == lane) { mine[axis].grow(a); ++cnt[axis]; }
-        else if (k == lane + 32) { mine2[axis].grow(a); ++cnt2[axis]; }
-      }
-    }
+    __syncwarp();  // every lane has read before the warp's next item reuses the bins
     BT_UNROLL
     for (int axis = 0; axis < 3; ++axis) {
       if (!frame.binned(axis)) continue;
-      Aabb left, right, left2 = Aabb::empty(), right2 = Aabb::empty();
-      uint32_t lc, rc, lc2 = 0, rc2 = 0;
-      bvh_bin_scans_lanes(mine[axis], cnt[axis], left, lc, right, rc, lane);
-      if (two) bvh_bin_scans_lanes(mine2[axis], cnt2[axis], left2, lc2, right2, rc2, lane);
-      // Split after bin `lane`: left = bins 0..lane, right = bins lane+1..nb-1 (the upper half's
-      // bins all right of it: right2 of lane 0 holds them all).
-      Aabb r1 = bvh_shuffle_box(right, [](float v) { return __shfl_down_sync(0xffffffffu, v, 1); });
-      uint32_t rc1 = __shfl_down_sync(0xffffffffu, rc, 1);
-      if (lane == 31) { r1 = Aabb::empty(); rc1 = 0; }
-      const Aabb upper = bvh_shuffle_box(right2, [](float v) { return __shfl_sync(0xffffffffu, v, 0); });
-      const uint32_t upper_count = __shfl_sync(0xffffffffu, rc2, 0);
-      r1.grow(upper);
-      rc1 += upper_count;
-      // No split here: (inf, kNone), so that a real split of infinite cost still wins, as
-      // BvhSplit::offer takes one when nothing better exists; NaN is never offered.
-      constexpr int32_t kNone = 1 << 30;
-      float cost = INFINITY;
-      int32_t index = kNone;
-      if (lane + 1 < nb && lc != 0 && rc1 != 0) {
-        float sc = bvh_split_cost(p, area, left.half_area(), lc, r1.half_area(), rc1);
-        if (sc == sc) { cost = sc; index = axis * int32_t(kBvhMaxBins) + int32_t(lane); }
-      }
-      if (two) {
-        // Split after bin 32 + lane: left = the lower half and bins 32..32+lane.
-        const Aabb lower = bvh_shuffle_box(left, [](float v) { return __shfl_sync(0xffffffffu, v, 31); });
-        const uint32_t lower_count = __shfl_sync(0xffffffffu, lc, 31);
-        Aabb l2 = left2;
-        l2.grow(lower);
-        const uint32_t l2c = lc2 + lower_count;
-        Aabb r2 = bvh_shuffle_box(right2, [](float v) { return __shfl_down_sync(0xffffffffu, v, 1); });
-        uint32_t r2c = __shfl_down_sync(0xffffffffu, rc2, 1);
-        if (lane == 31) { r2 = Aabb::empty(); r2c = 0; }
-        if (lane + 33 < nb && l2c != 0 && r2c != 0) {
-          float sc = bvh_split_cost(p, area, l2.half_area(), l2c, r2.half_area(), r2c);
-          if (sc == sc && sc < cost) { cost = sc; index = axis * int32_t(kBvhMaxBins) + int32_t(lane + 32); }
-        }
-      }
-      lanes_argmin(cost, index);
-      if (index != kNone && (cost < best_cost || best_index < 0)) { best_cost = cost; best_index = index; }
+      bvh_sweep_axis_lanes(p, area, nb, axis, mine[axis], cnt[axis], mine2[axis], cnt2[axis], best_cost, best_index,
+                           lane);
     }
   }
   const bool has_split = best_index >= 0;
@@ -535,14 +674,16 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       });
       // Node bounds: the chunks' boxes reduced per node (exact min/max, a segmented reduction:
       // the chunks of a node are contiguous), into the node and its first chunk's slot; LBVH
-      // split where it applies. Every large node has at least two chunks.
+      // split where it applies. Every large node has at least two chunks. The node ids stay
+      // for the sweep.
+      const uint64_t L_max = (K + 1) / 2;
+      Buffer<uint32_t> large_ids(c, L_max, "bvh level: large node ids");
+      uint32_t* lid = large_ids.data();
+      uint64_t L = 0;
       {
-        const uint64_t L_max = (K + 1) / 2;
-        Buffer<uint32_t> large_ids(c, L_max, "bvh level: large node ids");
         Buffer<BvhBoxPair> large_box(c, L_max, "bvh level: large node bounds");
-        uint32_t* lid = large_ids.data();
         BvhBoxPair* lbox = large_box.data();
-        const uint64_t L = reduce_by_key(c, "bvh/large_bounds_reduce", own, reinterpret_cast<const BvhBoxPair*>(cb), K,
+        L = reduce_by_key(c, "bvh/large_bounds_reduce", own, reinterpret_cast<const BvhBoxPair*>(cb), K,
                                          lid, lbox, BvhBoxPairMerge());
         parallel_for(c, "bvh/large_bounds", L, [=] BT_HD(uint64_t i) {
           const uint32_t s = lid[i];
@@ -559,8 +700,8 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       const uint32_t NB = prm.bins;
       Buffer<BvhBin> chbins(c, K * 3 * NB, "bvh level: chunk bins");
       BvhBin* bins = chbins.data();
-      // A warp per chunk on the GPU (bins in registers rather than a thread's local memory).
-      if (warp_kernels(c) && NB <= 32) {
+      // A warp per chunk on the GPU (bins in its shared memory rather than a thread's local memory).
+      if (warp_kernels(c)) {
         parallel_for_lanes(c, "bvh/chunk_bins", K, [=] BT_HD(uint64_t k, uint32_t lane) {
           const uint32_t s = own[k];
           if (sp[s] != kBvhPending) return;
@@ -591,22 +732,24 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       });
       Buffer<uint32_t> splitab(c, S, "bvh level: split planes");
       uint32_t* sab = splitab.data();
-      parallel_for(c, "bvh/large_sweep", S, [=] BT_HD(uint64_t s) {
-        sab[s] = kBvhNoPartition;
-        if (!nch[s] || sp[s] != kBvhPending) return;
-        uint32_t k0 = off[s];
-        float area = cb[2 * k0].half_area();
-        BvhSplit best = BvhSplit::none();
-        for (int axis = 0; axis < 3; ++axis) {
-          const BvhBin* axis_bins = bins + (uint64_t(k0) * 3 + axis) * NB;
-          bvh_sweep_axis(prm, area, axis, axis_bins, bvh_occupied_bins(axis_bins, NB), best);
-        }
-        uint32_t cnt = nc[s];
-        if (bvh_make_leaf(prm, cnt, best.axis >= 0, best.cost)) { sp[s] = kBvhLeafMarker; return; }
-        if (best.axis < 0) { sp[s] = nb[s] + cnt / 2; return; }
-        sp[s] = nb[s] + best.left;
-        sab[s] = (uint32_t(best.axis) << 16) | best.bin;
-      });
+      if (warp_kernels(c)) {
+        // A warp per large node (the bins' scans by shuffles), over the large nodes only.
+        fill(c, sab, S, kBvhNoPartition);
+        parallel_for_lanes(c, "bvh/large_sweep", L, [=] BT_HD(uint64_t i, uint32_t lane) {
+          const uint32_t s = lid[i];
+          if (sp[s] != kBvhPending) return;
+          const uint32_t k0 = off[s];
+          bvh_large_sweep_lanes(prm, bins + uint64_t(k0) * 3 * NB, NB, cb[2 * k0].half_area(), nb[s], nc[s], &sp[s],
+                                &sab[s], lane);
+        });
+      } else {
+        parallel_for(c, "bvh/large_sweep", S, [=] BT_HD(uint64_t s) {
+          sab[s] = kBvhNoPartition;
+          if (!nch[s] || sp[s] != kBvhPending) return;
+          const uint32_t k0 = off[s];
+          bvh_large_sweep(prm, bins + uint64_t(k0) * 3 * NB, NB, cb[2 * k0].half_area(), nb[s], nc[s], &sp[s], &sab[s]);
+        });
+      }
       Buffer<uint32_t> chleft(c, K, "bvh level: chunk left counts");
       Buffer<uint32_t> chloff(c, K, "bvh level: chunk left offsets");
       uint32_t* cl = chleft.data();

@@ -32,6 +32,7 @@
 #include "boundtree/errors.h"
 #include "boundtree/mesh.h"
 #include "core/host_pages.h"
+#include "exec/warp_shared.h"
 #include "memory/pool.h"
 
 #if defined(BOUNDTREE_CUDA_BACKEND)
@@ -195,7 +196,7 @@ void parallel_for_lanes(Context& c, const char* label, uint64_t n, F body) {
   ScopedLabel l(c, label);
 #if defined(BOUNDTREE_CUDA_BACKEND)
   if (c.warp_kernels) {
-    constexpr uint32_t block = 128;
+    constexpr uint32_t block = kLanesBlock;  // warp_shared_words() has a slice per warp of it
     const uint64_t blocks = (n * kLanes + block - 1) / block;
     bt_lanes_kernel<<<unsigned(blocks), block, 0, c.stream>>>(n, body);
     BT_CUDA_CHECK(cudaGetLastError());

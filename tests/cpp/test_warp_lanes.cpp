@@ -21,7 +21,8 @@ using namespace boundtree;
 using namespace boundtree::warp_emulation;
 
 // Primitive boxes of one node: kind 0 random, 1 on a coarse grid (equal centroids and tied
-// costs), 2 flat in z (a zero-extent centroid axis), 3 all the same box.
+// costs), 2 flat in z (a zero-extent centroid axis), 3 all the same box, 4 random boxes in
+// the order of their x (neighbours share bins, as in a built tree's order).
 std::vector<Aabb> node_boxes(std::mt19937& rng, uint32_t c, int kind) {
   std::uniform_real_distribution<float> u(-10.f, 10.f), w(0.f, 2.f);
   std::uniform_int_distribution<int> grid(0, 3);
@@ -35,6 +36,7 @@ std::vector<Aabb> node_boxes(std::mt19937& rng, uint32_t c, int kind) {
     out[i].lo = p;
     out[i].hi = {p.x + e.x, p.y + e.y, p.z + e.z};
   }
+  if (kind == 4) std::sort(out.begin(), out.end(), [](const Aabb& a, const Aabb& b) { return a.lo.x < b.lo.x; });
   return out;
 }
 
@@ -71,7 +73,7 @@ TEST(WarpLanes, BvhSmallNodeEqualsOneThread) {
   const uint32_t bins_choices[] = {2, 7, 16, 32, 33, 48, 64};
   int cases = 0;
   for (uint32_t c : sizes)
-    for (int kind = 0; kind < 4; ++kind)
+    for (int kind = 0; kind < 5; ++kind)
       for (uint32_t bins : bins_choices) {
         BvhParams p;
         p.bins = bins;
@@ -113,14 +115,15 @@ TEST(WarpLanes, BvhTinyNodeEqualsSmallNode) {
   EXPECT_GT(splits, 200);  // most cases reach the partition, not only the leaf rule
 }
 
-// A large node's chunk: the warp's bins (lane j gathers bin j) equal the one-thread pass's,
-// bit for bit, on every axis, including axes of zero extent and chunks shorter than a warp.
+// A large node's chunk: the warp's bins (its lanes' runs merged by shared-memory atomics)
+// equal the one-thread pass's, bit for bit, empty bins included, on every axis, including axes
+// of zero extent, chunks shorter than a warp and sorted chunks (long runs of one bin).
 TEST(WarpLanes, BvhChunkBinsEqualOneThread) {
   std::mt19937 rng(11);
   int cases = 0;
   for (uint32_t c : {1u, 7u, 32u, 100u, 256u})
-    for (int kind = 0; kind < 4; ++kind)
-      for (uint32_t bins : {2u, 13u, 32u}) {
+    for (int kind = 0; kind < 5; ++kind)
+      for (uint32_t bins : {2u, 13u, 32u, 64u}) {
         const uint32_t off = 5;
         std::vector<Aabb> boxes(off + c);
         std::vector<Aabb> node = node_boxes(rng, c, kind);
@@ -134,13 +137,51 @@ TEST(WarpLanes, BvhChunkBinsEqualOneThread) {
         uint32_t total = 0;
         for (uint32_t j = 0; j < 3 * bins; ++j) {
           EXPECT_EQ(one[j].count, warp[j].count);
-          if (one[j].count) EXPECT_TRUE(same_bits(&one[j].box, &warp[j].box, sizeof(Aabb)));
+          EXPECT_TRUE(same_bits(&one[j].box, &warp[j].box, sizeof(Aabb)));
           total += one[j].count;
         }
         EXPECT_EQ(total % c, 0u);  // each axis bins every primitive, or none (zero extent)
         ++cases;
       }
-  EXPECT_EQ(cases, 60);
+  EXPECT_EQ(cases, 100);
+}
+
+// A large node's sweep: the warp's (bins' scans by shuffles, lanes_argmin) equals one thread's
+// (bvh_sweep_axis), split position and partition code, on bins of every kind of input, bin
+// counts up to 64 and both leaf outcomes (max_leaf below and above the node's count).
+TEST(WarpLanes, BvhLargeSweepEqualsOneThread) {
+  std::mt19937 rng(19);
+  int cases = 0, partitions = 0;
+  for (uint32_t c : {2u, 9u, 40u, 256u, 1000u})
+    for (int kind = 0; kind < 5; ++kind)
+      for (uint32_t bins : {2u, 13u, 32u, 33u, 64u}) {
+        BvhParams p;
+        p.bins = bins;
+        p.max_leaf = (c + kind) % 2 ? 8 : c + 1;  // large nodes never make leaves; small ones may
+        p.ci = kind == 1 ? 1.f : 1.5f;
+        const std::vector<Aabb> node = node_boxes(rng, c, kind);
+        Aabb box = Aabb::empty(), cbox = Aabb::empty();
+        for (const Aabb& b : node) {
+          box.grow(b);
+          cbox.grow(bvh_centroid(b));
+        }
+        std::vector<BvhBin> nbins(3 * bins);
+        bvh_chunk_bins(node.data(), 0, c, cbox, bins, nbins.data());
+        const uint32_t begin = 77;
+        uint32_t sp1 = 0, code1 = 0, sp2[32], code2[32];
+        bvh_large_sweep(p, nbins.data(), bins, box.half_area(), begin, c, &sp1, &code1);
+        run_warp([&](uint32_t lane) {
+          sp2[lane] = code2[lane] = 0;
+          bvh_large_sweep_lanes(p, nbins.data(), bins, box.half_area(), begin, c, &sp2[lane], &code2[lane], lane);
+        });
+        SCOPED_TRACE("c=" + std::to_string(c) + " kind=" + std::to_string(kind) + " bins=" + std::to_string(bins));
+        EXPECT_EQ(sp1, sp2[0]);
+        EXPECT_EQ(code1, code2[0]);
+        if (code1 != kBvhNoPartition) ++partitions;
+        ++cases;
+      }
+  EXPECT_EQ(cases, 125);
+  EXPECT_GT(partitions, 60);  // most cases choose an SAH split
 }
 
 // A large node's chunk passes (bounds, left count, stable partition to offsets, copy back):

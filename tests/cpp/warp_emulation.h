@@ -22,6 +22,7 @@ struct Warp {
   std::atomic<int> arrived{0};
   std::atomic<uint64_t> generation{0};
   uint64_t slot[32] = {};
+  uint32_t shared[2048] = {};  // the warp's shared memory (src/exec/warp_shared.h)
 
   // Yielding spin: 32 threads on a few cores meet far faster than by blocking on a mutex.
   void barrier() {
@@ -68,6 +69,16 @@ T exchange(T v, uint32_t src) {
 }
 
 }  // namespace warp_emulation_detail
+
+// The calling warp's shared memory: `words` 32-bit words, one buffer per emulated warp.
+inline uint32_t* warp_emulation_shared_words(uint32_t words) {
+  warp_emulation_detail::Warp& w = *warp_emulation_detail::current_warp();
+  if (words > sizeof w.shared / sizeof w.shared[0]) {
+    std::fprintf(stderr, "warp emulation: %u shared words asked, %zu held\n", words, sizeof w.shared / sizeof w.shared[0]);
+    std::abort();
+  }
+  return w.shared;
+}
 
 // The CUDA intrinsics the warp code uses, with CUDA's semantics for out-of-range sources.
 template <class T>

@@ -1,0 +1,55 @@
+// Shared memory of one warp of parallel_for_lanes, and the exact atomics that fill it.
+//
+// Warp code that gathers many values into few slots (bins) does it here instead of making
+// every lane walk every input: each lane takes its own inputs and merges them into the slots
+// with atomic min / max / add on 32-bit words. Floats are stored as order-preserving words
+// (bvh-style boxes: min and max are exact), so the result does not depend on the order in
+// which lanes arrive: the same words as a one-thread loop, on the GPU and under the host
+// warp emulation of the tests (tests/cpp/warp_emulation.h), which gives each warp its own
+// buffer and implements the atomics with compare-exchange.
+#pragma once
+
+#include <cstdint>
+
+#include "boundtree/config.h"
+
+namespace boundtree {
+
+// Warps per block of parallel_for_lanes on CUDA (exec.h launches kLanesBlock threads).
+constexpr uint32_t kLanesBlock = 128;
+// Words of shared memory each warp may use (4 warps: 24 KB a block).
+constexpr uint32_t kWarpSharedWords = 1536;
+
+#if BT_WARP_CODE
+#if defined(__CUDA_ARCH__)
+__device__ __forceinline__ uint32_t* warp_shared_words() {
+  __shared__ uint32_t words[kLanesBlock / 32][kWarpSharedWords];
+  return words[threadIdx.x / 32];
+}
+BT_INLINE void shared_min(uint32_t* p, uint32_t v) { atomicMin(p, v); }
+BT_INLINE void shared_max(uint32_t* p, uint32_t v) { atomicMax(p, v); }
+BT_INLINE void shared_add(uint32_t* p, uint32_t v) { atomicAdd(p, v); }
+#else
+inline uint32_t* warp_shared_words() { return warp_emulation_shared_words(kWarpSharedWords); }
+inline void shared_min(uint32_t* p, uint32_t v) {
+  uint32_t cur = __atomic_load_n(p, __ATOMIC_RELAXED);
+  while (v < cur && !__atomic_compare_exchange_n(p, &cur, v, true, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) {
+  }
+}
+inline void shared_max(uint32_t* p, uint32_t v) {
+  uint32_t cur = __atomic_load_n(p, __ATOMIC_RELAXED);
+  while (v > cur && !__atomic_compare_exchange_n(p, &cur, v, true, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) {
+  }
+}
+inline void shared_add(uint32_t* p, uint32_t v) { __atomic_fetch_add(p, v, __ATOMIC_RELAXED); }
+#endif
+#endif
+
+// A float as a word whose unsigned order is the float order (-0 below +0; no NaN), and back.
+BT_INLINE uint32_t ordered_bits(float f) {
+  const uint32_t u = float_as_bits(f);
+  return (u & 0x80000000u) ? ~u : (u | 0x80000000u);
+}
+BT_INLINE float ordered_float(uint32_t w) { return bits_as_float((w & 0x80000000u) ? (w & 0x7fffffffu) : ~w); }
+
+}  // namespace boundtree
