@@ -93,7 +93,7 @@ def profile_row(a, tree, mesh, bound_label, **kw):
         "profiled_wall_ms": wp, "labels_ms": sum(prof.values()),
         "stats": {k: v for k, v in st.items() if k.endswith("_ms") or k in (
             "large_iterations", "small_node_stages", "small_roots", "rollbacks", "nodes", "peak_bytes", "batches",
-            "pool_allocations")},
+            "pool_allocations", "out_of_core")},
         "profile": dict(sorted(prof.items(), key=lambda kv: -kv[1])),
         "calls": {k: int(tp._native.stats.get("calls." + k) or 0) for k in prof},
         "digest": t.digest(),
@@ -116,6 +116,12 @@ def profile_row(a, tree, mesh, bound_label, **kw):
     names = [v["switch"].split("=")[0].replace("BOUNDTREE_", "") + "=" + v["switch"].split("=")[1]
              for v in row["variants"]]
     print("   " + " " * 30 + "".join(f"{n:>22s}" for n in names))
+    events = t.timeline() if tree == "bvh" and st.get("out_of_core") else []
+    if events:  # an out-of-core build's spans (unprofiled build): where phase 2 waits
+        row["timeline"] = events
+        end = max(e["end_ms"] for e in events)
+        print(f"   timeline of the last unprofiled build (ends {end:.1f} ms of {t.stats['build_ms']:.1f}): " +
+              "; ".join(f"{e['what']}#{e['batch']} {e['start_ms']:.1f}-{e['end_ms']:.1f}" for e in events))
     for k, v in list(row["profile"].items())[: a.top]:
         calls = tp._native.stats.get("calls." + k)
         alt = "".join(f"{w['profile'].get(k, 0.0):19.2f} ms" for w in row["variants"])

@@ -227,6 +227,7 @@ class BvhTimelineRecorder {
 void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, const BvhOptions& o,
                           const std::vector<BvhBatch>& planned, std::vector<BvhBatch>& batches,
                           std::vector<BvhBatchResult>& results, Stats& st, BvhTimelineRecorder& tl) {
+  const double t_setup = tl.now_ms();
   Context c;
   c.pool = &pool;
   c.profile = o.profile;
@@ -298,6 +299,7 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     return num;
   };
   std::vector<std::future<void>> uploaded(nb), downloaded(nb);
+  st.set("phase2_setup_ms", tl.now_ms() - t_setup);  // slots and staging, before the first upload
   for (size_t i = 0; i < std::min<size_t>(nb, 2); ++i) uploaded[i] = upload(i);
   uint64_t done = 0;
   for (size_t i = 0; i < nb; ++i) {
@@ -536,6 +538,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   st.set("workers", double(nw));
   st.set("batches", double(batches.size()));
   // Assemble: phase 1 nodes keep their ids; each batch's new nodes are appended in batch order.
+  const auto t_assemble = bvh_clock::now();
   Bvh t;
   BvhArrays& out = t.edit();
   const uint64_t top_nodes = ph.nodes.size();
@@ -546,6 +549,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   bvh_assemble_batches(out.nodes, ph.split_ids, parts);
   bvh_fill_lbvh_boxes(ph, out.nodes);
   out.prim_indices = std::move(ph.ids);
+  st.set("assemble_ms", bvh_ms_since(t_assemble));
   // The stats: the batches' shares, summed on the device, and the top's (no walk of the tree).
   const auto t_measures = bvh_clock::now();
   BvhTreeMeasures m = bvh_phase1_measures(ph, top_nodes, out.nodes, bvh_inv_root_area(ph.root_box));
