@@ -39,7 +39,8 @@ struct BvhBatch {
 
 struct BvhBatchResult {
   // Local ids: 0..k-1 = the batch's splitting nodes. Left uninitialised (a download fills it):
-  // zeroing 64 bytes per primitive costs about as much as the copy.
+  // zeroing 64 bytes per primitive costs about as much as the copy. Null where the overlapped
+  // phase 2 placed the nodes in the tree itself.
   std::unique_ptr<BvhNode[]> nodes;
   uint64_t size = 0;
   BvhTreeMeasures measures;  // the batch's share of the stats
@@ -252,9 +253,48 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   }
   Buffer<Aabb> tmp_aabb(c, rmax, "bvh batch: partition scratch AABBs");
   Buffer<uint32_t> tmp_ids(c, rmax, "bvh batch: partition scratch ids");
-  StagedCopier near;  // this thread: rollback halves
-  StagedCopier far;   // the transfer thread
+  // The transfer thread copies through the process's staging where it can have it (its pinned
+  // chunks outlive the build), else through its own; rollback halves, rare, through a copier
+  // of this thread's made when first needed.
+  StagingLease lease;
+  std::unique_ptr<StagedCopier> own_far(lease.copier() ? nullptr : new StagedCopier());
+  StagedCopier& far = lease.copier() ? *lease.copier() : *own_far;
+  std::unique_ptr<StagedCopier> own_near;
+  auto near = [&]() -> StagedCopier& {
+    if (!own_near) own_near.reset(new StagedCopier());
+    return *own_near;
+  };
   st.set("pinned_staging", far.pinned() ? 1 : 0);
+  // The tree's node array (the phase 1 nodes first), filled in batch order as batches finish:
+  // a batch's nodes after its splitting nodes go to [next, next + num - k), its splitting
+  // nodes to their phase 1 ids, with their links made global on the device before they
+  // leave, so no assembly pass runs afterwards. Sized for the most nodes a tree has (2n - 1);
+  // only the pages the downloads write are touched, and it is cut to size on the way out.
+  HostVector<BvhNode>& tree = ph.nodes;
+  uint64_t next = tree.size();
+  struct CutToSize {
+    HostVector<BvhNode>& tree;
+    const uint64_t& size;
+    ~CutToSize() { tree.resize(size); }
+  } cut_to_size{tree, next};
+  tree.resize(std::max<uint64_t>(next, 2 * ph.n));
+  // Makes the links of batch b's `num` nodes in slot i global (leaves: + the batch's first
+  // primitive; inner nodes: the placement above, as no node's children are splitting nodes)
+  // and returns where its nodes after the splitting ones go.
+  auto place = [&](size_t i, const BvhBatch& b, uint64_t num) -> uint64_t {
+    const uint64_t k = b.j1 - b.j0, base = next;
+    if (base + (num - k) > tree.size()) throw Error("out-of-core BVH: batch nodes overflow the tree's node array");
+    BvhNode* nd = slot[i & 1].nodes.data();
+    const uint32_t first_prim = uint32_t(b.rb);
+    parallel_for(c, "bvh/batch_links", num, [=] BT_HD(uint64_t l) {
+      BvhNode& n = nd[l];
+      if (n.is_leaf()) n.first += first_prim;
+      else n.first = uint32_t(base + n.first - k);
+    });
+    c.synchronize();  // the transfer thread's stream does not wait for this one
+    next += num - k;
+    return base;
+  };
   // Batch b's primitives into slot i & 1, and its ids back, through `copier`, as timeline spans.
   auto copy_in = [&](StagedCopier& copier, size_t i, const BvhBatch& b) {
     const uint64_t R = b.re - b.rb;
@@ -263,11 +303,16 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     copier.to_device(slot[i & 1].ids.data(), ph.ids.data() + b.rb, R * 4);
     tl.add("upload", int64_t(i), t, double(R * (sizeof(Aabb) + 4) + 8 * (b.j1 - b.j0)));
   };
-  // Batch b's nodes and ids (built from slot i & 1) back to the host.
-  auto copy_out = [&](StagedCopier& copier, size_t i, const BvhBatch& b, BvhNode* host_nodes, uint64_t num) {
-    const uint64_t R = b.re - b.rb;
+  // Batch b's placed nodes (built from slot i & 1) into the tree, and its ids, back to the host.
+  auto copy_out = [&](StagedCopier& copier, size_t i, const BvhBatch& b, uint64_t num, uint64_t base) {
+    const uint64_t R = b.re - b.rb, k = b.j1 - b.j0;
     double t = tl.now_ms();
-    copier.to_host(host_nodes, slot[i & 1].nodes.data(), num * sizeof(BvhNode));
+    std::vector<BvhNode> roots(k);
+    const BvhNode* nodes = slot[i & 1].nodes.data();
+    const CopySegment segs[2] = {{tree.data() + base, nodes + k, (num - k) * sizeof(BvhNode)},
+                                 {roots.data(), nodes, k * sizeof(BvhNode)}};
+    copier.to_host(segs, 2);
+    for (uint64_t l = 0; l < k; ++l) tree[ph.split_ids[b.j0 + l]] = roots[l];
     tl.add("download nodes", int64_t(i), t, double(num * sizeof(BvhNode)));
     t = tl.now_ms();
     copier.to_host(ph.ids.data() + b.rb, slot[i & 1].ids.data(), R * 4);
@@ -277,8 +322,8 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   // tasks still queued (when a build throws) finish before what they use.
   SerialWorker transfers;
   auto upload = [&](size_t i) { return transfers.submit([&, i] { copy_in(far, i, planned[i]); }); };
-  auto download = [&](size_t i, BvhNode* host_nodes, uint64_t num) {
-    return transfers.submit([&, i, host_nodes, num] { copy_out(far, i, planned[i], host_nodes, num); });
+  auto download = [&](size_t i, uint64_t num, uint64_t base) {
+    return transfers.submit([&, i, num, base] { copy_out(far, i, planned[i], num, base); });
   };
   // Builds batch b from slot i & 1 into that slot's nodes; 0 when the pool ran out.
   auto build = [&](size_t i, const BvhBatch& b, BvhTreeMeasures& measures) -> uint64_t {
@@ -309,10 +354,11 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     if (i >= 2 && downloaded[i - 2].valid()) downloaded[i - 2].get();
     BvhBatchResult res;
     if (uint64_t num = build(i, planned[i], res.measures)) {
-      BvhNode* host_nodes = res.resize(num);
+      const uint64_t base = place(i, planned[i], num);
+      res.size = num;  // placed: no node buffer of its own
       batches.push_back(planned[i]);
-      results.push_back(std::move(res));  // the buffer stays where it is
-      downloaded[i] = download(i, host_nodes, num);
+      results.push_back(std::move(res));
+      downloaded[i] = download(i, num, base);
     } else {
       // Rollback: halves, one after another in the same slot, copied on this thread. The host
       // ids of this batch are still the inputs.
@@ -320,11 +366,13 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
       std::vector<BvhBatch> halves;
       bvh_push_halves(ph, planned[i], halves);
       bvh_rollback_loop(ph, std::move(halves), st, [&](const BvhBatch& b) {
-        copy_in(near, i, b);
+        copy_in(near(), i, b);
         BvhBatchResult part;
         const uint64_t num = build(i, b, part.measures);  // throws when b is one splitting node
         if (!num) return false;
-        copy_out(near, i, b, part.resize(num), num);
+        const uint64_t base = place(i, b, num);
+        part.size = num;
+        copy_out(near(), i, b, num, base);
         batches.push_back(b);
         results.push_back(std::move(part));
         return true;
@@ -501,6 +549,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   st.set("splitting_nodes", double(ph.split_begin.size()));
   st.set("phase1_chunks", double(ph.phase1_chunks));
   auto t1 = bvh_clock::now();
+  const uint64_t top_nodes = ph.nodes.size();  // phase 2 may append to ph.nodes
   const std::vector<BvhBatch> planned = bvh_plan_batches(ph, max_prims);
   std::vector<BvhBatch> batches;
   std::vector<BvhBatchResult> results;
@@ -537,15 +586,16 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   }
   st.set("workers", double(nw));
   st.set("batches", double(batches.size()));
-  // Assemble: phase 1 nodes keep their ids; each batch's new nodes are appended in batch order.
+  // Assemble: phase 1 nodes keep their ids; each batch's new nodes are appended in batch order
+  // (the overlapped schedule placed them already).
   const auto t_assemble = bvh_clock::now();
   Bvh t;
   BvhArrays& out = t.edit();
-  const uint64_t top_nodes = ph.nodes.size();
   out.nodes = std::move(ph.nodes);
-  std::vector<BvhBatchNodes> parts(batches.size());
+  std::vector<BvhBatchNodes> parts;
   for (size_t i = 0; i < batches.size(); ++i)
-    parts[i] = {results[i].nodes.get(), results[i].size, batches[i].j0, batches[i].j1 - batches[i].j0, batches[i].rb};
+    if (results[i].nodes)
+      parts.push_back({results[i].nodes.get(), results[i].size, batches[i].j0, batches[i].j1 - batches[i].j0, batches[i].rb});
   bvh_assemble_batches(out.nodes, ph.split_ids, parts);
   bvh_fill_lbvh_boxes(ph, out.nodes);
   out.prim_indices = std::move(ph.ids);

@@ -57,6 +57,26 @@ bool with_staging(Context& c, Copy copy) {
 
 }  // namespace
 
+StagingLease::StagingLease() {
+  const char* e = std::getenv("BOUNDTREE_STAGED_COPIES");
+  if (e && e[0] == '0') return;
+  int device = 0;
+  BT_CUDA_CHECK(cudaGetDevice(&device));
+  if (device < 0 || device >= kMaxStagingDevices || !staging_guard[device].try_lock()) return;
+  try {
+    if (!staging[device]) staging[device] = new StagedCopier();
+  } catch (...) {
+    staging_guard[device].unlock();
+    throw;
+  }
+  device_ = device;
+  if (staging[device]->pinned()) copier_ = staging[device];
+}
+
+StagingLease::~StagingLease() {
+  if (device_ >= 0) staging_guard[device_].unlock();
+}
+
 bool staged_copy(Context& c, void* dst, const void* src, uint64_t bytes, bool to_host) {
   if (!pageable(to_host ? dst : src)) return false;
   return with_staging(c, [&](StagedCopier& s) {

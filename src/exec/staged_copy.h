@@ -142,5 +142,29 @@ class StagedCopier {
   bool pinned_ = false;
 };
 
+// The process's staging of the current device (the one staged_copy uses), lent to one thread
+// for as long as the lease lives, for a copy thread of its own (out-of-core phase 2): pinning
+// and freeing a copier's chunks took some 15 ms of every out-of-core build. copier() is null
+// where there is none to lend (the CPU backend; another thread holds it; staging switched off
+// by BOUNDTREE_STAGED_COPIES=0, or not pinned): the caller makes its own. While lent, the
+// staged copies of other threads go directly (staged_copy returns false).
+class StagingLease {
+ public:
+  StagingLease();
+  ~StagingLease();
+  StagingLease(const StagingLease&) = delete;
+  StagingLease& operator=(const StagingLease&) = delete;
+  StagedCopier* copier() const { return copier_; }
+
+ private:
+  StagedCopier* copier_ = nullptr;
+  int device_ = -1;
+};
+
+#if !defined(BOUNDTREE_CUDA_BACKEND)
+inline StagingLease::StagingLease() {}
+inline StagingLease::~StagingLease() {}
+#endif
+
 }  // namespace BT_BACKEND
 }  // namespace boundtree
