@@ -303,22 +303,6 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     copier.to_device(slot[i & 1].ids.data(), ph.ids.data() + b.rb, R * 4);
     tl.add("upload", int64_t(i), t, double(R * (sizeof(Aabb) + 4) + 8 * (b.j1 - b.j0)));
   };
-  // The tree's pages are faulted in ahead of the downloads, on a thread of their own while the
-  // GPU builds: planned batch i's region (as many nodes as it has primitives, about its node
-  // count) from when the batch before it is placed. Its download waits for them; taking the
-  // faults itself, it ran at a quarter of the copy's speed (H200: 19 ms for 95 MB).
-  SerialWorker faults;  // declared before the transfer thread, whose tasks wait on it
-  std::vector<std::future<void>> faulted(nb);
-  auto fault_ahead = [&](size_t i) {
-    if (i >= nb || next >= tree.size()) return;
-    BvhNode* from = tree.data() + next;
-    const uint64_t count = std::min<uint64_t>(planned[i].re - planned[i].rb, tree.size() - next);
-    faulted[i] = faults.submit([from, count] { host_prefault(from, count * sizeof(BvhNode)); });
-  };
-  // Waits for planned batch i's faults: none may write zeros where its nodes have landed.
-  auto faults_done = [&](size_t i) {
-    if (faulted[i].valid()) faulted[i].get();
-  };
   // Batch b's placed nodes (built from slot i & 1) into the tree, and its ids, back to the host.
   auto copy_out = [&](StagedCopier& copier, size_t i, const BvhBatch& b, uint64_t num, uint64_t base) {
     const uint64_t R = b.re - b.rb, k = b.j1 - b.j0;
@@ -339,10 +323,7 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   SerialWorker transfers;
   auto upload = [&](size_t i) { return transfers.submit([&, i] { copy_in(far, i, planned[i]); }); };
   auto download = [&](size_t i, uint64_t num, uint64_t base) {
-    return transfers.submit([&, i, num, base] {
-      faults_done(i);
-      copy_out(far, i, planned[i], num, base);
-    });
+    return transfers.submit([&, i, num, base] { copy_out(far, i, planned[i], num, base); });
   };
   // Builds batch b from slot i & 1 into that slot's nodes; 0 when the pool ran out.
   auto build = [&](size_t i, const BvhBatch& b, BvhTreeMeasures& measures) -> uint64_t {
@@ -364,7 +345,6 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   };
   std::vector<std::future<void>> uploaded(nb), downloaded(nb);
   st.set("phase2_setup_ms", tl.now_ms() - t_setup);  // slots and staging, before the first upload
-  fault_ahead(0);
   for (size_t i = 0; i < std::min<size_t>(nb, 2); ++i) uploaded[i] = upload(i);
   uint64_t done = 0;
   for (size_t i = 0; i < nb; ++i) {
@@ -383,7 +363,6 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
       // Rollback: halves, one after another in the same slot, copied on this thread. The host
       // ids of this batch are still the inputs.
       st.add("rollbacks", 1);
-      faults_done(i);  // the halves' downloads go where planned batch i's faults write
       std::vector<BvhBatch> halves;
       bvh_push_halves(ph, planned[i], halves);
       bvh_rollback_loop(ph, std::move(halves), st, [&](const BvhBatch& b) {
@@ -399,7 +378,6 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
         return true;
       });
     }
-    fault_ahead(i + 1);  // from where batch i's nodes end
     if (i + 2 < nb) uploaded[i + 2] = upload(i + 2);  // queued after batch i's ids leave the slot
     done += planned[i].re - planned[i].rb;
     if (o.progress) o.progress("bvh", double(done) / double(std::max<uint64_t>(ph.n, 1)));

@@ -15,7 +15,6 @@
 // only cost (most of an out-of-core build whose phase 1 ran on the host). Each node's split is
 // still decided by the same rules from its own primitives, so the tree is the in-core tree.
 #include <algorithm>
-#include <future>
 #include <iterator>
 #include <vector>
 
@@ -33,14 +32,6 @@ BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
                      uint64_t max_node_prims, Timings* timings) {
   BvhPhase1 r;
   HostVector<uint64_t> codes;
-  // The host arrays' pages (36 bytes a primitive) are faulted in on another thread while the
-  // backend prepares the primitives, instead of after it: sized for every triangle, then cut
-  // to the primitives kept.
-  std::future<void> host_arrays = std::async(std::launch::async, [&r, &codes, &p, nt = mesh.num_triangles] {
-    resize_for_copy(r.aabb, nt);
-    resize_for_copy(r.ids, nt);
-    if (p.morton_levels) resize_for_copy(codes, nt);
-  });
   {
     Context c;
     c.pool = &pool;
@@ -52,19 +43,15 @@ BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
     BvhSorted s;
     bvh_prepare(c, tris, s);
     r.n = s.n;
-    if (r.n == 0) {
-      host_arrays.get();  // its writes to r end before r is returned
-      return r;
-    }
+    if (r.n == 0) return r;
     r.root_box = reduce(c, "bvh/bounds", s.aabb.data(), r.n, Aabb::empty(), AabbMerge());
-    host_arrays.get();
-    r.aabb.resize(r.n);
-    r.ids.resize(r.n);
+    resize_for_copy(r.aabb, r.n);
+    resize_for_copy(r.ids, r.n);
     copy_to_host(c, r.aabb.data(), s.aabb.data(), r.n * sizeof(Aabb));
     copy_to_host(c, r.ids.data(), s.ids.data(), r.n * 4);
     r.bytes_to_host += double(r.n * (sizeof(Aabb) + 4));
     if (p.morton_levels) {
-      codes.resize(r.n);
+      resize_for_copy(codes, r.n);
       copy_to_host(c, codes.data(), s.morton.data(), r.n * 8);
       r.bytes_to_host += double(r.n * 8);
     }

@@ -18,15 +18,14 @@ namespace boundtree {
 constexpr uint32_t kBvhTiny = 8;
 
 // Writes the node's box and split position (kBvhLeafMarker for a leaf) and partitions
-// [b, b+c) in place, left side first, each side in its original order. 1 <= c <= N: the loops
-// run to N (unrolled, registers), so that nodes of a few primitives do not pay for eight.
-template <uint32_t N, class Prims>
-BT_INLINE void bvh_tiny_node_upto(const BvhParams& p, const Prims& P, uint32_t b, uint32_t c, BvhNode* out,
-                                  uint32_t* split_pos) {
-  Aabb a[N];
+// [b, b+c) in place, left side first, each side in its original order. 1 <= c <= kBvhTiny.
+template <class Prims>
+BT_INLINE void bvh_tiny_node(const BvhParams& p, const Prims& P, uint32_t b, uint32_t c, BvhNode* out,
+                             uint32_t* split_pos) {
+  Aabb a[kBvhTiny];
   Aabb box = Aabb::empty(), cbox = Aabb::empty();
   BT_UNROLL
-  for (uint32_t i = 0; i < N; ++i) {
+  for (uint32_t i = 0; i < kBvhTiny; ++i) {
     a[i] = i < c ? P.aabb[b + i] : Aabb::empty();
     if (i < c) {
       box.grow(a[i]);
@@ -41,11 +40,11 @@ BT_INLINE void bvh_tiny_node_upto(const BvhParams& p, const Prims& P, uint32_t b
     BT_UNROLL
     for (int axis = 0; axis < 3; ++axis) {
       if (!frame.binned(axis)) continue;
-      uint32_t k[N];
+      uint32_t k[kBvhTiny];
       BT_UNROLL
-      for (uint32_t i = 0; i < N; ++i) k[i] = i < c ? frame.bin(bvh_centroid(a[i]), axis) : 0u;
+      for (uint32_t i = 0; i < kBvhTiny; ++i) k[i] = i < c ? frame.bin(bvh_centroid(a[i]), axis) : 0u;
       BT_UNROLL
-      for (uint32_t i = 0; i < N; ++i) {
+      for (uint32_t i = 0; i < kBvhTiny; ++i) {
         if (i >= c) continue;
         bool first_of_bin = true;  // each occupied bin is tried once
         BT_UNROLL
@@ -54,7 +53,7 @@ BT_INLINE void bvh_tiny_node_upto(const BvhParams& p, const Prims& P, uint32_t b
         Aabb left = Aabb::empty(), right = Aabb::empty();
         uint32_t nl = 0;
         BT_UNROLL
-        for (uint32_t j = 0; j < N; ++j) {
+        for (uint32_t j = 0; j < kBvhTiny; ++j) {
           if (j >= c) continue;
           if (k[j] <= k[i]) {
             left.grow(a[j]);
@@ -70,30 +69,20 @@ BT_INLINE void bvh_tiny_node_upto(const BvhParams& p, const Prims& P, uint32_t b
   }
   if (bvh_make_leaf(p, c, best.axis >= 0, best.cost)) { *split_pos = kBvhLeafMarker; return; }
   if (best.axis < 0) { *split_pos = b + c / 2; return; }  // all centroids equal: middle
-  uint32_t id[N];
+  uint32_t id[kBvhTiny];
   BT_UNROLL
-  for (uint32_t i = 0; i < N; ++i) id[i] = i < c ? P.ids[b + i] : 0u;
+  for (uint32_t i = 0; i < kBvhTiny; ++i) id[i] = i < c ? P.ids[b + i] : 0u;
   // The partition plane of bvh_small_node.
   const BvhPartitionPlane plane = bvh_partition_plane((uint32_t(best.axis) << 16) | best.bin, cbox, p.bins);
   uint32_t li = b, ri = b + best.left;
   BT_UNROLL
-  for (uint32_t i = 0; i < N; ++i) {
+  for (uint32_t i = 0; i < kBvhTiny; ++i) {
     if (i >= c) continue;
     const uint32_t d = plane.left(a[i]) ? li++ : ri++;
     P.aabb[d] = a[i];
     P.ids[d] = id[i];
   }
   *split_pos = b + best.left;
-}
-
-// bvh_tiny_node_upto with the loops' length picked by the node's size (the same result for any
-// N >= c): most tiny nodes of the deep levels hold one to four primitives.
-template <class Prims>
-BT_INLINE void bvh_tiny_node(const BvhParams& p, const Prims& P, uint32_t b, uint32_t c, BvhNode* out,
-                             uint32_t* split_pos) {
-  if (c <= 2) bvh_tiny_node_upto<2>(p, P, b, c, out, split_pos);
-  else if (c <= 4) bvh_tiny_node_upto<4>(p, P, b, c, out, split_pos);
-  else bvh_tiny_node_upto<kBvhTiny>(p, P, b, c, out, split_pos);
 }
 
 }  // namespace boundtree

@@ -92,8 +92,7 @@ TEST(WarpLanes, BvhSmallNodeEqualsOneThread) {
 
 // The one-thread, in-register pass for tiny nodes (bvh_tiny_node.h) against the binned pass it
 // stands in for: the same box, split position and partition, bit for bit, for every size it
-// takes (so each of its loop lengths, 2, 4 and 8), every kind of input and bin counts from 2
-// to 64.
+// takes, every kind of input and bin counts from 2 to 64.
 TEST(WarpLanes, BvhTinyNodeEqualsSmallNode) {
   std::mt19937 rng(5);
   int cases = 0, splits = 0;
