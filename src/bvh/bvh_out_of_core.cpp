@@ -599,6 +599,7 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   bvh_assemble_batches(out.nodes, ph.split_ids, parts);
   bvh_fill_lbvh_boxes(ph, out.nodes);
   out.prim_indices = std::move(ph.ids);
+  free_in_background(std::move(ph.aabb));  // the primitives' boxes, done with
   st.set("assemble_ms", bvh_ms_since(t_assemble));
   // The stats: the batches' shares, summed on the device, and the top's (no walk of the tree).
   const auto t_measures = bvh_clock::now();

@@ -57,6 +57,7 @@ BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
     }
   }
   cpu::bvh_phase1_top(r, codes.empty() ? nullptr : codes.data(), p, splitting_nodes, max_node_prims, timings);
+  free_in_background(std::move(codes));
   return r;
 }
 

@@ -2,6 +2,8 @@
 #pragma once
 
 #include <cstdint>
+#include <thread>
+#include <utility>
 
 #include "boundtree/host_vector.h"
 
@@ -23,6 +25,17 @@ void resize_for_copy(HostVector<T>& v, uint64_t n) {
   const uint64_t old = v.size();
   v.resize(n);
   if (n > old) host_prefault(v.data() + old, (n - old) * sizeof(T));
+}
+
+// Frees a large host array on a thread of its own, so that the caller does not wait for it:
+// giving 192 MB of touched pages back to the kernel took 14 ms on a 2-core VM (it unmaps them
+// page by page), at the end of every out-of-core BVH build. Small arrays are freed here.
+template <class T>
+void free_in_background(HostVector<T>&& v) {
+  HostVector<T> mine(std::move(v));
+  v = HostVector<T>();
+  if (mine.capacity() * sizeof(T) < (16ull << 20)) return;
+  std::thread([a = std::move(mine)]() mutable { HostVector<T>().swap(a); }).detach();
 }
 
 }  // namespace boundtree
