@@ -113,15 +113,15 @@ def profile_row(a, tree, mesh, bound_label, **kw):
         print(f"   {v['switch']}: build {v['build_ms']:.1f} ms (default {v['default_vs_variant']:.2f}x faster), "
               f"copy_out {v['copy_out_ms']:.1f} ms, same tree: {v['same_tree']}, "
               f"small node stages {v['small_node_stages']}, peak {(v['peak_bytes'] or 0) / 2**20:.1f} MiB")
-    names = [v["switch"].split("=")[0].replace("BOUNDTREE_", "") + "=" + v["switch"].split("=")[1]
-             for v in row["variants"]]
-    print("   " + " " * 30 + "".join(f"{n:>22s}" for n in names))
     events = t.timeline() if tree == "bvh" and st.get("out_of_core") else []
     if events:  # an out-of-core build's spans (unprofiled build): where phase 2 waits
         row["timeline"] = events
         end = max(e["end_ms"] for e in events)
         print(f"   timeline of the last unprofiled build (ends {end:.1f} ms of {t.stats['build_ms']:.1f}): " +
               "; ".join(f"{e['what']}#{e['batch']} {e['start_ms']:.1f}-{e['end_ms']:.1f}" for e in events))
+    names = [v["switch"].split("=")[0].replace("BOUNDTREE_", "") + "=" + v["switch"].split("=")[1]
+             for v in row["variants"]]
+    print("   " + " " * 30 + "".join(f"{n:>22s}" for n in names))
     for k, v in list(row["profile"].items())[: a.top]:
         calls = tp._native.stats.get("calls." + k)
         alt = "".join(f"{w['profile'].get(k, 0.0):19.2f} ms" for w in row["variants"])

@@ -136,8 +136,9 @@ BT_INLINE BvhBin bvh_shared_bin(const uint32_t* sh, uint32_t s) {
 // warp's shared memory, by the lanes together: each lane takes a contiguous run of the
 // primitives and merges each axis's runs of one bin before one atomic merge (primitives in
 // build order are spatially coherent: most neighbours share their bins). Exact min/max and
-// integer counts, in any order of arrival: the one-thread bins. Empty bins (and every bin of
-// an axis of zero extent) stay Aabb::empty() with count 0.
+// integer counts, in any order of arrival: the one-thread bins, for boxes without NaN or -0
+// (validate_mesh and TriangleArrays see to both). Empty bins (and every bin of an axis of
+// zero extent) stay Aabb::empty() with count 0.
 BT_INLINE void bvh_bins_shared_lanes(const Aabb* aabb, uint32_t b, uint32_t e, const BvhBinFrame& frame,
                                      uint32_t* sh, uint32_t lane) {
   constexpr uint32_t K = kBvhSharedBinSlots;
@@ -534,13 +535,13 @@ BT_INLINE void bvh_large_sweep_lanes(const BvhParams& p, const BvhBin* bins, uin
     *partition = code;
   }
 #else
-  (void)p; (void)bins; (void)nb; (void)area; (void)begin; (void)count; (void)split_pos; (void)partition; (void)lane;
+  if (lane == 0) bvh_large_sweep(p, bins, nb, area, begin, count, split_pos, partition);
 #endif
 }
 
 // bvh_small_node (c <= kBvhChunk) with the node's work spread over the 32 lanes of a warp
-// (lane j owns bins j and 32 + j): strided bounds, per-lane bins, prefix/suffix scans of the
-// bins by shuffles, the (cost, axis, bin) minimum by lanes_argmin and a stable ballot partition
+// (lane j owns bins j and 32 + j): strided bounds, bins gathered in the warp's shared memory
+// (bvh_bins_shared_lanes), prefix/suffix scans of the bins by shuffles, the (cost, axis, bin) minimum by lanes_argmin and a stable ballot partition
 // in place (bvh_partition_staged_lanes). Bounds are exact min/max and counts integers, so every
 // choice equals the one-thread version's.
 BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, BvhNode* out,

@@ -268,8 +268,9 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   // The tree's node array (the phase 1 nodes first), filled in batch order as batches finish:
   // a batch's nodes after its splitting nodes go to [next, next + num - k), its splitting
   // nodes to their phase 1 ids, with their links made global on the device before they
-  // leave, so no assembly pass runs afterwards. Sized for the most nodes a tree has (2n - 1);
-  // only the pages the downloads write are touched, and it is cut to size on the way out.
+  // leave, so no assembly pass runs afterwards. Sized for the most nodes a tree has (2n - 1):
+  // address space only (the downloads touch the pages they write), cut to size on the way out;
+  // the capacity stays with the tree's array.
   HostVector<BvhNode>& tree = ph.nodes;
   uint64_t next = tree.size();
   struct CutToSize {
@@ -344,7 +345,7 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     return num;
   };
   std::vector<std::future<void>> uploaded(nb), downloaded(nb);
-  st.set("phase2_setup_ms", tl.now_ms() - t_setup);  // slots and staging, before the first upload
+  st.set("phase2_setup_ms", tl.now_ms() - t_setup);  // slots, staging and the tree's array, before the first upload
   for (size_t i = 0; i < std::min<size_t>(nb, 2); ++i) uploaded[i] = upload(i);
   uint64_t done = 0;
   for (size_t i = 0; i < nb; ++i) {
@@ -600,6 +601,8 @@ Bvh bvh_build_out_of_core(const MeshView& mesh, const BvhParams& p, MemoryPool& 
   bvh_fill_lbvh_boxes(ph, out.nodes);
   out.prim_indices = std::move(ph.ids);
   free_in_background(std::move(ph.aabb));  // the primitives' boxes, done with
+  // The serial schedules' join of the batches' nodes, or (overlapped schedule, nodes placed
+  // already) only the LBVH boxes and the arrays' moves.
   st.set("assemble_ms", bvh_ms_since(t_assemble));
   // The stats: the batches' shares, summed on the device, and the top's (no walk of the tree).
   const auto t_measures = bvh_clock::now();

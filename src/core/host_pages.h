@@ -2,6 +2,7 @@
 #pragma once
 
 #include <cstdint>
+#include <system_error>
 #include <thread>
 #include <utility>
 
@@ -35,7 +36,11 @@ void free_in_background(HostVector<T>&& v) {
   HostVector<T> mine(std::move(v));
   v = HostVector<T>();
   if (mine.capacity() * sizeof(T) < (16ull << 20)) return;
-  std::thread([a = std::move(mine)]() mutable { HostVector<T>().swap(a); }).detach();
+  try {
+    std::thread([a = std::move(mine)]() mutable { HostVector<T>().swap(a); }).detach();
+  } catch (const std::system_error&) {
+    // No thread to be had: the array is freed here, and the finished build stands.
+  }
 }
 
 }  // namespace boundtree

@@ -35,6 +35,9 @@ bool pageable(const void* host) {
 constexpr int kMaxStagingDevices = 64;
 std::mutex staging_guard[kMaxStagingDevices];
 StagedCopier* staging[kMaxStagingDevices] = {};
+// The device whose staging this thread holds through a StagingLease (-1: none): its own
+// staged copies must not try_lock a mutex it owns.
+thread_local int leased_device = -1;
 
 // Runs `copy` on the current device's staging, after c's work; false (nothing copied) when the
 // staging is switched off, busy on another thread or cannot be pinned. One staging per device
@@ -45,7 +48,7 @@ bool with_staging(Context& c, Copy copy) {
   if (e && e[0] == '0') return false;
   int device = 0;
   BT_CUDA_CHECK(cudaGetDevice(&device));
-  if (device < 0 || device >= kMaxStagingDevices) return false;
+  if (device < 0 || device >= kMaxStagingDevices || device == leased_device) return false;
   std::unique_lock<std::mutex> lock(staging_guard[device], std::try_to_lock);
   if (!lock.owns_lock()) return false;
   if (!staging[device]) staging[device] = new StagedCopier();
@@ -70,11 +73,14 @@ StagingLease::StagingLease() {
     throw;
   }
   device_ = device;
+  leased_device = device;
   if (staging[device]->pinned()) copier_ = staging[device];
 }
 
 StagingLease::~StagingLease() {
-  if (device_ >= 0) staging_guard[device_].unlock();
+  if (device_ < 0) return;
+  leased_device = -1;
+  staging_guard[device_].unlock();
 }
 
 bool staged_copy(Context& c, void* dst, const void* src, uint64_t bytes, bool to_host) {

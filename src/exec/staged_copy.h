@@ -146,8 +146,9 @@ class StagedCopier {
 // for as long as the lease lives, for a copy thread of its own (out-of-core phase 2): pinning
 // and freeing a copier's chunks took some 15 ms of every out-of-core build. copier() is null
 // where there is none to lend (the CPU backend; another thread holds it; staging switched off
-// by BOUNDTREE_STAGED_COPIES=0, or not pinned): the caller makes its own. While lent, the
-// staged copies of other threads go directly (staged_copy returns false).
+// by BOUNDTREE_STAGED_COPIES=0, or not pinned): the caller makes its own. While lent, every
+// other staged copy on that device, the leasing thread's own included, goes directly
+// (staged_copy returns false).
 class StagingLease {
  public:
   StagingLease();

@@ -15,7 +15,8 @@
 
 namespace boundtree {
 
-// Warps per block of parallel_for_lanes on CUDA (exec.h launches kLanesBlock threads).
+// Threads per block of parallel_for_lanes on CUDA (kLanesBlock / 32 warps, each with its own
+// slice of the shared words below).
 constexpr uint32_t kLanesBlock = 128;
 // Words of shared memory each warp may use (4 warps: 24 KB a block).
 constexpr uint32_t kWarpSharedWords = 1536;
@@ -45,7 +46,8 @@ inline void shared_add(uint32_t* p, uint32_t v) { __atomic_fetch_add(p, v, __ATO
 #endif
 #endif
 
-// A float as a word whose unsigned order is the float order (-0 below +0; no NaN), and back.
+// A float as a word whose unsigned order is the float order (-0 below +0, so callers pass no
+// -0 where the one-thread code's fminf would keep either zero; no NaN), and back.
 BT_INLINE uint32_t ordered_bits(float f) {
   const uint32_t u = float_as_bits(f);
   return (u & 0x80000000u) ? ~u : (u | 0x80000000u);
