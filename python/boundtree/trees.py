@@ -228,7 +228,8 @@ class _Tree:
         same for a tree however it was scheduled (any bound, rollbacks, thread count), and
         equal to sah_cost() up to the last bits of a float sum. Phase timers (ms): upload_ms,
         reserve_ms, copy_out_ms (the tree into host memory), output_shrink_ms (an in-core BVH
-        built on CUDA: its node array cut to size on the GPU, where it stays) and the builders' own. The
+        built on CUDA: its node array cut to size on the GPU, where it stays), pool_release_ms
+        (a BVH build's reservation handed back before it returns) and the builders' own. The
         BVH adds tree_on_device: 1 where the build left the tree on the GPU (in-core on CUDA),
         its host arrays (nodes(), prim_indices(), digest(), save()) then fetched on first use."""
         if self._stats is None:

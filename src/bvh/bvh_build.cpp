@@ -205,7 +205,9 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
     try {
       bvh_build_incore(mesh, p, *pool, *out, o, &timings, st);
       peak = pool->high_water() + bvh_output_bytes(nt);
+      const auto t_release = bvh_clock::now();
       pool.reset();
+      st.set("pool_release_ms", bvh_ms_since(t_release));
       bvh_finish_output(std::move(*out), t, pool_bytes, st);
     } catch (const PoolExhausted& e) {
       if (e.injected && o.fail_incore_allocation < 0) throw;
@@ -217,11 +219,16 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
     }
   }
   if (ooc) {
-    MemoryPool pool(reserve_backend_memory(reserve));
+    std::unique_ptr<MemoryPool> pool(new MemoryPool(reserve_backend_memory(reserve)));
     if (reserve_ms == 0) reserve_ms = bvh_ms_since(t0);
-    if (o.fail_allocation >= 0) pool.fail_allocation(o.fail_allocation);
-    t = bvh_build_out_of_core(mesh, p, pool, o, o.profile ? &timings : nullptr, st);
-    peak = pool.high_water();
+    if (o.fail_allocation >= 0) pool->fail_allocation(o.fail_allocation);
+    t = bvh_build_out_of_core(mesh, p, *pool, o, o.profile ? &timings : nullptr, st);
+    peak = pool->high_water();
+    // The reservation back to the device (host, on the CPU backend) before the build returns,
+    // as the bound promises: 7-10 ms for a 64 MB host pool on the 2-core VM.
+    const auto t_release = bvh_clock::now();
+    pool.reset();
+    st.set("pool_release_ms", bvh_ms_since(t_release));
   }
   t.num_triangles = nt;
   t.options = o;
@@ -235,7 +242,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   t.stats.set("out_of_core", ooc ? 1 : 0);
   t.stats.set("incore_fallback", fell_back ? 1 : 0);
   if (!ooc) t.stats.set("batches", 0);
-  for (const char* k : {"bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms", "transfer_ms", "copy_out_ms", "upload_ms", "rollbacks",
+  for (const char* k : {"bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms", "transfer_ms", "copy_out_ms", "upload_ms", "rollbacks", "pool_release_ms",
                         "phase1_chunks", "phase1_retries", "tree_on_device"})
     if (!t.stats.has(k)) t.stats.set(k, 0);
   t.stats.set("morton_levels", p.morton_levels);

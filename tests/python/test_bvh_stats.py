@@ -90,6 +90,9 @@ def test_bvh_stats_reference_and_out_of_core(soup):
     inc = bt.build_bvh(m, device="cpu")
     for k in ("degenerate", "empty_leaves", "references", "leaves"):
         assert ooc.stats[k] == inc.stats[k], k
+    # Both builds hand their reservation back inside build_ms, and say how long it took.
+    for b in (ooc, inc):
+        assert 0 <= b.stats["pool_release_ms"] <= b.stats["build_ms"]
 
 
 def test_bvh_stats_empty_and_all_degenerate():
