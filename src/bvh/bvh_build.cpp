@@ -184,6 +184,13 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
   uint64_t peak = 0;
   double reserve_ms = 0;
   bool fell_back = false;  // an in-core build was tried and could not finish: out of core instead
+  // The pool's reservation back to the device (host, on the CPU backend) before the build
+  // returns, as the bound promises, timed: 7-10 ms for a 64 MB host pool on the 2-core VM.
+  const auto release_pool = [&](std::unique_ptr<MemoryPool>& pool) {
+    const auto t_release = bvh_clock::now();
+    pool.reset();
+    st.set("pool_release_ms", bvh_ms_since(t_release));
+  };
   // In core: the output first, then the pool from the rest of the bound; the pool goes before
   // the output is finished, so the device never holds more than the bound.
   std::unique_ptr<BvhOutput> out;
@@ -205,9 +212,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
     try {
       bvh_build_incore(mesh, p, *pool, *out, o, &timings, st);
       peak = pool->high_water() + bvh_output_bytes(nt);
-      const auto t_release = bvh_clock::now();
-      pool.reset();
-      st.set("pool_release_ms", bvh_ms_since(t_release));
+      release_pool(pool);
       bvh_finish_output(std::move(*out), t, pool_bytes, st);
     } catch (const PoolExhausted& e) {
       if (e.injected && o.fail_incore_allocation < 0) throw;
@@ -224,11 +229,7 @@ Bvh build_bvh(const MeshView& mesh, const BvhOptions& o) {
     if (o.fail_allocation >= 0) pool->fail_allocation(o.fail_allocation);
     t = bvh_build_out_of_core(mesh, p, *pool, o, o.profile ? &timings : nullptr, st);
     peak = pool->high_water();
-    // The reservation back to the device (host, on the CPU backend) before the build returns,
-    // as the bound promises: 7-10 ms for a 64 MB host pool on the 2-core VM.
-    const auto t_release = bvh_clock::now();
-    pool.reset();
-    st.set("pool_release_ms", bvh_ms_since(t_release));
+    release_pool(pool);
   }
   t.num_triangles = nt;
   t.options = o;

@@ -39,20 +39,30 @@ StagedCopier* staging[kMaxStagingDevices] = {};
 // staged copies must not try_lock a mutex it owns.
 thread_local int leased_device = -1;
 
+// The current device where its staging may be used (BOUNDTREE_STAGED_COPIES not 0, and not
+// lent to this thread), else -1.
+int staging_device() {
+  const char* e = std::getenv("BOUNDTREE_STAGED_COPIES");
+  if (e && e[0] == '0') return -1;
+  int device = 0;
+  BT_CUDA_CHECK(cudaGetDevice(&device));
+  return device < 0 || device >= kMaxStagingDevices || device == leased_device ? -1 : device;
+}
+// The staging of `device`, made on first use; the caller holds staging_guard[device].
+StagedCopier& staging_of(int device) {
+  if (!staging[device]) staging[device] = new StagedCopier();
+  return *staging[device];
+}
+
 // Runs `copy` on the current device's staging, after c's work; false (nothing copied) when the
 // staging is switched off, busy on another thread or cannot be pinned. One staging per device
 // for the process's lifetime (pinning 16 MB costs about as much as copying it).
 template <class Copy>
 bool with_staging(Context& c, Copy copy) {
-  const char* e = std::getenv("BOUNDTREE_STAGED_COPIES");
-  if (e && e[0] == '0') return false;
-  int device = 0;
-  BT_CUDA_CHECK(cudaGetDevice(&device));
-  if (device < 0 || device >= kMaxStagingDevices || device == leased_device) return false;
+  const int device = staging_device();
+  if (device < 0) return false;
   std::unique_lock<std::mutex> lock(staging_guard[device], std::try_to_lock);
-  if (!lock.owns_lock()) return false;
-  if (!staging[device]) staging[device] = new StagedCopier();
-  if (!staging[device]->pinned()) return false;
+  if (!lock.owns_lock() || !staging_of(device).pinned()) return false;
   BT_CUDA_CHECK(cudaStreamSynchronize(c.stream));  // the staging's stream runs after c's work
   copy(*staging[device]);
   return true;
@@ -61,20 +71,15 @@ bool with_staging(Context& c, Copy copy) {
 }  // namespace
 
 StagingLease::StagingLease() {
-  const char* e = std::getenv("BOUNDTREE_STAGED_COPIES");
-  if (e && e[0] == '0') return;
-  int device = 0;
-  BT_CUDA_CHECK(cudaGetDevice(&device));
-  if (device < 0 || device >= kMaxStagingDevices || !staging_guard[device].try_lock()) return;
-  try {
-    if (!staging[device]) staging[device] = new StagedCopier();
-  } catch (...) {
-    staging_guard[device].unlock();
-    throw;
-  }
+  const int device = staging_device();
+  if (device < 0) return;
+  std::unique_lock<std::mutex> lock(staging_guard[device], std::try_to_lock);
+  if (!lock.owns_lock()) return;
+  StagedCopier& s = staging_of(device);  // may throw: the lock is let go
+  lock.release();                        // held until the lease ends
   device_ = device;
   leased_device = device;
-  if (staging[device]->pinned()) copier_ = staging[device];
+  if (s.pinned()) copier_ = &s;
 }
 
 StagingLease::~StagingLease() {

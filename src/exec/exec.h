@@ -85,18 +85,18 @@ inline bool warp_kernels_setting() {
 #endif
 }
 
-// Above how many items a pass that has both forms runs its one-thread twin even where warp
-// kernels are on (warp_kernels_for): a warp per item pays for its shuffles and idle lanes,
-// which a wide level's threads avoid while still filling the GPU. Each pass names its own
-// threshold, measured (H100/H200 profiles, instances 2M and 8M); BOUNDTREE_WARP_ITEMS_MAX=N
-// replaces them all, so that one GPU run can compare thresholds. The trees are the same
-// either way.
 // A count from the environment variable `name` (for the tuning switches profiles compare), or
 // `unset` where it is not set.
 inline uint64_t env_count(const char* name, uint64_t unset) {
   const char* e = std::getenv(name);
   return e && *e ? std::strtoull(e, nullptr, 10) : unset;
 }
+// Above how many items a pass that has both forms runs its one-thread twin even where warp
+// kernels are on (warp_kernels_for): a warp per item pays for its shuffles and idle lanes,
+// which a wide level's threads avoid while still filling the GPU. Each pass names its own
+// threshold, measured (H100/H200 profiles, instances 2M and 8M); BOUNDTREE_WARP_ITEMS_MAX=N
+// replaces them all, so that one GPU run can compare thresholds. The trees are the same
+// either way.
 inline uint64_t warp_items_max_setting() {
   return env_count("BOUNDTREE_WARP_ITEMS_MAX", 0);  // 0: each pass's own threshold
 }

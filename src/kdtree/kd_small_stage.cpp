@@ -303,8 +303,8 @@ void kd_small_group(KdBuild& b, uint64_t r0, uint64_t R, uint64_t p0, uint64_t M
 // -> 150.3 MiB, same stages; the unbounded build takes 60), 1M 55.3 ms (6 stages, 172.9 MiB);
 // Table 2 at the minimum bound: lucy x9 2.38x (H100, the day before) -> 1.42x (H200) the
 // unbounded time, turbineblade x9 2.15x -> 1.24x. Unbounded builds keep 16K, the lowest peak
-// (with 256K, lucy x9's unbounded peak rose from 177 to 195 bytes per triangle; from 1M
-// triangles on MR / 8 is larger anyway).
+// (with 256K, lucy x9's unbounded peak rose from 159.1 to 175.5 MiB, 185 to 205 bytes per
+// triangle; from 1M triangles on MR / 8 is larger anyway).
 // BOUNDTREE_KD_GROUP_MIN_REFS=N sets it for both, so that one GPU run can compare group sizes
 // (their peaks and times); the trees are the same either way.
 inline uint64_t kd_group_min_refs(bool bounded) {  // read per stage: a profile switches it between builds
