@@ -105,32 +105,53 @@ BT_INLINE void bvh_chunk_bins(const Aabb* aabb, uint32_t b, uint32_t e, const Aa
   }
 }
 
-#if BT_WARP_CODE
-// A warp's bins in its shared memory (exec/warp_shared.h): bin j of axis a is slot a * nb + j,
-// and word w of slot s sits at sh[w * kBvhSharedBinSlots + s] (lo.xyz and hi.xyz as ordered
-// words, then the count), so that lanes merging into neighbouring bins hit different banks.
-constexpr uint32_t kBvhSharedBinSlots = 3 * kBvhMaxBins;
-static_assert(7 * kBvhSharedBinSlots <= kWarpSharedWords, "a warp's bins fit its shared memory");
-
-// Merges `count` primitives of bin slot s, whose boxes' union is `box`, into the shared bins.
-BT_INLINE void bvh_shared_bin_merge(uint32_t* sh, uint32_t s, const Aabb& box, uint32_t count) {
-  constexpr uint32_t K = kBvhSharedBinSlots;
-  shared_min(sh + 0 * K + s, ordered_bits(box.lo.x));
-  shared_min(sh + 1 * K + s, ordered_bits(box.lo.y));
-  shared_min(sh + 2 * K + s, ordered_bits(box.lo.z));
-  shared_max(sh + 3 * K + s, ordered_bits(box.hi.x));
-  shared_max(sh + 4 * K + s, ordered_bits(box.hi.y));
-  shared_max(sh + 5 * K + s, ordered_bits(box.hi.z));
-  shared_add(sh + 6 * K + s, count);
+// Bins as 32-bit words (exec/warp_shared.h's order-preserving floats), so that warps can merge
+// into them with exact atomics: word w of slot s at words[w * stride + s] (lo.xyz, hi.xyz, then
+// the count), so that lanes merging into neighbouring slots hit different banks. Slot
+// axis * nb + j is bin j of that axis.
+BT_INLINE void bvh_bin_words_clear(uint32_t* words, uint32_t stride, uint32_t s) {
+  const uint32_t empty_lo = ordered_bits(FLT_MAX), empty_hi = ordered_bits(-FLT_MAX);
+  words[0 * stride + s] = words[1 * stride + s] = words[2 * stride + s] = empty_lo;
+  words[3 * stride + s] = words[4 * stride + s] = words[5 * stride + s] = empty_hi;
+  words[6 * stride + s] = 0;
 }
-BT_INLINE BvhBin bvh_shared_bin(const uint32_t* sh, uint32_t s) {
-  constexpr uint32_t K = kBvhSharedBinSlots;
+BT_INLINE BvhBin bvh_bin_from_words(const uint32_t* words, uint32_t stride, uint32_t s) {
   BvhBin r;
-  r.box.lo = {ordered_float(sh[0 * K + s]), ordered_float(sh[1 * K + s]), ordered_float(sh[2 * K + s])};
-  r.box.hi = {ordered_float(sh[3 * K + s]), ordered_float(sh[4 * K + s]), ordered_float(sh[5 * K + s])};
-  r.count = sh[6 * K + s];
+  r.box.lo = {ordered_float(words[0 * stride + s]), ordered_float(words[1 * stride + s]),
+              ordered_float(words[2 * stride + s])};
+  r.box.hi = {ordered_float(words[3 * stride + s]), ordered_float(words[4 * stride + s]),
+              ordered_float(words[5 * stride + s])};
+  r.count = words[6 * stride + s];
   return r;
 }
+// Merges `count` primitives whose boxes' union is `box` into slot s.
+BT_INLINE void bvh_bin_words_merge(uint32_t* words, uint32_t stride, uint32_t s, const Aabb& box, uint32_t count) {
+  atomic_word_min(words + 0 * stride + s, ordered_bits(box.lo.x));
+  atomic_word_min(words + 1 * stride + s, ordered_bits(box.lo.y));
+  atomic_word_min(words + 2 * stride + s, ordered_bits(box.lo.z));
+  atomic_word_max(words + 3 * stride + s, ordered_bits(box.hi.x));
+  atomic_word_max(words + 4 * stride + s, ordered_bits(box.hi.y));
+  atomic_word_max(words + 5 * stride + s, ordered_bits(box.hi.z));
+  atomic_word_add(words + 6 * stride + s, count);
+}
+// The 7 * 3 * nb words of one node's bins (stride 3 * nb).
+BT_INLINE uint64_t bvh_node_bin_words(uint32_t nb) { return 7ull * 3 * nb; }
+
+// Bin slot s of a node's bins, read from an array of BvhBin or from words.
+struct BvhBinArray {
+  const BvhBin* bins;
+  BT_INLINE BvhBin operator()(uint32_t s) const { return bins[s]; }
+};
+struct BvhBinWords {
+  const uint32_t* words;
+  uint32_t stride;
+  BT_INLINE BvhBin operator()(uint32_t s) const { return bvh_bin_from_words(words, stride, s); }
+};
+
+#if BT_WARP_CODE
+// A warp's bins in its shared memory, as words of stride kBvhSharedBinSlots.
+constexpr uint32_t kBvhSharedBinSlots = 3 * kBvhMaxBins;
+static_assert(7 * kBvhSharedBinSlots <= kWarpSharedWords, "a warp's bins fit its shared memory");
 
 // The bins of primitives [b, e) on the three axes of `frame` (bvh_chunk_bins' bins) in the
 // warp's shared memory, by the lanes together: each lane takes a contiguous run of the
@@ -143,12 +164,7 @@ BT_INLINE void bvh_bins_shared_lanes(const Aabb* aabb, uint32_t b, uint32_t e, c
                                      uint32_t* sh, uint32_t lane) {
   constexpr uint32_t K = kBvhSharedBinSlots;
   const uint32_t nb = frame.bins;
-  const uint32_t empty_lo = ordered_bits(FLT_MAX), empty_hi = ordered_bits(-FLT_MAX);
-  for (uint32_t s = lane; s < 3 * nb; s += 32) {
-    sh[0 * K + s] = sh[1 * K + s] = sh[2 * K + s] = empty_lo;
-    sh[3 * K + s] = sh[4 * K + s] = sh[5 * K + s] = empty_hi;
-    sh[6 * K + s] = 0;
-  }
+  for (uint32_t s = lane; s < 3 * nb; s += 32) bvh_bin_words_clear(sh, K, s);
   __syncwarp();
   const uint32_t per = (e - b + 31) / 32;
   const uint32_t rb = b + lane * per < e ? b + lane * per : e, re = rb + per < e ? rb + per : e;
@@ -162,7 +178,7 @@ BT_INLINE void bvh_bins_shared_lanes(const Aabb* aabb, uint32_t b, uint32_t e, c
       if (!frame.binned(axis)) continue;
       const uint32_t k = frame.bin(cen, axis);
       if (run_count[axis] && k != run_bin[axis]) {
-        bvh_shared_bin_merge(sh, uint32_t(axis) * nb + run_bin[axis], run_box[axis], run_count[axis]);
+        bvh_bin_words_merge(sh, K, uint32_t(axis) * nb + run_bin[axis], run_box[axis], run_count[axis]);
         run_count[axis] = 0;
       }
       if (run_count[axis] == 0) {
@@ -176,22 +192,35 @@ BT_INLINE void bvh_bins_shared_lanes(const Aabb* aabb, uint32_t b, uint32_t e, c
   }
   BT_UNROLL
   for (int axis = 0; axis < 3; ++axis)
-    if (run_count[axis]) bvh_shared_bin_merge(sh, uint32_t(axis) * nb + run_bin[axis], run_box[axis], run_count[axis]);
+    if (run_count[axis]) bvh_bin_words_merge(sh, K, uint32_t(axis) * nb + run_bin[axis], run_box[axis], run_count[axis]);
   __syncwarp();
 }
 #endif
 
-// bvh_chunk_bins by the 32 lanes of a warp, through its shared memory (bvh_bins_shared_lanes):
-// the same bins. One thread (lane 0) where there is no warp code.
-BT_INLINE void bvh_chunk_bins_lanes(const Aabb* aabb, uint32_t b, uint32_t e, const Aabb& cbox, uint32_t nb,
-                                    BvhBin* out, uint32_t lane) {
+// The bins of a large node's chunk [b, e) merged into the node's bins (`node_words`,
+// bvh_node_bin_words(nb) words of stride 3 * nb), by the warp's lanes: the chunk's bins are
+// gathered in shared memory (bvh_bins_shared_lanes), then each occupied one merged with exact
+// atomics. The node's bins are then those of all its chunks in any order of arrival, which the
+// one-thread build gets by reducing per-chunk bins (bvh/bin_reduce); the words are cleared
+// before. One thread (lane 0) where there is no warp code.
+BT_INLINE void bvh_chunk_bins_merge_lanes(const Aabb* aabb, uint32_t b, uint32_t e, const BvhBinFrame& frame,
+                                          uint32_t* node_words, uint32_t lane) {
+  const uint32_t slots = 3 * frame.bins;
 #if BT_WARP_CODE
   uint32_t* sh = warp_shared_words();
-  bvh_bins_shared_lanes(aabb, b, e, bvh_bin_frame(cbox, nb), sh, lane);
-  for (uint32_t s = lane; s < 3 * nb; s += 32) out[s] = bvh_shared_bin(sh, s);
+  bvh_bins_shared_lanes(aabb, b, e, frame, sh, lane);
+  for (uint32_t s = lane; s < slots; s += 32) {
+    const BvhBin bin = bvh_bin_from_words(sh, kBvhSharedBinSlots, s);
+    if (bin.count) bvh_bin_words_merge(node_words, slots, s, bin.box, bin.count);
+  }
   __syncwarp();  // every lane has read before the warp's next item reuses the bins
 #else
-  if (lane == 0) bvh_chunk_bins(aabb, b, e, cbox, nb, out);
+  if (lane != 0) return;
+  for (uint32_t i = b; i < e; ++i) {
+    const Vec3 cen = bvh_centroid(aabb[i]);
+    for (int axis = 0; axis < 3; ++axis)
+      if (frame.binned(axis)) bvh_bin_words_merge(node_words, slots, uint32_t(axis) * frame.bins + frame.bin(cen, axis), aabb[i], 1);
+  }
 #endif
 }
 
@@ -481,15 +510,17 @@ BT_INLINE void bvh_sweep_axis_lanes(const BvhParams& p, float area, uint32_t nb,
 #endif
 }
 
-// The large-node sweep (bvh/large_sweep) of one node by one thread: its bins reduced over its
-// chunks (`bins`: 3 * nb, axis-major) swept by bvh_sweep_axis, then the leaf rule. Writes the
-// split position (kBvhLeafMarker for a leaf) and the partition code (axis << 16 | bin, or
-// kBvhNoPartition where no primitive moves).
-BT_INLINE void bvh_large_sweep(const BvhParams& p, const BvhBin* bins, uint32_t nb, float area, uint32_t begin,
+// The large-node sweep (bvh/large_sweep) of one node by one thread: its bins over all its
+// chunks (bins(slot) for slots 0..3 * nb, axis-major: BvhBinArray or BvhBinWords) swept by
+// bvh_sweep_axis, then the leaf rule. Writes the split position (kBvhLeafMarker for a leaf)
+// and the partition code (axis << 16 | bin, or kBvhNoPartition where no primitive moves).
+template <class Bins>
+BT_INLINE void bvh_large_sweep(const BvhParams& p, const Bins& bins, uint32_t nb, float area, uint32_t begin,
                                uint32_t count, uint32_t* split_pos, uint32_t* partition) {
   BvhSplit best = BvhSplit::none();
   for (int axis = 0; axis < 3; ++axis) {
-    const BvhBin* axis_bins = bins + uint32_t(axis) * nb;
+    BvhBin axis_bins[kBvhMaxBins];
+    for (uint32_t j = 0; j < nb; ++j) axis_bins[j] = bins(uint32_t(axis) * nb + j);
     bvh_sweep_axis(p, area, axis, axis_bins, bvh_occupied_bins(axis_bins, nb), best);
   }
   *partition = kBvhNoPartition;
@@ -499,21 +530,23 @@ BT_INLINE void bvh_large_sweep(const BvhParams& p, const BvhBin* bins, uint32_t 
   *partition = (uint32_t(best.axis) << 16) | best.bin;
 }
 
-// The large-node sweep (bvh/large_sweep) of one node by the lanes of a warp: its bins reduced
-// over its chunks (`bins`: 3 * nb, axis-major) swept by bvh_sweep_axis_lanes, then the leaf rule
-// and the split's left count. Writes, from lane 0, the split position (kBvhLeafMarker for a
-// leaf) and the partition code: bvh_large_sweep's.
-BT_INLINE void bvh_large_sweep_lanes(const BvhParams& p, const BvhBin* bins, uint32_t nb, float area, uint32_t begin,
+// The large-node sweep (bvh/large_sweep) of one node by the lanes of a warp, its bins read as
+// bvh_large_sweep's, swept by bvh_sweep_axis_lanes, then the leaf rule and the split's left
+// count. Writes, from lane 0, the split position (kBvhLeafMarker for a leaf) and the partition
+// code: bvh_large_sweep's.
+template <class Bins>
+BT_INLINE void bvh_large_sweep_lanes(const BvhParams& p, const Bins& bins, uint32_t nb, float area, uint32_t begin,
                                      uint32_t count, uint32_t* split_pos, uint32_t* partition, uint32_t lane) {
 #if BT_WARP_CODE
   float best_cost = INFINITY;
   int32_t best_index = -1;
+  BvhBin lo[3], hi[3];
   BT_UNROLL
   for (int axis = 0; axis < 3; ++axis) {
-    const BvhBin* ab = bins + uint32_t(axis) * nb;
-    const BvhBin lo = lane < nb ? ab[lane] : BvhBin{Aabb::empty(), 0};
-    const BvhBin hi = lane + 32 < nb ? ab[lane + 32] : BvhBin{Aabb::empty(), 0};
-    bvh_sweep_axis_lanes(p, area, nb, axis, lo.box, lo.count, hi.box, hi.count, best_cost, best_index, lane);
+    lo[axis] = lane < nb ? bins(uint32_t(axis) * nb + lane) : BvhBin{Aabb::empty(), 0};
+    hi[axis] = lane + 32 < nb ? bins(uint32_t(axis) * nb + lane + 32) : BvhBin{Aabb::empty(), 0};
+    bvh_sweep_axis_lanes(p, area, nb, axis, lo[axis].box, lo[axis].count, hi[axis].box, hi[axis].count, best_cost,
+                         best_index, lane);
   }
   const bool has_split = best_index >= 0;
   uint32_t code = kBvhNoPartition, pos;
@@ -524,8 +557,12 @@ BT_INLINE void bvh_large_sweep_lanes(const BvhParams& p, const BvhBin* bins, uin
   } else {
     const int axis = best_index / int32_t(kBvhMaxBins);
     const uint32_t bin = uint32_t(best_index % int32_t(kBvhMaxBins));
-    const BvhBin* ab = bins + uint32_t(axis) * nb;
-    uint32_t left = (lane <= bin && lane < nb ? ab[lane].count : 0u) + (lane + 32 <= bin && lane + 32 < nb ? ab[lane + 32].count : 0u);
+    uint32_t left = 0;
+    BT_UNROLL
+    for (int a = 0; a < 3; ++a) {
+      if (a != axis) continue;
+      left = (lane <= bin ? lo[a].count : 0u) + (lane + 32 <= bin ? hi[a].count : 0u);
+    }
     for (int m = 16; m > 0; m >>= 1) left += __shfl_xor_sync(0xffffffffu, left, m);
     pos = begin + left;
     code = (uint32_t(axis) << 16) | bin;
@@ -563,8 +600,8 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
     uint32_t cnt[3], cnt2[3];
     BT_UNROLL
     for (int axis = 0; axis < 3; ++axis) {
-      const BvhBin lo = lane < nb ? bvh_shared_bin(sh, uint32_t(axis) * nb + lane) : BvhBin{Aabb::empty(), 0};
-      const BvhBin hi = lane + 32 < nb ? bvh_shared_bin(sh, uint32_t(axis) * nb + lane + 32) : BvhBin{Aabb::empty(), 0};
+      const BvhBin lo = lane < nb ? bvh_bin_from_words(sh, kBvhSharedBinSlots, uint32_t(axis) * nb + lane) : BvhBin{Aabb::empty(), 0};
+      const BvhBin hi = lane + 32 < nb ? bvh_bin_from_words(sh, kBvhSharedBinSlots, uint32_t(axis) * nb + lane + 32) : BvhBin{Aabb::empty(), 0};
       mine[axis] = lo.box;
       cnt[axis] = lo.count;
       mine2[axis] = hi.box;
@@ -679,7 +716,9 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       // for the sweep.
       const uint64_t L_max = (K + 1) / 2;
       Buffer<uint32_t> large_ids(c, L_max, "bvh level: large node ids");
+      Buffer<uint32_t> large_rank(c, S, "bvh level: large node ranks");  // s -> its index in large_ids
       uint32_t* lid = large_ids.data();
+      uint32_t* lrk = large_rank.data();
       uint64_t L = 0;
       {
         Buffer<BvhBoxPair> large_box(c, L_max, "bvh level: large node bounds");
@@ -689,6 +728,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
         parallel_for(c, "bvh/large_bounds", L, [=] BT_HD(uint64_t i) {
           const uint32_t s = lid[i];
           const uint32_t k0 = off[s];
+          lrk[s] = uint32_t(i);
           cb[2 * k0] = lbox[i].box;
           cb[2 * k0 + 1] = lbox[i].cbox;
           on[s].box = lbox[i].box;
@@ -699,56 +739,63 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
         });
       }
       const uint32_t NB = prm.bins;
-      Buffer<BvhBin> chbins(c, K * 3 * NB, "bvh level: chunk bins");
-      BvhBin* bins = chbins.data();
-      // A warp per chunk on the GPU (bins in its shared memory rather than a thread's local memory).
+      Buffer<uint32_t> splitab(c, S, "bvh level: split planes");
+      uint32_t* sab = splitab.data();
       if (warp_kernels(c)) {
+        // A warp per chunk gathers its bins in shared memory and merges them into its node's
+        // bins with exact atomics (no per-chunk bins, no reduction over them); then a warp per
+        // large node sweeps (the bins' scans by shuffles), over the large nodes only.
+        const uint64_t W = bvh_node_bin_words(NB);
+        Buffer<uint32_t> node_bins(c, L * W, "bvh level: large node bins");
+        uint32_t* nbw = node_bins.data();
+        parallel_for(c, "bvh/node_bins_clear", L * 3 * NB, [=] BT_HD(uint64_t t) {
+          const uint64_t i = t / (3 * NB);
+          bvh_bin_words_clear(nbw + i * W, 3 * NB, uint32_t(t - i * 3 * NB));
+        });
         parallel_for_lanes(c, "bvh/chunk_bins", K, [=] BT_HD(uint64_t k, uint32_t lane) {
           const uint32_t s = own[k];
           if (sp[s] != kBvhPending) return;
           const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
-          bvh_chunk_bins_lanes(PP.aabb, r.begin, r.end, cb[2 * off[s] + 1], NB, bins + k * 3 * NB, lane);
+          bvh_chunk_bins_merge_lanes(PP.aabb, r.begin, r.end, bvh_bin_frame(cb[2 * off[s] + 1], NB),
+                                     nbw + uint64_t(lrk[s]) * W, lane);
+        });
+        fill(c, sab, S, kBvhNoPartition);
+        parallel_for_lanes(c, "bvh/large_sweep", L, [=] BT_HD(uint64_t i, uint32_t lane) {
+          const uint32_t s = lid[i];
+          if (sp[s] != kBvhPending) return;
+          bvh_large_sweep_lanes(prm, BvhBinWords{nbw + i * W, 3 * NB}, NB, cb[2 * off[s]].half_area(), nb[s], nc[s],
+                                &sp[s], &sab[s], lane);
         });
       } else {
+        // One thread per chunk bins it, one thread per (node, axis, bin) reduces over the
+        // node's chunks (exact), one thread per node sweeps.
+        Buffer<BvhBin> chbins(c, K * 3 * NB, "bvh level: chunk bins");
+        BvhBin* bins = chbins.data();
         parallel_for(c, "bvh/chunk_bins", K, [=] BT_HD(uint64_t k) {
           const uint32_t s = own[k];
           if (sp[s] != kBvhPending) return;
           const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
           bvh_chunk_bins(PP.aabb, r.begin, r.end, cb[2 * off[s] + 1], NB, bins + k * 3 * NB);
         });
-      }
-      // Exact per-(node, axis, bin) reduction into the node's first chunk.
-      parallel_for(c, "bvh/bin_reduce", K * 3 * NB, [=] BT_HD(uint64_t t) {
-        uint64_t k0 = t / (3 * NB);
-        uint32_t s = own[k0];
-        if (off[s] != k0 || sp[s] != kBvhPending) return;
-        uint64_t r = t - k0 * 3 * NB;
-        BvhBin acc = bins[t];
-        for (uint64_t k = k0 + 1; k < k0 + nch[s]; ++k) {
-          const BvhBin& o = bins[k * 3 * NB + r];
-          acc.box.grow(o.box);
-          acc.count += o.count;
-        }
-        bins[t] = acc;
-      });
-      Buffer<uint32_t> splitab(c, S, "bvh level: split planes");
-      uint32_t* sab = splitab.data();
-      if (warp_kernels(c)) {
-        // A warp per large node (the bins' scans by shuffles), over the large nodes only.
-        fill(c, sab, S, kBvhNoPartition);
-        parallel_for_lanes(c, "bvh/large_sweep", L, [=] BT_HD(uint64_t i, uint32_t lane) {
-          const uint32_t s = lid[i];
-          if (sp[s] != kBvhPending) return;
-          const uint32_t k0 = off[s];
-          bvh_large_sweep_lanes(prm, bins + uint64_t(k0) * 3 * NB, NB, cb[2 * k0].half_area(), nb[s], nc[s], &sp[s],
-                                &sab[s], lane);
+        parallel_for(c, "bvh/bin_reduce", K * 3 * NB, [=] BT_HD(uint64_t t) {
+          uint64_t k0 = t / (3 * NB);
+          uint32_t s = own[k0];
+          if (off[s] != k0 || sp[s] != kBvhPending) return;
+          uint64_t r = t - k0 * 3 * NB;
+          BvhBin acc = bins[t];
+          for (uint64_t k = k0 + 1; k < k0 + nch[s]; ++k) {
+            const BvhBin& o = bins[k * 3 * NB + r];
+            acc.box.grow(o.box);
+            acc.count += o.count;
+          }
+          bins[t] = acc;
         });
-      } else {
         parallel_for(c, "bvh/large_sweep", S, [=] BT_HD(uint64_t s) {
           sab[s] = kBvhNoPartition;
           if (!nch[s] || sp[s] != kBvhPending) return;
           const uint32_t k0 = off[s];
-          bvh_large_sweep(prm, bins + uint64_t(k0) * 3 * NB, NB, cb[2 * k0].half_area(), nb[s], nc[s], &sp[s], &sab[s]);
+          bvh_large_sweep(prm, BvhBinArray{bins + uint64_t(k0) * 3 * NB}, NB, cb[2 * k0].half_area(), nb[s], nc[s],
+                          &sp[s], &sab[s]);
         });
       }
       Buffer<uint32_t> chleft(c, K, "bvh level: chunk left counts");

@@ -269,8 +269,8 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   // a batch's nodes after its splitting nodes go to [next, next + num - k), its splitting
   // nodes to their phase 1 ids, with their links made global on the device before they
   // leave, so no assembly pass runs afterwards. Sized for the most nodes a tree has (2n - 1):
-  // address space only (the downloads touch the pages they write), cut to size on the way out;
-  // the capacity stays with the tree's array.
+  // address space only (the downloads touch the pages they write; huge pages advised), cut to
+  // size on the way out; the capacity stays with the tree's array.
   HostVector<BvhNode>& tree = ph.nodes;
   uint64_t next = tree.size();
   struct CutToSize {
@@ -279,6 +279,7 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     ~CutToSize() { tree.resize(size); }
   } cut_to_size{tree, next};
   tree.resize(std::max<uint64_t>(next, 2 * ph.n));
+  host_advise_huge_pages(tree.data() + next, (tree.size() - next) * sizeof(BvhNode));
   // Makes the links of batch b's `num` nodes in slot i global (leaves: + the batch's first
   // primitive; inner nodes: the placement above, as no node's children are splitting nodes)
   // and returns where its nodes after the splitting ones go.

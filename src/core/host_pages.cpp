@@ -1,5 +1,6 @@
 #include "core/host_pages.h"
 
+#include <sys/mman.h>
 #include <unistd.h>
 
 #include <cstring>
@@ -11,8 +12,21 @@ namespace {
 constexpr uint64_t kParallelBytes = 4ull << 20;
 }  // namespace
 
+void host_advise_huge_pages(void* p, uint64_t bytes) {
+#if defined(MADV_HUGEPAGE)
+  constexpr uintptr_t kHuge = uintptr_t(2) << 20;
+  const uintptr_t b = (reinterpret_cast<uintptr_t>(p) + kHuge - 1) & ~(kHuge - 1);
+  const uintptr_t e = (reinterpret_cast<uintptr_t>(p) + bytes) & ~(kHuge - 1);
+  if (p && e > b) ::madvise(reinterpret_cast<void*>(b), e - b, MADV_HUGEPAGE);  // a hint: failure is harmless
+#else
+  (void)p;
+  (void)bytes;
+#endif
+}
+
 void host_prefault(void* p, uint64_t bytes) {
   if (!p || bytes < kParallelBytes) return;
+  host_advise_huge_pages(p, bytes);
   const long ps = sysconf(_SC_PAGESIZE);
   const int64_t page = ps > 0 ? int64_t(ps) : 4096;
   char* base = static_cast<char*>(p);

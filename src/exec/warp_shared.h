@@ -1,4 +1,5 @@
-// Shared memory of one warp of parallel_for_lanes, and the exact atomics that fill it.
+// Shared memory of one warp of parallel_for_lanes, and the exact atomics that fill it (and
+// global words, such as a BVH node's bins gathered over its chunks).
 //
 // Warp code that gathers many values into few slots (bins) does it here instead of making
 // every lane walk every input: each lane takes its own inputs and merges them into the slots
@@ -27,23 +28,29 @@ __device__ __forceinline__ uint32_t* warp_shared_words() {
   __shared__ uint32_t words[kLanesBlock / 32][kWarpSharedWords];
   return words[threadIdx.x / 32];
 }
-BT_INLINE void shared_min(uint32_t* p, uint32_t v) { atomicMin(p, v); }
-BT_INLINE void shared_max(uint32_t* p, uint32_t v) { atomicMax(p, v); }
-BT_INLINE void shared_add(uint32_t* p, uint32_t v) { atomicAdd(p, v); }
 #else
 inline uint32_t* warp_shared_words() { return warp_emulation_shared_words(kWarpSharedWords); }
-inline void shared_min(uint32_t* p, uint32_t v) {
+#endif
+#endif
+
+// Atomic min / max / add on a 32-bit word of shared or global memory (generic addresses on the
+// GPU; compare-exchange on the host, where the warp emulation and any host thread may race).
+#if defined(__CUDA_ARCH__)
+__device__ __forceinline__ void atomic_word_min(uint32_t* p, uint32_t v) { atomicMin(p, v); }
+__device__ __forceinline__ void atomic_word_max(uint32_t* p, uint32_t v) { atomicMax(p, v); }
+__device__ __forceinline__ void atomic_word_add(uint32_t* p, uint32_t v) { atomicAdd(p, v); }
+#else
+inline void atomic_word_min(uint32_t* p, uint32_t v) {
   uint32_t cur = __atomic_load_n(p, __ATOMIC_RELAXED);
   while (v < cur && !__atomic_compare_exchange_n(p, &cur, v, true, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) {
   }
 }
-inline void shared_max(uint32_t* p, uint32_t v) {
+inline void atomic_word_max(uint32_t* p, uint32_t v) {
   uint32_t cur = __atomic_load_n(p, __ATOMIC_RELAXED);
   while (v > cur && !__atomic_compare_exchange_n(p, &cur, v, true, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) {
   }
 }
-inline void shared_add(uint32_t* p, uint32_t v) { __atomic_fetch_add(p, v, __ATOMIC_RELAXED); }
-#endif
+inline void atomic_word_add(uint32_t* p, uint32_t v) { __atomic_fetch_add(p, v, __ATOMIC_RELAXED); }
 #endif
 
 // A float as a word whose unsigned order is the float order (-0 below +0, so callers pass no

@@ -115,13 +115,15 @@ TEST(WarpLanes, BvhTinyNodeEqualsSmallNode) {
   EXPECT_GT(splits, 200);  // most cases reach the partition, not only the leaf rule
 }
 
-// A large node's chunk: the warp's bins (its lanes' runs merged by shared-memory atomics)
-// equal the one-thread pass's, bit for bit, empty bins included, on every axis, including axes
-// of zero extent, chunks shorter than a warp and sorted chunks (long runs of one bin).
-TEST(WarpLanes, BvhChunkBinsEqualOneThread) {
+// A large node's bins: each chunk's bins gathered by a warp (its lanes' runs merged by
+// shared-memory atomics) and merged into the node's bin words with atomics, chunks in reverse
+// order, equal the one-thread pass's per-chunk bins reduced over the chunks (bvh/bin_reduce),
+// bit for bit, empty bins included, on every axis, including axes of zero extent, chunks
+// shorter than a warp and sorted input (long runs of one bin).
+TEST(WarpLanes, BvhChunkBinsMergeEqualsOneThread) {
   std::mt19937 rng(11);
   int cases = 0;
-  for (uint32_t c : {1u, 7u, 32u, 100u, 256u})
+  for (uint32_t c : {1u, 7u, 32u, 100u, 256u, 700u})
     for (int kind = 0; kind < 5; ++kind)
       for (uint32_t bins : {2u, 13u, 32u, 64u}) {
         const uint32_t off = 5;
@@ -130,20 +132,37 @@ TEST(WarpLanes, BvhChunkBinsEqualOneThread) {
         std::copy(node.begin(), node.end(), boxes.begin() + off);
         Aabb cbox = Aabb::empty();
         for (const Aabb& b : node) cbox.grow(bvh_centroid(b));
-        std::vector<BvhBin> one(3 * bins), warp(3 * bins);
-        bvh_chunk_bins(boxes.data(), off, off + c, cbox, bins, one.data());
-        run_warp([&](uint32_t lane) { bvh_chunk_bins_lanes(boxes.data(), off, off + c, cbox, bins, warp.data(), lane); });
+        const uint32_t chunks = (c + kBvhChunk - 1) / kBvhChunk;
+        std::vector<BvhBin> one(3 * bins), chunk(3 * bins);
+        for (uint32_t k = 0; k < chunks; ++k) {
+          const uint32_t b = off + k * kBvhChunk, e = std::min(b + kBvhChunk, off + c);
+          bvh_chunk_bins(boxes.data(), b, e, cbox, bins, k ? chunk.data() : one.data());
+          for (uint32_t j = 0; k && j < 3 * bins; ++j) {
+            one[j].box.grow(chunk[j].box);
+            one[j].count += chunk[j].count;
+          }
+        }
+        std::vector<uint32_t> words(bvh_node_bin_words(bins));
+        for (uint32_t s = 0; s < 3 * bins; ++s) bvh_bin_words_clear(words.data(), 3 * bins, s);
+        const BvhBinFrame frame = bvh_bin_frame(cbox, bins);
+        run_warp([&](uint32_t lane) {
+          for (uint32_t k = chunks; k-- > 0;) {
+            const uint32_t b = off + k * kBvhChunk, e = std::min(b + kBvhChunk, off + c);
+            bvh_chunk_bins_merge_lanes(boxes.data(), b, e, frame, words.data(), lane);
+          }
+        });
         SCOPED_TRACE("c=" + std::to_string(c) + " kind=" + std::to_string(kind) + " bins=" + std::to_string(bins));
         uint32_t total = 0;
         for (uint32_t j = 0; j < 3 * bins; ++j) {
-          EXPECT_EQ(one[j].count, warp[j].count);
-          EXPECT_TRUE(same_bits(&one[j].box, &warp[j].box, sizeof(Aabb)));
+          const BvhBin w = BvhBinWords{words.data(), 3 * bins}(j);
+          EXPECT_EQ(one[j].count, w.count);
+          EXPECT_TRUE(same_bits(&one[j].box, &w.box, sizeof(Aabb)));
           total += one[j].count;
         }
         EXPECT_EQ(total % c, 0u);  // each axis bins every primitive, or none (zero extent)
         ++cases;
       }
-  EXPECT_EQ(cases, 100);
+  EXPECT_EQ(cases, 120);
 }
 
 // A large node's sweep: the warp's (bins' scans by shuffles, lanes_argmin) equals one thread's
@@ -169,10 +188,17 @@ TEST(WarpLanes, BvhLargeSweepEqualsOneThread) {
         bvh_chunk_bins(node.data(), 0, c, cbox, bins, nbins.data());
         const uint32_t begin = 77;
         uint32_t sp1 = 0, code1 = 0, sp2[32], code2[32];
-        bvh_large_sweep(p, nbins.data(), bins, box.half_area(), begin, c, &sp1, &code1);
+        bvh_large_sweep(p, BvhBinArray{nbins.data()}, bins, box.half_area(), begin, c, &sp1, &code1);
+        // The warp reads the bins as words, as the GPU build's node bins hold them.
+        std::vector<uint32_t> words(bvh_node_bin_words(bins));
+        for (uint32_t s = 0; s < 3 * bins; ++s) {
+          bvh_bin_words_clear(words.data(), 3 * bins, s);
+          if (nbins[s].count) bvh_bin_words_merge(words.data(), 3 * bins, s, nbins[s].box, nbins[s].count);
+        }
         run_warp([&](uint32_t lane) {
           sp2[lane] = code2[lane] = 0;
-          bvh_large_sweep_lanes(p, nbins.data(), bins, box.half_area(), begin, c, &sp2[lane], &code2[lane], lane);
+          bvh_large_sweep_lanes(p, BvhBinWords{words.data(), 3 * bins}, bins, box.half_area(), begin, c, &sp2[lane],
+                                &code2[lane], lane);
         });
         SCOPED_TRACE("c=" + std::to_string(c) + " kind=" + std::to_string(kind) + " bins=" + std::to_string(bins));
         EXPECT_EQ(sp1, sp2[0]);
