@@ -177,6 +177,28 @@ BT_INLINE uint32_t bvh_morton_split(const uint64_t* codes, uint32_t b, uint32_t 
   return hi;
 }
 
+// Where a level's nodes put their primitives once decided: their own arrays (in place) or
+// the other pair of arrays of a ping-pong (bvh_build_levels), at the same positions.
+struct BvhPrimsOut {
+  Aabb* aabb;
+  uint32_t* ids;
+};
+
+// A node that moves no primitive (a leaf, or a middle split), [b, e) of P, where `to` is the
+// other pair: an unsplit node's primitives are copied there, a leaf's ids only. Both pairs
+// then hold every leaf's ids (later levels never write a leaf's range), so the caller's ids
+// are complete whichever pair the last level wrote; a leaf's boxes are read no more. By the
+// lanes of a warp: lane `lane` of `step` takes b + lane, b + lane + step, ...
+template <class Prims>
+BT_INLINE void bvh_copy_unsplit(const Prims& P, const BvhPrimsOut& to, uint32_t b, uint32_t e, bool leaf,
+                                uint32_t lane = 0, uint32_t step = 1) {
+  if (to.ids == P.ids) return;
+  for (uint32_t i = b + lane; i < e; i += step) {
+    if (!leaf) to.aabb[i] = P.aabb[i];
+    to.ids[i] = P.ids[i];
+  }
+}
+
 BT_INLINE bool bvh_use_morton(const BvhParams& p, uint32_t depth, uint32_t count) {
   return depth < p.morton_levels && count > kBvhMortonMinCount;
 }

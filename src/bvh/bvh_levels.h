@@ -11,6 +11,7 @@
 #pragma once
 
 #include <cfloat>
+#include <utility>
 
 #include <thrust/functional.h>
 #include <thrust/scan.h>
@@ -287,16 +288,17 @@ BT_INLINE void bvh_partition_lanes(const BvhPrims& P, uint32_t b, uint32_t e, ui
   }
 }
 
-// Stable partition of a small node's [b, b+c) in place (c <= kBvhChunk): every lane holds its
-// primitives (b + lane + 32k) in registers, the warp's ballots give the left count and the
-// ranks, and once every lane has read (__syncwarp) each writes its primitives to their final
-// places. One read and one write of the range instead of a count pass, the partition into the
-// tmp arrays and the copy back; the same order as the one-thread partition. Returns the left
-// count, in every lane. (sm_90: the small-node kernel keeps 100 registers and no stack frame.)
+// Stable partition of a small node's [b, b+c) into the same range of `to` (in place, or the
+// ping-pong's other arrays) (c <= kBvhChunk): every lane holds its primitives (b + lane + 32k)
+// in registers, the warp's ballots give the left count and the ranks, and once every lane has
+// read (__syncwarp) each writes its primitives to their final places. One read and one write
+// of the range instead of a count pass, the partition into the tmp arrays and the copy back;
+// the same order as the one-thread partition. Returns the left count, in every lane. (sm_90: the small-node kernel keeps 100 registers and no stack frame.)
 constexpr uint32_t kBvhStagedRounds = kBvhChunk / 32;
 static_assert(kBvhStagedRounds * 32 == kBvhChunk, "a small node's primitives fill whole rounds of the warp");
 template <class Left>
-BT_INLINE uint32_t bvh_partition_staged_lanes(const BvhPrims& P, uint32_t b, uint32_t c, Left left_of, uint32_t lane) {
+BT_INLINE uint32_t bvh_partition_staged_lanes(const BvhPrims& P, const BvhPrimsOut& to, uint32_t b, uint32_t c,
+                                               Left left_of, uint32_t lane) {
   const uint32_t below = (1u << lane) - 1u;
   Aabb a[kBvhStagedRounds];
   uint32_t id[kBvhStagedRounds], lmask[kBvhStagedRounds];
@@ -322,8 +324,8 @@ BT_INLINE uint32_t bvh_partition_staged_lanes(const BvhPrims& P, uint32_t b, uin
       // Of the i primitives before this one, lefts_before go left, the rest right.
       const uint32_t lefts_before = lefts + __popc(lmask[k] & below);
       const uint32_t d = (lmask[k] >> lane) & 1u ? b + lefts_before : b + nl + (i - lefts_before);
-      P.aabb[d] = a[k];
-      P.ids[d] = id[k];
+      to.aabb[d] = a[k];
+      to.ids[d] = id[k];
     }
     lefts += __popc(lmask[k]);
   }
@@ -395,9 +397,10 @@ BT_INLINE void bvh_range_copy_back(const BvhPrims& P, uint32_t b, uint32_t e, bo
 }
 
 // Whole small node in one thread. Writes the node's box and its split position
-// (kBvhLeafMarker for a leaf); partitions [b, b+c) stably through the tmp arrays.
-BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, BvhNode* out,
-                              uint32_t* split_pos) {
+// (kBvhLeafMarker for a leaf); partitions [b, b+c) stably into `to`, which is P's own arrays
+// (in place, through the tmp arrays) or P's tmp arrays (a ping-pong level).
+BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, const BvhPrimsOut& to, uint32_t b, uint32_t c,
+                              BvhNode* out, uint32_t* split_pos) {
   Aabb box, cbox;
   bvh_range_bounds(P.aabb, b, b + c, box, cbox, false, 0);
   out->box = box;
@@ -428,11 +431,19 @@ BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, uint32_t b,
     for (int axis = 0; axis < 3; ++axis)
       if (frame.binned(axis)) bvh_sweep_axis(p, area, axis, bins[axis], occupied[axis], best);
   }
-  if (bvh_make_leaf(p, c, best.axis >= 0, best.cost)) { *split_pos = kBvhLeafMarker; return; }
-  if (best.axis < 0) { *split_pos = b + c / 2; return; }  // all centroids equal: middle
+  if (bvh_make_leaf(p, c, best.axis >= 0, best.cost)) {
+    bvh_copy_unsplit(P, to, b, b + c, true);
+    *split_pos = kBvhLeafMarker;
+    return;
+  }
+  if (best.axis < 0) {  // all centroids equal: middle
+    bvh_copy_unsplit(P, to, b, b + c, false);
+    *split_pos = b + c / 2;
+    return;
+  }
   const BvhPartitionPlane plane = bvh_partition_plane((uint32_t(best.axis) << 16) | best.bin, cbox, p.bins);
   bvh_range_partition(P, b, b + c, b, b + best.left, plane, false, 0);
-  bvh_range_copy_back(P, b, b + c, false, 0);
+  if (to.ids == P.ids) bvh_range_copy_back(P, b, b + c, false, 0);
   *split_pos = b + best.left;
 }
 
@@ -579,10 +590,10 @@ BT_INLINE void bvh_large_sweep_lanes(const BvhParams& p, const Bins& bins, uint3
 // bvh_small_node (c <= kBvhChunk) with the node's work spread over the 32 lanes of a warp
 // (lane j owns bins j and 32 + j): strided bounds, bins gathered in the warp's shared memory
 // (bvh_bins_shared_lanes), prefix/suffix scans of the bins by shuffles, the (cost, axis, bin) minimum by lanes_argmin and a stable ballot partition
-// in place (bvh_partition_staged_lanes). Bounds are exact min/max and counts integers, so every
+// into `to` (bvh_partition_staged_lanes). Bounds are exact min/max and counts integers, so every
 // choice equals the one-thread version's.
-BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint32_t b, uint32_t c, BvhNode* out,
-                                    uint32_t* split_pos, uint32_t lane) {
+BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, const BvhPrimsOut& to, uint32_t b,
+                                    uint32_t c, BvhNode* out, uint32_t* split_pos, uint32_t lane) {
 #if BT_WARP_CODE
   Aabb box, cbox;
   bvh_range_bounds(P.aabb, b, b + c, box, cbox, true, lane);
@@ -616,15 +627,23 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, uint3
     }
   }
   const bool has_split = best_index >= 0;
-  if (bvh_make_leaf(p, c, has_split, best_cost)) { if (lane == 0) *split_pos = kBvhLeafMarker; return; }
-  if (!has_split) { if (lane == 0) *split_pos = b + c / 2; return; }  // all centroids equal: middle
+  if (bvh_make_leaf(p, c, has_split, best_cost)) {
+    bvh_copy_unsplit(P, to, b, b + c, true, lane, 32);
+    if (lane == 0) *split_pos = kBvhLeafMarker;
+    return;
+  }
+  if (!has_split) {  // all centroids equal: middle
+    bvh_copy_unsplit(P, to, b, b + c, false, lane, 32);
+    if (lane == 0) *split_pos = b + c / 2;
+    return;
+  }
   const int axis = best_index / int32_t(kBvhMaxBins);
   const uint32_t bin = uint32_t(best_index % int32_t(kBvhMaxBins));
   const BvhPartitionPlane plane = bvh_partition_plane((uint32_t(axis) << 16) | bin, cbox, nb);
-  const uint32_t nl = bvh_partition_staged_lanes(P, b, c, [&plane](const Aabb& a) { return plane.left(a); }, lane);
+  const uint32_t nl = bvh_partition_staged_lanes(P, to, b, c, [&plane](const Aabb& a) { return plane.left(a); }, lane);
   if (lane == 0) *split_pos = b + nl;
 #else
-  if (lane == 0) bvh_small_node(p, P, b, c, out, split_pos);
+  if (lane == 0) bvh_small_node(p, P, to, b, c, out, split_pos);
 #endif
 }
 
@@ -635,9 +654,11 @@ inline void bvh_max_scan(Context& c, const uint32_t* in, uint32_t* out, uint64_t
 }
 
 // Processes level `lv`: writes its lv.size node records to out_nodes[0..) (children get ids
-// lv.first_id + lv.size + ...), reorders primitives in place, and fills `next`.
+// lv.first_id + lv.size + ...), reorders primitives and fills `next`. The primitives of the
+// next level end in P's own arrays, or with `to_tmp` in its tmp arrays (a ping-pong level:
+// no copy back; leaves' ids go to both, bvh_copy_unsplit).
 inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P, BvhLevel& lv, BvhNode* out_nodes,
-                              BvhLevel& next) {
+                              BvhLevel& next, bool to_tmp = false) {
   const uint64_t S = lv.size;
   const uint32_t depth = lv.depth;
   const uint32_t* nb = lv.begin.data();
@@ -651,6 +672,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
   fill(c, nch + S, 1, 0u);  // asynchronous: no host sync
   const BvhParams prm = p;
   const BvhPrims PP = P;
+  const BvhPrimsOut to = to_tmp ? BvhPrimsOut{P.tmp_aabb, P.tmp_ids} : BvhPrimsOut{P.aabb, P.ids};
   BvhNode* on = out_nodes;
 
   // Small nodes. Tiny ones (at most kBvhTiny primitives, most nodes of the deep levels) take a
@@ -663,7 +685,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       const uint32_t cnt = nc[s];
       nch[s] = cnt > kBvhChunk ? (cnt + kBvhChunk - 1) / kBvhChunk : 0u;
       if (cnt > kBvhChunk) sp[s] = kBvhPending;
-      else if (cnt <= kBvhTiny) bvh_tiny_node(prm, PP, nb[s], cnt, &on[s], &sp[s]);
+      else if (cnt <= kBvhTiny) bvh_tiny_node(prm, PP, to, nb[s], cnt, &on[s], &sp[s]);
     });
     const uint64_t m = compact_indices(c, "bvh/small_select", S, [=] BT_HD(uint32_t s) {
       return nc[s] > kBvhTiny && nc[s] <= kBvhChunk;
@@ -671,12 +693,12 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
     if (warp_kernels(c)) {
       parallel_for_lanes(c, "bvh/small_nodes", m, [=] BT_HD(uint64_t i, uint32_t lane) {
         const uint32_t s = sid[i];
-        bvh_small_node_lanes(prm, PP, nb[s], nc[s], &on[s], &sp[s], lane);
+        bvh_small_node_lanes(prm, PP, to, nb[s], nc[s], &on[s], &sp[s], lane);
       });
     } else {
       parallel_for(c, "bvh/small_nodes", m, [=] BT_HD(uint64_t i) {
         const uint32_t s = sid[i];
-        bvh_small_node(prm, PP, nb[s], nc[s], &on[s], &sp[s]);
+        bvh_small_node(prm, PP, to, nb[s], nc[s], &on[s], &sp[s]);
       });
     }
   }
@@ -816,20 +838,25 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       exclusive_scan(c, "bvh/left_scan", cl, clo, K, uint32_t(0));
       parallel_for_lanes(c, "bvh/chunk_scatter", K, [=] BT_HD(uint64_t k, uint32_t lane) {
         uint32_t s = own[k];
-        if (sab[s] == kBvhNoPartition) return;
-        const BvhPartitionPlane plane = bvh_partition_plane(sab[s], cb[2 * off[s] + 1], NB);
         const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
+        if (sab[s] == kBvhNoPartition) {  // nothing moves (into the other arrays of a ping-pong level)
+          bvh_copy_unsplit(PP, to, r.begin, r.end, sp[s] == kBvhLeafMarker, lane, lanes ? 32u : 1u);
+          return;
+        }
+        const BvhPartitionPlane plane = bvh_partition_plane(sab[s], cb[2 * off[s] + 1], NB);
         uint32_t left_before = clo[k] - clo[off[s]];
         uint32_t b = nb[s], nl = sp[s] - b;  // the left child's size: [b, b+nl) | [b+nl, end)
         uint32_t li = b + left_before, ri = b + nl + (r.begin - b - left_before);
         bvh_range_partition(PP, r.begin, r.end, li, ri, plane, lanes, lane);
       });
-      parallel_for_lanes(c, "bvh/chunk_copy_back", K, [=] BT_HD(uint64_t k, uint32_t lane) {
-        uint32_t s = own[k];
-        if (sab[s] == kBvhNoPartition) return;
-        const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
-        bvh_range_copy_back(PP, r.begin, r.end, lanes, lane);
-      });
+      if (!to_tmp) {
+        parallel_for_lanes(c, "bvh/chunk_copy_back", K, [=] BT_HD(uint64_t k, uint32_t lane) {
+          uint32_t s = own[k];
+          if (sab[s] == kBvhNoPartition) return;
+          const BvhChunkRange r = bvh_chunk_range(nb[s], nc[s], off[s], k);
+          bvh_range_copy_back(PP, r.begin, r.end, lanes, lane);
+        });
+      }
     }
   }
 
@@ -871,15 +898,29 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
 
 // Processes the levels from `lv` on until none is left, level nodes written at nodes +
 // first_id; on_level(level, P) runs before each (it may drop P.morton). Returns the node count.
+// Below the LBVH levels (no Morton codes) the levels ping-pong between P's arrays and its tmp
+// arrays: each level writes its partitions into the other pair, so no level copies them back
+// (the LBVH levels, whose Morton splits move nothing, stay in place). P's own ids end complete either
+// way (bvh_copy_unsplit); the boxes of finished leaves are left in either pair.
 template <class OnLevel>
 inline uint64_t bvh_build_levels(Context& c, const BvhParams& p, BvhPrims& P, BvhLevel lv, BvhNode* nodes,
                                  OnLevel on_level) {
+  const BvhPrims given = P;
   while (lv.size) {
     on_level(lv, P);
+    const bool ping_pong = P.morton == nullptr;
     BvhLevel next;
-    bvh_process_level(c, p, P, lv, nodes + lv.first_id, next);
+    bvh_process_level(c, p, P, lv, nodes + lv.first_id, next, ping_pong);
+    if (ping_pong) {
+      std::swap(P.aabb, P.tmp_aabb);
+      std::swap(P.ids, P.tmp_ids);
+    }
     lv = std::move(next);
   }
+  P.aabb = given.aabb;
+  P.ids = given.ids;
+  P.tmp_aabb = given.tmp_aabb;
+  P.tmp_ids = given.tmp_ids;
   return lv.first_id;
 }
 

@@ -18,10 +18,12 @@ namespace boundtree {
 constexpr uint32_t kBvhTiny = 8;
 
 // Writes the node's box and split position (kBvhLeafMarker for a leaf) and partitions
-// [b, b+c) in place, left side first, each side in its original order. 1 <= c <= kBvhTiny.
+// [b, b+c) into the same range of `to` (P's own arrays: in place), left side first, each side
+// in its original order; where `to` is another pair of arrays a leaf's ids and an unsplit
+// node's primitives are copied there. 1 <= c <= kBvhTiny.
 template <class Prims>
-BT_INLINE void bvh_tiny_node(const BvhParams& p, const Prims& P, uint32_t b, uint32_t c, BvhNode* out,
-                             uint32_t* split_pos) {
+BT_INLINE void bvh_tiny_node(const BvhParams& p, const Prims& P, const BvhPrimsOut& to, uint32_t b, uint32_t c,
+                             BvhNode* out, uint32_t* split_pos) {
   Aabb a[kBvhTiny];
   Aabb box = Aabb::empty(), cbox = Aabb::empty();
   BT_UNROLL
@@ -67,8 +69,16 @@ BT_INLINE void bvh_tiny_node(const BvhParams& p, const Prims& P, uint32_t b, uin
       }
     }
   }
-  if (bvh_make_leaf(p, c, best.axis >= 0, best.cost)) { *split_pos = kBvhLeafMarker; return; }
-  if (best.axis < 0) { *split_pos = b + c / 2; return; }  // all centroids equal: middle
+  if (bvh_make_leaf(p, c, best.axis >= 0, best.cost)) {
+    bvh_copy_unsplit(P, to, b, b + c, true);
+    *split_pos = kBvhLeafMarker;
+    return;
+  }
+  if (best.axis < 0) {  // all centroids equal: middle
+    bvh_copy_unsplit(P, to, b, b + c, false);
+    *split_pos = b + c / 2;
+    return;
+  }
   uint32_t id[kBvhTiny];
   BT_UNROLL
   for (uint32_t i = 0; i < kBvhTiny; ++i) id[i] = i < c ? P.ids[b + i] : 0u;
@@ -79,8 +89,8 @@ BT_INLINE void bvh_tiny_node(const BvhParams& p, const Prims& P, uint32_t b, uin
   for (uint32_t i = 0; i < kBvhTiny; ++i) {
     if (i >= c) continue;
     const uint32_t d = plane.left(a[i]) ? li++ : ri++;
-    P.aabb[d] = a[i];
-    P.ids[d] = id[i];
+    to.aabb[d] = a[i];
+    to.ids[d] = id[i];
   }
   *split_pos = b + best.left;
 }

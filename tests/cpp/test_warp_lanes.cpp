@@ -42,29 +42,49 @@ std::vector<Aabb> node_boxes(std::mt19937& rng, uint32_t c, int kind) {
 
 bool same_bits(const void* a, const void* b, size_t n) { return std::memcmp(a, b, n) == 0; }
 
-// Runs the one-thread binned pass (bvh_small_node) and `other` on two copies of one node of
-// boxes starting at `off`, and checks that both give the same box, split position and
-// partition, bit for bit. Returns the split position.
+// Runs the one-thread binned pass (bvh_small_node) and `other` on copies of one node of boxes
+// starting at `off`, each in place and into the tmp arrays (a ping-pong level), and checks
+// that all give the same box, split position and partition, bit for bit (into the tmp
+// arrays: a leaf's ids only). Returns the split position.
 template <class Other>
 uint32_t expect_same_node_pass(const BvhParams& p, const std::vector<Aabb>& boxes, uint32_t off, Other other) {
   const uint32_t c = uint32_t(boxes.size());
-  std::vector<Aabb> a1(off + c), a2(off + c), t1(off + c), t2(off + c);
-  std::vector<uint32_t> i1(off + c), i2(off + c), u1(off + c), u2(off + c);
-  for (uint32_t k = 0; k < c; ++k) {
-    a1[off + k] = a2[off + k] = boxes[k];
-    i1[off + k] = i2[off + k] = 1000 + k;
+  struct Run {
+    std::vector<Aabb> a, t;
+    std::vector<uint32_t> i, u;
+    BvhNode node{};
+    uint32_t split = 0;
+  };
+  auto run = [&](bool to_tmp, auto pass) {
+    Run r;
+    r.a.resize(off + c);
+    r.t.resize(off + c);
+    r.i.resize(off + c);
+    r.u.resize(off + c);
+    for (uint32_t k = 0; k < c; ++k) {
+      r.a[off + k] = boxes[k];
+      r.i[off + k] = 1000 + k;
+    }
+    BvhPrims P{r.a.data(), r.i.data(), nullptr, r.t.data(), r.u.data()};
+    const BvhPrimsOut to = to_tmp ? BvhPrimsOut{r.t.data(), r.u.data()} : BvhPrimsOut{r.a.data(), r.i.data()};
+    pass(P, to, off, c, &r.node, &r.split);
+    if (to_tmp) {  // the results are where the next level reads them
+      std::swap(r.a, r.t);
+      std::swap(r.i, r.u);
+    }
+    return r;
+  };
+  auto one = [&](const BvhPrims& P, const BvhPrimsOut& to, uint32_t b, uint32_t n, BvhNode* nd, uint32_t* sp) {
+    bvh_small_node(p, P, to, b, n, nd, sp);
+  };
+  const Run ref = run(false, one);
+  for (const Run& r : {run(true, one), run(false, other), run(true, other)}) {
+    EXPECT_TRUE(same_bits(&ref.node.box, &r.node.box, sizeof(Aabb)));
+    EXPECT_EQ(ref.split, r.split);
+    EXPECT_TRUE(std::equal(ref.i.begin() + off, ref.i.end(), r.i.begin() + off));
+    if (ref.split != kBvhLeafMarker) EXPECT_TRUE(same_bits(ref.a.data() + off, r.a.data() + off, c * sizeof(Aabb)));
   }
-  BvhPrims P1{a1.data(), i1.data(), nullptr, t1.data(), u1.data()};
-  BvhPrims P2{a2.data(), i2.data(), nullptr, t2.data(), u2.data()};
-  BvhNode n1{}, n2{};
-  uint32_t s1 = 0, s2 = 0;
-  bvh_small_node(p, P1, off, c, &n1, &s1);
-  other(P2, off, c, &n2, &s2);
-  EXPECT_TRUE(same_bits(&n1.box, &n2.box, sizeof(Aabb)));
-  EXPECT_EQ(s1, s2);
-  EXPECT_TRUE(same_bits(a1.data() + off, a2.data() + off, c * sizeof(Aabb)));
-  EXPECT_EQ(i1, i2);
-  return s1;
+  return ref.split;
 }
 
 TEST(WarpLanes, BvhSmallNodeEqualsOneThread) {
@@ -81,9 +101,9 @@ TEST(WarpLanes, BvhSmallNodeEqualsOneThread) {
         p.ci = kind == 1 ? 1.f : 1.5f;
         SCOPED_TRACE("c=" + std::to_string(c) + " kind=" + std::to_string(kind) + " bins=" + std::to_string(bins));
         // The node does not start at 0.
-        expect_same_node_pass(p, node_boxes(rng, c, kind), 3, [&](const BvhPrims& P, uint32_t b, uint32_t n, BvhNode* nd,
-                                                                   uint32_t* sp) {
-          run_warp([&](uint32_t lane) { bvh_small_node_lanes(p, P, b, n, nd, sp, lane); });
+        expect_same_node_pass(p, node_boxes(rng, c, kind), 3, [&](const BvhPrims& P, const BvhPrimsOut& to, uint32_t b,
+                                                                   uint32_t n, BvhNode* nd, uint32_t* sp) {
+          run_warp([&](uint32_t lane) { bvh_small_node_lanes(p, P, to, b, n, nd, sp, lane); });
         });
         ++cases;
       }
@@ -107,7 +127,9 @@ TEST(WarpLanes, BvhTinyNodeEqualsSmallNode) {
           SCOPED_TRACE("c=" + std::to_string(c) + " kind=" + std::to_string(kind) + " bins=" + std::to_string(bins));
           const uint32_t off = 2;
           const uint32_t s = expect_same_node_pass(p, node_boxes(rng, c, kind), off,
-              [&](const BvhPrims& P, uint32_t b, uint32_t n, BvhNode* nd, uint32_t* sp) { bvh_tiny_node(p, P, b, n, nd, sp); });
+              [&](const BvhPrims& P, const BvhPrimsOut& to, uint32_t b, uint32_t n, BvhNode* nd, uint32_t* sp) {
+                bvh_tiny_node(p, P, to, b, n, nd, sp);
+              });
           if (s != kBvhLeafMarker && s != off + c / 2) ++splits;  // an SAH split, partitioned
           ++cases;
         }
