@@ -691,10 +691,14 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       return nc[s] > kBvhTiny && nc[s] <= kBvhChunk;
     }, sid);
     if (warp_kernels(c)) {
-      parallel_for_lanes(c, "bvh/small_nodes", m, [=] BT_HD(uint64_t i, uint32_t lane) {
+      auto small_node = [=] BT_HD(uint64_t i, uint32_t lane) {
         const uint32_t s = sid[i];
         bvh_small_node_lanes(prm, PP, to, nb[s], nc[s], &on[s], &sp[s], lane);
-      });
+      };
+      // Its registers (about 100) bound its warps per SM; BOUNDTREE_BVH_SMALL_BLOCKS=8 caps
+      // them for 8 resident blocks of 4 warps, for profiles to compare.
+      if (env_count("BOUNDTREE_BVH_SMALL_BLOCKS", 0) == 8) parallel_for_lanes<8>(c, "bvh/small_nodes", m, small_node);
+      else parallel_for_lanes(c, "bvh/small_nodes", m, small_node);
     } else {
       parallel_for(c, "bvh/small_nodes", m, [=] BT_HD(uint64_t i) {
         const uint32_t s = sid[i];

@@ -174,6 +174,13 @@ __global__ void bt_lanes_kernel(uint64_t n, F body) {
   const uint64_t i = (uint64_t(blockIdx.x) * blockDim.x + threadIdx.x) / kLanes;
   if (i < n) body(i, threadIdx.x % kLanes);  // blockDim is a multiple of kLanes: whole warps exit
 }
+// bt_lanes_kernel with at least MinBlocks blocks of kLanesBlock threads resident per SM: the
+// compiler caps the registers to fit them (spilling if it must).
+template <uint32_t MinBlocks, class F>
+__global__ void __launch_bounds__(kLanesBlock, MinBlocks) bt_lanes_kernel_resident(uint64_t n, F body) {
+  const uint64_t i = (uint64_t(blockIdx.x) * blockDim.x + threadIdx.x) / kLanes;
+  if (i < n) body(i, threadIdx.x % kLanes);
+}
 #elif defined(BOUNDTREE_WARP_EMULATION)
 constexpr uint32_t kLanes = 32;  // tests: an item's lanes are 32 host threads (warp_emulation.h)
 #else
@@ -190,7 +197,9 @@ inline bool warp_kernels_for(const Context& c, uint64_t items, uint64_t items_ma
   return c.warp_kernels && items <= (c.warp_items_max ? c.warp_items_max : items_max);
 }
 
-template <class F>
+// MinBlocks (CUDA): at least that many blocks resident per SM (0: the compiler's choice), for
+// passes whose occupancy their registers limit.
+template <uint32_t MinBlocks = 0, class F>
 void parallel_for_lanes(Context& c, const char* label, uint64_t n, F body) {
   if (n == 0) return;
   ScopedLabel l(c, label);
@@ -198,7 +207,8 @@ void parallel_for_lanes(Context& c, const char* label, uint64_t n, F body) {
   if (c.warp_kernels) {
     constexpr uint32_t block = kLanesBlock;  // warp_shared_words() has a slice per warp of it
     const uint64_t blocks = (n * kLanes + block - 1) / block;
-    bt_lanes_kernel<<<unsigned(blocks), block, 0, c.stream>>>(n, body);
+    if constexpr (MinBlocks > 0) bt_lanes_kernel_resident<MinBlocks><<<unsigned(blocks), block, 0, c.stream>>>(n, body);
+    else bt_lanes_kernel<<<unsigned(blocks), block, 0, c.stream>>>(n, body);
     BT_CUDA_CHECK(cudaGetLastError());
     return;
   }
