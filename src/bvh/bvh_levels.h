@@ -521,6 +521,20 @@ BT_INLINE void bvh_sweep_axis_lanes(const BvhParams& p, float area, uint32_t nb,
 #endif
 }
 
+// What a warp's best (cost, index = axis * kBvhMaxBins + bin; -1: none) from
+// bvh_sweep_axis_lanes decides for a node of `count` primitives, by the leaf rule: a leaf, the
+// middle (no split: all centroids equal), or the SAH split whose partition code
+// (axis << 16 | bin, bvh_partition_plane's) goes to `code`.
+enum class BvhLanesChoice { kLeaf, kMiddle, kSplit };
+BT_INLINE BvhLanesChoice bvh_lanes_choice(const BvhParams& p, uint32_t count, float best_cost, int32_t best_index,
+                                          uint32_t& code) {
+  const bool has_split = best_index >= 0;
+  if (bvh_make_leaf(p, count, has_split, best_cost)) return BvhLanesChoice::kLeaf;
+  if (!has_split) return BvhLanesChoice::kMiddle;
+  code = (uint32_t(best_index / int32_t(kBvhMaxBins)) << 16) | uint32_t(best_index % int32_t(kBvhMaxBins));
+  return BvhLanesChoice::kSplit;
+}
+
 // The large-node sweep (bvh/large_sweep) of one node by one thread: its bins over all its
 // chunks (bins(slot) for slots 0..3 * nb, axis-major: BvhBinArray or BvhBinWords) swept by
 // bvh_sweep_axis, then the leaf rule. Writes the split position (kBvhLeafMarker for a leaf)
@@ -559,15 +573,15 @@ BT_INLINE void bvh_large_sweep_lanes(const BvhParams& p, const Bins& bins, uint3
     bvh_sweep_axis_lanes(p, area, nb, axis, lo[axis].box, lo[axis].count, hi[axis].box, hi[axis].count, best_cost,
                          best_index, lane);
   }
-  const bool has_split = best_index >= 0;
   uint32_t code = kBvhNoPartition, pos;
-  if (bvh_make_leaf(p, count, has_split, best_cost)) {
+  const BvhLanesChoice choice = bvh_lanes_choice(p, count, best_cost, best_index, code);
+  if (choice == BvhLanesChoice::kLeaf) {
     pos = kBvhLeafMarker;
-  } else if (!has_split) {
+  } else if (choice == BvhLanesChoice::kMiddle) {
     pos = begin + count / 2;
   } else {
-    const int axis = best_index / int32_t(kBvhMaxBins);
-    const uint32_t bin = uint32_t(best_index % int32_t(kBvhMaxBins));
+    const int axis = int(code >> 16);
+    const uint32_t bin = code & 0xffffu;
     uint32_t left = 0;
     BT_UNROLL
     for (int a = 0; a < 3; ++a) {
@@ -576,7 +590,6 @@ BT_INLINE void bvh_large_sweep_lanes(const BvhParams& p, const Bins& bins, uint3
     }
     for (int m = 16; m > 0; m >>= 1) left += __shfl_xor_sync(0xffffffffu, left, m);
     pos = begin + left;
-    code = (uint32_t(axis) << 16) | bin;
   }
   if (lane == 0) {
     *split_pos = pos;
@@ -626,20 +639,15 @@ BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, const
                            lane);
     }
   }
-  const bool has_split = best_index >= 0;
-  if (bvh_make_leaf(p, c, has_split, best_cost)) {
-    bvh_copy_unsplit(P, to, b, b + c, true, lane, 32);
-    if (lane == 0) *split_pos = kBvhLeafMarker;
+  uint32_t code = kBvhNoPartition;
+  const BvhLanesChoice choice = bvh_lanes_choice(p, c, best_cost, best_index, code);
+  if (choice != BvhLanesChoice::kSplit) {
+    const bool leaf = choice == BvhLanesChoice::kLeaf;
+    bvh_copy_unsplit(P, to, b, b + c, leaf, lane, 32);
+    if (lane == 0) *split_pos = leaf ? kBvhLeafMarker : b + c / 2;
     return;
   }
-  if (!has_split) {  // all centroids equal: middle
-    bvh_copy_unsplit(P, to, b, b + c, false, lane, 32);
-    if (lane == 0) *split_pos = b + c / 2;
-    return;
-  }
-  const int axis = best_index / int32_t(kBvhMaxBins);
-  const uint32_t bin = uint32_t(best_index % int32_t(kBvhMaxBins));
-  const BvhPartitionPlane plane = bvh_partition_plane((uint32_t(axis) << 16) | bin, cbox, nb);
+  const BvhPartitionPlane plane = bvh_partition_plane(code, cbox, nb);
   const uint32_t nl = bvh_partition_staged_lanes(P, to, b, c, [&plane](const Aabb& a) { return plane.left(a); }, lane);
   if (lane == 0) *split_pos = b + nl;
 #else

@@ -345,6 +345,15 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     tl.add("build", int64_t(i), t, 0);
     return num;
   };
+  // A built batch b (`num` nodes in slot i & 1) placed in the tree and recorded; returns where
+  // its nodes after the splitting ones go, for its download.
+  auto keep = [&](size_t i, const BvhBatch& b, uint64_t num, BvhBatchResult&& res) -> uint64_t {
+    const uint64_t base = place(i, b, num);
+    res.size = num;  // placed: no node buffer of its own
+    batches.push_back(b);
+    results.push_back(std::move(res));
+    return base;
+  };
   std::vector<std::future<void>> uploaded(nb), downloaded(nb);
   st.set("phase2_setup_ms", tl.now_ms() - t_setup);  // slots, staging and the tree's array, before the first upload
   for (size_t i = 0; i < std::min<size_t>(nb, 2); ++i) uploaded[i] = upload(i);
@@ -356,11 +365,7 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     if (i >= 2 && downloaded[i - 2].valid()) downloaded[i - 2].get();
     BvhBatchResult res;
     if (uint64_t num = build(i, planned[i], res.measures)) {
-      const uint64_t base = place(i, planned[i], num);
-      res.size = num;  // placed: no node buffer of its own
-      batches.push_back(planned[i]);
-      results.push_back(std::move(res));
-      downloaded[i] = download(i, num, base);
+      downloaded[i] = download(i, num, keep(i, planned[i], num, std::move(res)));
     } else {
       // Rollback: halves, one after another in the same slot, copied on this thread. The host
       // ids of this batch are still the inputs.
@@ -372,11 +377,7 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
         BvhBatchResult part;
         const uint64_t num = build(i, b, part.measures);  // throws when b is one splitting node
         if (!num) return false;
-        const uint64_t base = place(i, b, num);
-        part.size = num;
-        copy_out(near(), i, b, num, base);
-        batches.push_back(b);
-        results.push_back(std::move(part));
+        copy_out(near(), i, b, num, keep(i, b, num, std::move(part)));
         return true;
       });
     }
