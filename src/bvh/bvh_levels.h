@@ -138,11 +138,7 @@ BT_INLINE void bvh_bin_words_merge(uint32_t* words, uint32_t stride, uint32_t s,
 // The 7 * 3 * nb words of one node's bins (stride 3 * nb).
 BT_INLINE uint64_t bvh_node_bin_words(uint32_t nb) { return 7ull * 3 * nb; }
 
-// Bin slot s of a node's bins, read from an array of BvhBin or from words.
-struct BvhBinArray {
-  const BvhBin* bins;
-  BT_INLINE BvhBin operator()(uint32_t s) const { return bins[s]; }
-};
+// A node's bins as words (stride: its slot count), slot s read as a BvhBin.
 struct BvhBinWords {
   const uint32_t* words;
   uint32_t stride;
@@ -535,17 +531,15 @@ BT_INLINE BvhLanesChoice bvh_lanes_choice(const BvhParams& p, uint32_t count, fl
   return BvhLanesChoice::kSplit;
 }
 
-// The large-node sweep (bvh/large_sweep) of one node by one thread: its bins over all its
-// chunks (bins(slot) for slots 0..3 * nb, axis-major: BvhBinArray or BvhBinWords) swept by
-// bvh_sweep_axis, then the leaf rule. Writes the split position (kBvhLeafMarker for a leaf)
-// and the partition code (axis << 16 | bin, or kBvhNoPartition where no primitive moves).
-template <class Bins>
-BT_INLINE void bvh_large_sweep(const BvhParams& p, const Bins& bins, uint32_t nb, float area, uint32_t begin,
+// The large-node sweep (bvh/large_sweep) of one node by one thread: its bins reduced over its
+// chunks (`bins`: 3 * nb, axis-major) swept by bvh_sweep_axis, then the leaf rule. Writes the
+// split position (kBvhLeafMarker for a leaf) and the partition code (axis << 16 | bin, or
+// kBvhNoPartition where no primitive moves).
+BT_INLINE void bvh_large_sweep(const BvhParams& p, const BvhBin* bins, uint32_t nb, float area, uint32_t begin,
                                uint32_t count, uint32_t* split_pos, uint32_t* partition) {
   BvhSplit best = BvhSplit::none();
   for (int axis = 0; axis < 3; ++axis) {
-    BvhBin axis_bins[kBvhMaxBins];
-    for (uint32_t j = 0; j < nb; ++j) axis_bins[j] = bins(uint32_t(axis) * nb + j);
+    const BvhBin* axis_bins = bins + uint32_t(axis) * nb;
     bvh_sweep_axis(p, area, axis, axis_bins, bvh_occupied_bins(axis_bins, nb), best);
   }
   *partition = kBvhNoPartition;
@@ -555,13 +549,13 @@ BT_INLINE void bvh_large_sweep(const BvhParams& p, const Bins& bins, uint32_t nb
   *partition = (uint32_t(best.axis) << 16) | best.bin;
 }
 
-// The large-node sweep (bvh/large_sweep) of one node by the lanes of a warp, its bins read as
-// bvh_large_sweep's, swept by bvh_sweep_axis_lanes, then the leaf rule and the split's left
-// count. Writes, from lane 0, the split position (kBvhLeafMarker for a leaf) and the partition
-// code: bvh_large_sweep's.
-template <class Bins>
-BT_INLINE void bvh_large_sweep_lanes(const BvhParams& p, const Bins& bins, uint32_t nb, float area, uint32_t begin,
-                                     uint32_t count, uint32_t* split_pos, uint32_t* partition, uint32_t lane) {
+// The large-node sweep (bvh/large_sweep) of one node by the lanes of a warp: its bins over all
+// its chunks (as words, the chunks' atomic merges) swept by bvh_sweep_axis_lanes, then the leaf
+// rule and the split's left count. Writes, from lane 0, the split position (kBvhLeafMarker for
+// a leaf) and the partition code: bvh_large_sweep's.
+BT_INLINE void bvh_large_sweep_lanes(const BvhParams& p, const BvhBinWords& bins, uint32_t nb, float area,
+                                     uint32_t begin, uint32_t count, uint32_t* split_pos, uint32_t* partition,
+                                     uint32_t lane) {
 #if BT_WARP_CODE
   float best_cost = INFINITY;
   int32_t best_index = -1;
@@ -596,7 +590,10 @@ BT_INLINE void bvh_large_sweep_lanes(const BvhParams& p, const Bins& bins, uint3
     *partition = code;
   }
 #else
-  if (lane == 0) bvh_large_sweep(p, bins, nb, area, begin, count, split_pos, partition);
+  if (lane != 0) return;
+  BvhBin all[3 * kBvhMaxBins];  // host code only (no warp code)
+  for (uint32_t s = 0; s < 3 * nb; ++s) all[s] = bins(s);
+  bvh_large_sweep(p, all, nb, area, begin, count, split_pos, partition);
 #endif
 }
 
@@ -828,8 +825,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
           sab[s] = kBvhNoPartition;
           if (!nch[s] || sp[s] != kBvhPending) return;
           const uint32_t k0 = off[s];
-          bvh_large_sweep(prm, BvhBinArray{bins + uint64_t(k0) * 3 * NB}, NB, cb[2 * k0].half_area(), nb[s], nc[s],
-                          &sp[s], &sab[s]);
+          bvh_large_sweep(prm, bins + uint64_t(k0) * 3 * NB, NB, cb[2 * k0].half_area(), nb[s], nc[s], &sp[s], &sab[s]);
         });
       }
       Buffer<uint32_t> chleft(c, K, "bvh level: chunk left counts");

@@ -210,7 +210,7 @@ TEST(WarpLanes, BvhLargeSweepEqualsOneThread) {
         bvh_chunk_bins(node.data(), 0, c, cbox, bins, nbins.data());
         const uint32_t begin = 77;
         uint32_t sp1 = 0, code1 = 0, sp2[32], code2[32];
-        bvh_large_sweep(p, BvhBinArray{nbins.data()}, bins, box.half_area(), begin, c, &sp1, &code1);
+        bvh_large_sweep(p, nbins.data(), bins, box.half_area(), begin, c, &sp1, &code1);
         // The warp reads the bins as words, as the GPU build's node bins hold them.
         std::vector<uint32_t> words(bvh_node_bin_words(bins));
         for (uint32_t s = 0; s < 3 * bins; ++s) {
