@@ -199,6 +199,20 @@ BT_INLINE void bvh_copy_unsplit(const Prims& P, const BvhPrimsOut& to, uint32_t 
   }
 }
 
+// A node of `c` primitives at [b, b+c) decided by one thread, `best` its best split: true when
+// it does not split by SAH (a leaf by the leaf rule, or the middle where all centroids are
+// equal), its primitives then copied where `to` asks (bvh_copy_unsplit) and *split_pos set
+// (kBvhLeafMarker, or b + c / 2); false when `best` is to be partitioned.
+template <class Prims>
+BT_INLINE bool bvh_decide_unsplit(const BvhParams& p, const Prims& P, const BvhPrimsOut& to, uint32_t b, uint32_t c,
+                                  const BvhSplit& best, uint32_t* split_pos) {
+  const bool leaf = bvh_make_leaf(p, c, best.axis >= 0, best.cost);
+  if (!leaf && best.axis >= 0) return false;
+  bvh_copy_unsplit(P, to, b, b + c, leaf);
+  *split_pos = leaf ? kBvhLeafMarker : b + c / 2;
+  return true;
+}
+
 BT_INLINE bool bvh_use_morton(const BvhParams& p, uint32_t depth, uint32_t count) {
   return depth < p.morton_levels && count > kBvhMortonMinCount;
 }

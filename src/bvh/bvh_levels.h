@@ -427,16 +427,7 @@ BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, const BvhPr
     for (int axis = 0; axis < 3; ++axis)
       if (frame.binned(axis)) bvh_sweep_axis(p, area, axis, bins[axis], occupied[axis], best);
   }
-  if (bvh_make_leaf(p, c, best.axis >= 0, best.cost)) {
-    bvh_copy_unsplit(P, to, b, b + c, true);
-    *split_pos = kBvhLeafMarker;
-    return;
-  }
-  if (best.axis < 0) {  // all centroids equal: middle
-    bvh_copy_unsplit(P, to, b, b + c, false);
-    *split_pos = b + c / 2;
-    return;
-  }
+  if (bvh_decide_unsplit(p, P, to, b, c, best, split_pos)) return;
   const BvhPartitionPlane plane = bvh_partition_plane((uint32_t(best.axis) << 16) | best.bin, cbox, p.bins);
   bvh_range_partition(P, b, b + c, b, b + best.left, plane, false, 0);
   if (to.ids == P.ids) bvh_range_copy_back(P, b, b + c, false, 0);

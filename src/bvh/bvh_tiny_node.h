@@ -69,16 +69,7 @@ BT_INLINE void bvh_tiny_node(const BvhParams& p, const Prims& P, const BvhPrimsO
       }
     }
   }
-  if (bvh_make_leaf(p, c, best.axis >= 0, best.cost)) {
-    bvh_copy_unsplit(P, to, b, b + c, true);
-    *split_pos = kBvhLeafMarker;
-    return;
-  }
-  if (best.axis < 0) {  // all centroids equal: middle
-    bvh_copy_unsplit(P, to, b, b + c, false);
-    *split_pos = b + c / 2;
-    return;
-  }
+  if (bvh_decide_unsplit(p, P, to, b, c, best, split_pos)) return;
   uint32_t id[kBvhTiny];
   BT_UNROLL
   for (uint32_t i = 0; i < kBvhTiny; ++i) id[i] = i < c ? P.ids[b + i] : 0u;
