@@ -4,10 +4,11 @@
 // disjoint and increasing. Every node is decided by the rules of bvh_common.h from its own
 // primitives only. Nodes of at most kBvhTiny primitives are handled whole by one thread
 // (bvh_tiny_node.h), nodes of at most kBvhChunk by one warp on the GPU, one thread otherwise
-// (bounds, bins, sweep, stable partition). Larger nodes are cut into
-// chunks of kBvhChunk primitives: per-chunk bounds and bins, exact per-(node, axis, bin)
-// reductions over the chunks, one sweep per node, then a stable partition by an exclusive scan
-// of per-chunk left counts. The chunk size only changes how work is spread, never the tree.
+// (bounds, bins, sweep, stable partition). Larger nodes are cut into chunks of kBvhChunk
+// primitives: per-chunk bounds and bins, the bins gathered per (node, axis, bin) exactly (by
+// atomics into the node's bins on the GPU, by a reduction over the chunks on the CPU), one sweep
+// per node, then a stable partition by an exclusive scan of per-chunk left counts. The chunk
+// size only changes how work is spread, never the tree.
 #pragma once
 
 #include <cfloat>
@@ -71,7 +72,8 @@ struct BvhBoxPairMerge {
 static_assert(sizeof(BvhBoxPair) == 2 * sizeof(Aabb), "a chunk's two boxes are one BvhBoxPair");
 
 // Bytes per chunk of large nodes (for memory estimates): its boxes, owner, left count and
-// offset, bins, and half a large node's reduced bounds (a large node has two chunks or more).
+// offset, bins (the CPU's per-chunk bins; the GPU's per-node bins take half at most), and half
+// a large node's reduced bounds (a large node has two chunks or more).
 inline uint64_t bvh_chunk_bytes(uint32_t bins) {
   return 2 * sizeof(Aabb) + 3 * 4 + 3ull * bins * sizeof(BvhBin) + (sizeof(BvhBoxPair) + 4 + 1) / 2;
 }
@@ -692,7 +694,8 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
         bvh_small_node_lanes(prm, PP, to, nb[s], nc[s], &on[s], &sp[s], lane);
       };
       // Its registers (about 100) bound its warps per SM; BOUNDTREE_BVH_SMALL_BLOCKS=8 caps
-      // them for 8 resident blocks of 4 warps, for profiles to compare.
+      // them for 8 resident blocks of 4 warps (64 registers, spilling), for profiles to
+      // compare; any other value is the default.
       if (env_count("BOUNDTREE_BVH_SMALL_BLOCKS", 0) == 8) parallel_for_lanes<8>(c, "bvh/small_nodes", m, small_node);
       else parallel_for_lanes(c, "bvh/small_nodes", m, small_node);
     } else {
@@ -738,7 +741,9 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       // for the sweep.
       const uint64_t L_max = (K + 1) / 2;
       Buffer<uint32_t> large_ids(c, L_max, "bvh level: large node ids");
-      Buffer<uint32_t> large_rank(c, S, "bvh level: large node ranks");  // s -> its index in large_ids
+      // s -> its index in large_ids, for the GPU's per-node bins (none on the CPU: null)
+      Buffer<uint32_t> large_rank;
+      if (warp_kernels(c)) large_rank = Buffer<uint32_t>(c, S, "bvh level: large node ranks");
       uint32_t* lid = large_ids.data();
       uint32_t* lrk = large_rank.data();
       uint64_t L = 0;
@@ -750,7 +755,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
         parallel_for(c, "bvh/large_bounds", L, [=] BT_HD(uint64_t i) {
           const uint32_t s = lid[i];
           const uint32_t k0 = off[s];
-          lrk[s] = uint32_t(i);
+          if (lrk) lrk[s] = uint32_t(i);
           cb[2 * k0] = lbox[i].box;
           cb[2 * k0 + 1] = lbox[i].cbox;
           on[s].box = lbox[i].box;
@@ -904,7 +909,11 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
 template <class OnLevel>
 inline uint64_t bvh_build_levels(Context& c, const BvhParams& p, BvhPrims& P, BvhLevel lv, BvhNode* nodes,
                                  OnLevel on_level) {
-  const BvhPrims given = P;
+  struct Restore {  // P as given, also when a level throws
+    BvhPrims& P;
+    const BvhPrims given;
+    ~Restore() { P = given; }
+  } restore{P, P};
   while (lv.size) {
     on_level(lv, P);
     const bool ping_pong = P.morton == nullptr;
@@ -916,10 +925,6 @@ inline uint64_t bvh_build_levels(Context& c, const BvhParams& p, BvhPrims& P, Bv
     }
     lv = std::move(next);
   }
-  P.aabb = given.aabb;
-  P.ids = given.ids;
-  P.tmp_aabb = given.tmp_aabb;
-  P.tmp_ids = given.tmp_ids;
   return lv.first_id;
 }
 

@@ -57,4 +57,35 @@ TEST(WarpBackend, BvhsEqualCpuBvhs) {
   }
 }
 
+// The levels' two modes and the nodes that move nothing: LBVH levels in place, then ping-pong
+// levels (morton_levels = 2 on 700 triangles), large nodes made leaves (a high traversal cost
+// and a leaf size above a chunk), and large middle splits (300 copies of one triangle, whose
+// centroids are all equal). The warp form equals the one-thread form, in core and out of core.
+TEST(WarpBackend, BvhLevelModesEqualCpu) {
+  Mesh soup = make("soup", 700, 4);
+  std::vector<float> v = soup.vertices;
+  std::vector<uint32_t> idx = soup.indices;
+  for (int k = 0; k < 300; ++k) idx.insert(idx.end(), {soup.indices[0], soup.indices[1], soup.indices[2]});
+  Mesh copies{std::move(v), std::move(idx)};
+  BvhOptions lbvh;
+  lbvh.device = Device::CPU;
+  lbvh.morton_levels = 2;
+  BvhOptions large_leaves = lbvh;
+  large_leaves.morton_levels = 0;
+  large_leaves.max_leaf_size = 1024;
+  large_leaves.traversal_cost = 20.f;
+  for (const Mesh* m : {&soup, &copies})
+    for (const BvhOptions* o : {&lbvh, &large_leaves}) {
+      Bvh a = cpu::build_bvh(m->view(), *o);
+      Bvh b = warp_emulation::build_bvh(m->view(), *o);
+      EXPECT_EQ(a.digest(), b.digest());
+      EXPECT_GT(a.stats.get("nodes"), 2);
+      BvhOptions ooc = *o;
+      ooc.out_of_core = OutOfCore::On;
+      ooc.memory_limit = 2u << 20;
+      ooc.splitting_nodes = 8;
+      EXPECT_EQ(a.digest(), warp_emulation::build_bvh(m->view(), ooc).digest());
+    }
+}
+
 }  // namespace
