@@ -17,8 +17,8 @@ namespace boundtree {
 void host_advise_huge_pages(void* p, uint64_t bytes);
 
 // Writes one byte in every page of [p, p + bytes) from all host cores (huge pages advised
-// first), so that a copy into
-// it (a DMA's pageable staging, or a memcpy) no longer takes its page faults one at a time.
+// first), so that a copy into it (a DMA's pageable staging, or a memcpy) no longer takes its
+// page faults one at a time.
 // The bytes written are zero; the memory's contents are otherwise unspecified before and after.
 void host_prefault(void* p, uint64_t bytes);
 
