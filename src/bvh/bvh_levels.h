@@ -291,7 +291,8 @@ BT_INLINE void bvh_partition_lanes(const BvhPrims& P, uint32_t b, uint32_t e, ui
 // in registers, the warp's ballots give the left count and the ranks, and once every lane has
 // read (__syncwarp) each writes its primitives to their final places. One read and one write
 // of the range instead of a count pass, the partition into the tmp arrays and the copy back;
-// the same order as the one-thread partition. Returns the left count, in every lane. (sm_90: the small-node kernel keeps 100 registers and no stack frame.)
+// the same order as the one-thread partition. Returns the left count, in every lane. (sm_90:
+// the small-node kernel keeps 102 registers and no stack frame.)
 constexpr uint32_t kBvhStagedRounds = kBvhChunk / 32;
 static_assert(kBvhStagedRounds * 32 == kBvhChunk, "a small node's primitives fill whole rounds of the warp");
 template <class Left>
@@ -395,8 +396,8 @@ BT_INLINE void bvh_range_copy_back(const BvhPrims& P, uint32_t b, uint32_t e, bo
 }
 
 // Whole small node in one thread. Writes the node's box and its split position
-// (kBvhLeafMarker for a leaf); partitions [b, b+c) stably into `to`, which is P's own arrays
-// (in place, through the tmp arrays) or P's tmp arrays (a ping-pong level).
+// (kBvhLeafMarker for a leaf); partitions [b, b+c) stably into `to`: straight there where `to`
+// is another pair of arrays (a ping-pong level), through P's tmp arrays where it is P's own.
 BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, const BvhPrimsOut& to, uint32_t b, uint32_t c,
                               BvhNode* out, uint32_t* split_pos) {
   Aabb box, cbox;
@@ -431,8 +432,14 @@ BT_INLINE void bvh_small_node(const BvhParams& p, const BvhPrims& P, const BvhPr
   }
   if (bvh_decide_unsplit(p, P, to, b, c, best, split_pos)) return;
   const BvhPartitionPlane plane = bvh_partition_plane((uint32_t(best.axis) << 16) | best.bin, cbox, p.bins);
-  bvh_range_partition(P, b, b + c, b, b + best.left, plane, false, 0);
-  if (to.ids == P.ids) bvh_range_copy_back(P, b, b + c, false, 0);
+  const bool in_place = to.ids == P.ids;
+  BvhPrims Q = P;  // the partition's target as its tmp arrays
+  if (!in_place) {
+    Q.tmp_aabb = to.aabb;
+    Q.tmp_ids = to.ids;
+  }
+  bvh_range_partition(Q, b, b + c, b, b + best.left, plane, false, 0);
+  if (in_place) bvh_range_copy_back(P, b, b + c, false, 0);
   *split_pos = b + best.left;
 }
 
@@ -571,7 +578,7 @@ BT_INLINE void bvh_large_sweep_lanes(const BvhParams& p, const BvhBinWords& bins
     const uint32_t bin = code & 0xffffu;
     uint32_t left = 0;
     BT_UNROLL
-    for (int a = 0; a < 3; ++a) {
+    for (int a = 0; a < 3; ++a) {  // constant indices: lo and hi stay in registers
       if (a != axis) continue;
       left = (lane <= bin ? lo[a].count : 0u) + (lane + 32 <= bin ? hi[a].count : 0u);
     }
@@ -592,8 +599,8 @@ BT_INLINE void bvh_large_sweep_lanes(const BvhParams& p, const BvhBinWords& bins
 
 // bvh_small_node (c <= kBvhChunk) with the node's work spread over the 32 lanes of a warp
 // (lane j owns bins j and 32 + j): strided bounds, bins gathered in the warp's shared memory
-// (bvh_bins_shared_lanes), prefix/suffix scans of the bins by shuffles, the (cost, axis, bin) minimum by lanes_argmin and a stable ballot partition
-// into `to` (bvh_partition_staged_lanes). Bounds are exact min/max and counts integers, so every
+// (bvh_bins_shared_lanes), prefix/suffix scans of the bins by shuffles, the (cost, axis, bin)
+// minimum by lanes_argmin and a stable ballot partition into `to` (bvh_partition_staged_lanes). Bounds are exact min/max and counts integers, so every
 // choice equals the one-thread version's.
 BT_INLINE void bvh_small_node_lanes(const BvhParams& p, const BvhPrims& P, const BvhPrimsOut& to, uint32_t b,
                                     uint32_t c, BvhNode* out, uint32_t* split_pos, uint32_t lane) {
