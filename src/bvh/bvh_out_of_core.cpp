@@ -22,6 +22,7 @@
 #include "bvh/bvh_levels.h"
 #include "bvh/bvh_out_of_core.h"
 #include "bvh/bvh_prepare.h"
+#include "core/host_pages.h"
 #include "core/triangle.h"
 #include "exec/exec.h"
 #include "exec/serial_worker.h"
@@ -280,6 +281,22 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   } cut_to_size{tree, next};
   tree.resize(std::max<uint64_t>(next, 2 * ph.n));
   host_advise_huge_pages(tree.data() + next, (tree.size() - next) * sizeof(BvhNode));
+  // The pages the next two batches' nodes will fill are faulted in on a quarter of the host
+  // cores while the GPU builds, so that their downloads copy at the DMA's pace rather than
+  // the page faults'. A batch's node count is guessed from the nodes per primitive so far
+  // (one to start with), with a tenth more; the few pages past the end stay the tree's.
+  HostPopulateAhead tree_ahead(host_helper_threads(4));
+  const uint64_t first_placed = next;
+  uint64_t populated = next, placed_prims = 0;
+  auto populate_ahead = [&](size_t i) {
+    uint64_t prims = 0;
+    for (size_t j = i; j < std::min(nb, i + 2); ++j) prims += planned[j].re - planned[j].rb;
+    const double per_prim = placed_prims ? double(next - first_placed) / double(placed_prims) : 1.0;
+    const uint64_t want = std::min<uint64_t>(tree.size(), next + uint64_t(1.1 * per_prim * double(prims)) + 1024);
+    if (want <= populated) return;
+    tree_ahead.add(tree.data() + populated, (want - populated) * sizeof(BvhNode));
+    populated = want;
+  };
   // Makes the links of batch b's `num` nodes in slot i global (leaves: + the batch's first
   // primitive; inner nodes: the placement above, as no node's children are splitting nodes)
   // and returns where its nodes after the splitting ones go.
@@ -295,6 +312,7 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     });
     c.synchronize();  // the transfer thread's stream does not wait for this one
     next += num - k;
+    placed_prims += b.re - b.rb;
     return base;
   };
   // Batch b's primitives into slot i & 1, and its ids back, through `copier`, as timeline spans.
@@ -357,6 +375,7 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   std::vector<std::future<void>> uploaded(nb), downloaded(nb);
   st.set("phase2_setup_ms", tl.now_ms() - t_setup);  // slots, staging and the tree's array, before the first upload
   for (size_t i = 0; i < std::min<size_t>(nb, 2); ++i) uploaded[i] = upload(i);
+  populate_ahead(0);
   uint64_t done = 0;
   for (size_t i = 0; i < nb; ++i) {
     uploaded[i].get();  // rethrows a failed copy
@@ -382,6 +401,7 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
       });
     }
     if (i + 2 < nb) uploaded[i + 2] = upload(i + 2);  // queued after batch i's ids leave the slot
+    populate_ahead(i + 1);
     done += planned[i].re - planned[i].rb;
     if (o.progress) o.progress("bvh", double(done) / double(std::max<uint64_t>(ph.n, 1)));
   }

@@ -22,6 +22,7 @@
 #include "bvh/bvh_levels.h"
 #include "bvh/bvh_out_of_core.h"
 #include "bvh/bvh_prepare.h"
+#include "core/host_pages.h"
 #include "core/triangle.h"
 #include "exec/exec.h"
 
@@ -33,6 +34,17 @@ BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
   BvhPhase1 r;
   HostVector<uint64_t> codes;
   {
+    // The host arrays the sorted boxes, ids and codes come back to, faulted in on half the
+    // host cores while the mesh goes up and the GPU sorts it (sized for every triangle:
+    // degenerate ones are dropped later).
+    const uint64_t nt = mesh.num_triangles;
+    r.aabb.resize(nt);
+    r.ids.resize(nt);
+    if (p.morton_levels) codes.resize(nt);
+    HostPopulateAhead ahead(host_helper_threads(2));
+    ahead.add(r.aabb.data(), nt * sizeof(Aabb));
+    ahead.add(r.ids.data(), nt * 4);
+    ahead.add(codes.data(), codes.size() * 8);
     Context c;
     c.pool = &pool;
     c.timings = timings;
@@ -45,13 +57,18 @@ BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
     r.n = s.n;
     if (r.n == 0) return r;
     r.root_box = reduce(c, "bvh/bounds", s.aabb.data(), r.n, Aabb::empty(), AabbMerge());
-    resize_for_copy(r.aabb, r.n);
-    resize_for_copy(r.ids, r.n);
+    r.aabb.resize(r.n);
+    r.ids.resize(r.n);
+    if (p.morton_levels) codes.resize(r.n);
+    if (!ahead.finish()) {  // the kernel cannot populate: fault them in here
+      host_prefault(r.aabb.data(), r.n * sizeof(Aabb));
+      host_prefault(r.ids.data(), r.n * 4);
+      host_prefault(codes.data(), codes.size() * 8);
+    }
     copy_to_host(c, r.aabb.data(), s.aabb.data(), r.n * sizeof(Aabb));
     copy_to_host(c, r.ids.data(), s.ids.data(), r.n * 4);
     r.bytes_to_host += double(r.n * (sizeof(Aabb) + 4));
     if (p.morton_levels) {
-      resize_for_copy(codes, r.n);
       copy_to_host(c, codes.data(), s.morton.data(), r.n * 8);
       r.bytes_to_host += double(r.n * 8);
     }

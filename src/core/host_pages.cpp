@@ -1,9 +1,15 @@
 #include "core/host_pages.h"
 
+#include <omp.h>
 #include <sys/mman.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <cstring>
+
+#if defined(__linux__) && !defined(MADV_POPULATE_WRITE)
+#define MADV_POPULATE_WRITE 23  // Linux 5.14; older C headers lack the name
+#endif
 
 namespace boundtree {
 
@@ -24,9 +30,58 @@ void host_advise_huge_pages(void* p, uint64_t bytes) {
 #endif
 }
 
+bool host_populate(void* p, uint64_t bytes, int threads) {
+#if defined(MADV_POPULATE_WRITE)
+  if (!p || !bytes) return true;
+  host_advise_huge_pages(p, bytes);
+  const long ps = sysconf(_SC_PAGESIZE);
+  const uintptr_t page = ps > 0 ? uintptr_t(ps) : 4096;
+  // Whole pages holding the range: the first and last belong to the same mapping.
+  const uintptr_t b = reinterpret_cast<uintptr_t>(p) & ~(page - 1);
+  const uintptr_t e = (reinterpret_cast<uintptr_t>(p) + bytes + page - 1) & ~(page - 1);
+  constexpr uintptr_t kPiece = uintptr_t(8) << 20;  // a multiple of the 2 MB huge page
+  const int64_t pieces = int64_t((e - b + kPiece - 1) / kPiece);
+  std::atomic<bool> ok{true};
+  const auto populate = [&](int64_t i) {
+    const uintptr_t s = b + uintptr_t(i) * kPiece, len = e - s < kPiece ? e - s : kPiece;
+    int rc;
+    do rc = ::madvise(reinterpret_cast<void*>(s), len, MADV_POPULATE_WRITE);
+    while (rc != 0 && (errno == EINTR || errno == EAGAIN));
+    if (rc != 0) ok = false;
+  };
+  if (e - b < kParallelBytes || threads == 1) {
+    for (int64_t i = 0; i < pieces && ok; ++i) populate(i);
+  } else {
+#pragma omp parallel for schedule(dynamic, 1) num_threads(threads > 0 ? threads : omp_get_max_threads())
+    for (int64_t i = 0; i < pieces; ++i)
+      if (ok) populate(i);
+  }
+  return ok;
+#else
+  (void)p;
+  (void)bytes;
+  (void)threads;
+  return false;
+#endif
+}
+
+void HostPopulateAhead::add(void* p, uint64_t bytes) {
+  if (!p || !bytes || failed_) return;
+  if (!worker_) worker_.reset(new SerialWorker());
+  pending_.push_back(worker_->submit([this, p, bytes] {
+    if (!failed_ && !host_populate(p, bytes, threads_)) failed_ = true;
+  }));
+}
+
+bool HostPopulateAhead::finish() {
+  for (auto& f : pending_) f.get();
+  pending_.clear();
+  return !failed_;
+}
+
 void host_prefault(void* p, uint64_t bytes) {
   if (!p || bytes < kParallelBytes) return;
-  host_advise_huge_pages(p, bytes);
+  if (host_populate(p, bytes)) return;  // the kernel faults the pages in without our writes
   const long ps = sysconf(_SC_PAGESIZE);
   const int64_t page = ps > 0 ? int64_t(ps) : 4096;
   char* base = static_cast<char*>(p);

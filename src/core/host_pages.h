@@ -1,12 +1,17 @@
 // Page faults and copies of host memory on all host cores (host code, OpenMP).
 #pragma once
 
+#include <atomic>
 #include <cstdint>
+#include <future>
+#include <memory>
 #include <system_error>
 #include <thread>
 #include <utility>
+#include <vector>
 
 #include "boundtree/host_vector.h"
+#include "exec/serial_worker.h"
 
 namespace boundtree {
 
@@ -21,6 +26,41 @@ void host_advise_huge_pages(void* p, uint64_t bytes);
 // page faults one at a time.
 // The bytes written are zero; the memory's contents are otherwise unspecified before and after.
 void host_prefault(void* p, uint64_t bytes);
+
+// Faults [p, p + bytes) in writable without writing to it (Linux MADV_POPULATE_WRITE, kernel
+// 5.14 on), huge pages advised first, on up to `threads` host cores (0: all). Unlike
+// host_prefault it leaves the contents as they are, so it may run beside copies into the same
+// memory. Returns false where the kernel cannot (some pages may then be in, the rest not).
+bool host_populate(void* p, uint64_t bytes, int threads = 0);
+
+// Populates host ranges on a thread of its own while the caller goes on (a GPU build, the
+// copies of earlier ranges): a copy from the GPU into fresh pageable memory otherwise takes
+// its page faults as it goes (5 GB/s for a batch's nodes on an H200 host). Ranges are done in
+// the order given. The memory must stay mapped until finish() or the destructor, which wait.
+class HostPopulateAhead {
+ public:
+  explicit HostPopulateAhead(int threads = 0) : threads_(threads) {}
+  ~HostPopulateAhead() { finish(); }
+  HostPopulateAhead(const HostPopulateAhead&) = delete;
+  HostPopulateAhead& operator=(const HostPopulateAhead&) = delete;
+  void add(void* p, uint64_t bytes);
+  // Waits for every range added; false where the kernel could not populate one (the caller
+  // may then fault them in itself, host_prefault).
+  bool finish();
+
+ private:
+  int threads_;
+  std::atomic<bool> failed_{false};
+  std::vector<std::future<void>> pending_;
+  std::unique_ptr<SerialWorker> worker_;  // started by the first add
+};
+
+// A share of the host's cores for work beside the caller's: hardware threads / divisor, at
+// least one.
+inline int host_helper_threads(int divisor) {
+  const unsigned hw = std::thread::hardware_concurrency();
+  return hw / unsigned(divisor) > 0 ? int(hw / unsigned(divisor)) : 1;
+}
 
 // memcpy on all host cores (one thread below a few MB): a copy into fresh memory takes its
 // page faults in parallel, and a copy into or out of pinned staging keeps up with the DMA.
