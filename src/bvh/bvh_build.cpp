@@ -69,7 +69,10 @@ void bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool
   Buffer<uint32_t> tmp_ids(c, n, "bvh: partition scratch ids");
   BvhPrims P{s.aabb.data(), s.ids.data(), s.morton.data(), tmp_aabb.data(), tmp_ids.data()};
   uint32_t levels = 0;
-  const uint64_t num_nodes = bvh_build_levels(c, p, P, bvh_root_level(c, n), nodes, [&](const BvhLevel& lv, BvhPrims& prims) {
+  Buffer<uint32_t> deepest(c, 1, "bvh: deepest tiny subtree node");
+  fill(c, deepest.data(), 1, 0u);
+  const uint64_t num_nodes = bvh_build_levels(c, p, P, bvh_root_level(c, n), nodes, deepest.data(),
+                                              [&](const BvhLevel& lv, BvhPrims& prims) {
     if (lv.depth >= p.morton_levels && s.morton.data()) {
       prims.morton = nullptr;
       s.morton.reset();  // the LBVH levels are done
@@ -77,7 +80,9 @@ void bvh_build_incore(const MeshView& mesh, const BvhParams& p, MemoryPool& pool
     ++levels;
   });
   // The stats' sums over the node array while it is on the device; the depth is the number of
-  // levels, the left-out (degenerate) triangles those bvh_prepare dropped.
+  // levels or the deepest tiny subtree's node, the left-out (degenerate) triangles those
+  // bvh_prepare dropped.
+  levels = std::max(levels, read_value(c, deepest.data()));
   const double inv_root = bvh_inv_root_area(read_value(c, nodes).box);
   const BvhNode* nd = nodes;
   const BvhMeasureSums sums = transform_reduce(c, "bvh/measures", num_nodes, [=] BT_HD(uint64_t i) {

@@ -658,12 +658,21 @@ inline void bvh_max_scan(Context& c, const uint32_t* in, uint32_t* out, uint64_t
   thrust::inclusive_scan(policy(c), in, in + n, out, thrust::maximum<uint32_t>());
 }
 
-// Processes level `lv`: writes its lv.size node records to out_nodes[0..) (children get ids
-// lv.first_id + lv.size + ...), reorders primitives and fills `next`. The primitives of the
-// next level end in P's own arrays, or with `to_tmp` in its tmp arrays (a ping-pong level:
-// no copy back; leaves' ids go to both, bvh_copy_unsplit).
+// How a level takes its tiny nodes: each one's whole subtree at once (bvh_tiny_subtree), the
+// descendants' records right after the level's own, and the deepest of them raised into
+// *deepest (the root at depth 1; may be null). Without it (phase 1's host levels) a tiny node
+// is decided alone and its children join the next level.
+struct BvhTinySubtrees {
+  uint32_t* deepest = nullptr;
+};
+
+// Processes level `lv`: writes its lv.size node records to out_nodes[0..), then (with `tiny`)
+// its tiny nodes' descendants; the next level's nodes get the ids after those
+// (next.first_id). Reorders primitives and fills `next`. The primitives of the next level end
+// in P's own arrays, or with `to_tmp` in its tmp arrays (a ping-pong level: no copy back;
+// leaves' ids go to both, bvh_copy_unsplit).
 inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P, BvhLevel& lv, BvhNode* out_nodes,
-                              BvhLevel& next, bool to_tmp = false) {
+                              BvhLevel& next, bool to_tmp = false, const BvhTinySubtrees* tiny = nullptr) {
   const uint64_t S = lv.size;
   const uint32_t depth = lv.depth;
   const uint32_t* nb = lv.begin.data();
@@ -679,10 +688,13 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
   const BvhPrims PP = P;
   const BvhPrimsOut to = to_tmp ? BvhPrimsOut{P.tmp_aabb, P.tmp_ids} : BvhPrimsOut{P.aabb, P.ids};
   BvhNode* on = out_nodes;
+  const bool subtrees = tiny != nullptr;
 
   // Small nodes. Tiny ones (at most kBvhTiny primitives, most nodes of the deep levels) take a
-  // thread each, in registers; the other small ones a warp each on the GPU (one thread on the
-  // CPU), gathered first so that no warp is spent on a tiny or a large node.
+  // thread each, in registers (with `tiny`, their whole subtrees: the shape's code waits in
+  // the node's first/count for the records below); the other small ones a warp each on the
+  // GPU (one thread on the CPU), gathered first so that no warp is spent on a tiny or a large
+  // node.
   {
     Buffer<uint32_t> small_ids(c, S, "bvh level: small node ids");  // freed before the large nodes
     uint32_t* sid = small_ids.data();
@@ -690,7 +702,13 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       const uint32_t cnt = nc[s];
       nch[s] = cnt > kBvhChunk ? (cnt + kBvhChunk - 1) / kBvhChunk : 0u;
       if (cnt > kBvhChunk) sp[s] = kBvhPending;
-      else if (cnt <= kBvhTiny) bvh_tiny_node(prm, PP, to, nb[s], cnt, &on[s], &sp[s]);
+      else if (cnt <= kBvhTiny && subtrees) {
+        const uint64_t code = bvh_tiny_subtree(prm, PP, to, nb[s], cnt, &on[s], &sp[s]);
+        on[s].first = uint32_t(code);
+        on[s].count = uint32_t(code >> 32);
+      } else if (cnt <= kBvhTiny) {
+        bvh_tiny_node(prm, PP, to, nb[s], cnt, &on[s], &sp[s]);
+      }
     });
     const uint64_t m = compact_indices(c, "bvh/small_select", S, [=] BT_HD(uint32_t s) {
       return nc[s] > kBvhTiny && nc[s] <= kBvhChunk;
@@ -871,15 +889,33 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
     }
   }
 
-  // Node records and the next level.
+  // Node records and the next level: the split nodes' children (not a tiny subtree's) are
+  // the next level, after the level's tiny subtrees' descendants (ranked by a second scan).
   Buffer<uint32_t> rank(c, S + 1, "bvh level: split ranks");
   uint32_t* rk = rank.data();
-  parallel_for(c, "bvh/split_flags", S, [=] BT_HD(uint64_t s) { nch[s] = sp[s] != kBvhLeafMarker ? 1u : 0u; });
+  Buffer<uint32_t> tiny_count, tiny_offset;
+  if (subtrees) {
+    tiny_count = Buffer<uint32_t>(c, S + 1, "bvh level: tiny subtree sizes");
+    tiny_offset = Buffer<uint32_t>(c, S + 1, "bvh level: tiny subtree offsets");
+    fill(c, tiny_count.data() + S, 1, 0u);
+  }
+  uint32_t* tcn = tiny_count.data();
+  uint32_t* tof = tiny_offset.data();
+  parallel_for(c, "bvh/split_flags", S, [=] BT_HD(uint64_t s) {
+    const bool in_subtree = subtrees && nc[s] <= kBvhTiny;
+    nch[s] = sp[s] != kBvhLeafMarker && !in_subtree ? 1u : 0u;
+    if (subtrees) tcn[s] = in_subtree ? bvh_tiny_descendants(uint64_t(on[s].first) | uint64_t(on[s].count) << 32) : 0u;
+  });
   exclusive_scan(c, "bvh/split_scan", nch, rk, S + 1, uint32_t(0));
+  uint64_t D = 0;
+  if (subtrees) {
+    exclusive_scan(c, "bvh/tiny_scan", tcn, tof, S + 1, uint32_t(0));
+    D = read_value(c, tof + S);
+  }
   const uint64_t T = read_value(c, rk + S);
   next.size = 2 * T;
   next.depth = depth + 1;
-  next.first_id = lv.first_id + S;
+  next.first_id = lv.first_id + S + D;
   next.begin = Buffer<uint32_t>();
   next.count = Buffer<uint32_t>();
   if (T) {
@@ -888,9 +924,17 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
   }
   uint32_t* xb = next.begin.data();
   uint32_t* xc = next.count.data();
-  const uint32_t child0 = uint32_t(lv.first_id + S);
+  const uint32_t child0 = uint32_t(next.first_id), tiny0 = uint32_t(lv.first_id + S);
+  uint32_t* deep = subtrees ? tiny->deepest : nullptr;
+  const Aabb* final_aabb = to.aabb;
   parallel_for(c, "bvh/emit_nodes", S, [=] BT_HD(uint64_t s) {
     uint32_t b = nb[s], cnt = nc[s], m = sp[s];
+    if (subtrees && cnt <= kBvhTiny) {
+      const uint64_t code = uint64_t(on[s].first) | uint64_t(on[s].count) << 32;
+      bvh_tiny_emit(code, final_aabb, b, cnt, &on[s], on + S + tof[s], tiny0 + tof[s]);
+      if (deep) atomic_word_raise(deep, depth + 1 + bvh_tiny_height(code));
+      return;
+    }
     if (m == kBvhLeafMarker) {
       on[s].first = b;
       on[s].count = cnt;
@@ -908,14 +952,18 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
 }
 
 // Processes the levels from `lv` on until none is left, level nodes written at nodes +
-// first_id; on_level(level, P) runs before each (it may drop P.morton). Returns the node count.
+// first_id, each tiny node's subtree at once (BvhTinySubtrees: `deepest`, a device word or
+// null, gets the depth of the deepest tiny subtree node); on_level(level, P) runs before each
+// (it may drop P.morton). Returns the node count.
 // Below the LBVH levels (no Morton codes) the levels ping-pong between P's arrays and its tmp
 // arrays: each level writes its partitions into the other pair, so no level copies them back
 // (the LBVH levels, whose Morton splits move nothing, stay in place). P's own ids end complete either
 // way (bvh_copy_unsplit); the boxes of finished leaves are left in either pair.
 template <class OnLevel>
 inline uint64_t bvh_build_levels(Context& c, const BvhParams& p, BvhPrims& P, BvhLevel lv, BvhNode* nodes,
-                                 OnLevel on_level) {
+                                 uint32_t* deepest, OnLevel on_level) {
+  BvhTinySubtrees tiny;
+  tiny.deepest = deepest;
   struct Restore {  // P as given, also when a level throws
     BvhPrims& P;
     const BvhPrims given;
@@ -925,7 +973,7 @@ inline uint64_t bvh_build_levels(Context& c, const BvhParams& p, BvhPrims& P, Bv
     on_level(lv, P);
     const bool ping_pong = P.morton == nullptr;
     BvhLevel next;
-    bvh_process_level(c, p, P, lv, nodes + lv.first_id, next, ping_pong);
+    bvh_process_level(c, p, P, lv, nodes + lv.first_id, next, ping_pong, &tiny);
     if (ping_pong) {
       std::swap(P.aabb, P.tmp_aabb);
       std::swap(P.ids, P.tmp_ids);

@@ -63,17 +63,28 @@ struct BvhWorker {
 
 // The stats' measures of a finished batch on the device: each node's depth from its splitting
 // node's (ph.split_depth), pushed down level by level (`levels`: each level's first local id and
-// size), then one reduction of the sums and the deepest node with the tree's unit area.
+// size; its tiny subtrees' nodes lie between its end and the next level's first id, a parent
+// before its children, and are pushed by their root's thread), then one reduction of the sums
+// and the deepest node with the tree's unit area.
 BvhTreeMeasures bvh_batch_measures(Context& c, const BvhPhase1& ph, const BvhBatch& bt, const BvhNode* nodes,
                                    uint64_t num, const std::vector<std::pair<uint64_t, uint64_t>>& levels) {
   Buffer<uint32_t> depth(c, num, "bvh batch: node depths");
   uint32_t* dp = depth.data();
   copy_to_device(c, dp, ph.split_depth.data() + bt.j0, (bt.j1 - bt.j0) * 4);
-  for (const auto& level : levels) {
-    const uint64_t first = level.first;  // a plain copy: lambdas may not capture structured bindings (C++17)
-    parallel_for(c, "bvh/batch_depths", level.second, [=] BT_HD(uint64_t i) {
+  for (size_t l = 0; l < levels.size(); ++l) {
+    const uint64_t first = levels[l].first;
+    const uint64_t next_first = l + 1 < levels.size() ? levels[l + 1].first : num;
+    parallel_for(c, "bvh/batch_depths", levels[l].second, [=] BT_HD(uint64_t i) {
       const BvhNode& n = nodes[first + i];
-      if (!n.is_leaf()) dp[n.first] = dp[n.first + 1] = dp[first + i] + 1;
+      if (n.is_leaf()) return;
+      dp[n.first] = dp[n.first + 1] = dp[first + i] + 1;
+      if (n.first >= next_first) return;  // children in the next level
+      for (uint64_t j = n.first, end = n.first + 2; j < end; ++j) {  // a tiny subtree's nodes, in id order
+        const BvhNode& m = nodes[j];
+        if (m.is_leaf()) continue;
+        dp[m.first] = dp[m.first + 1] = dp[j] + 1;
+        end += 2;
+      }
     });
   }
   const double inv_root = bvh_inv_root_area(ph.root_box);
@@ -104,7 +115,7 @@ uint64_t bvh_build_batch_levels(Context& c, const BvhParams& p, const BvhPhase1&
   lv.first_id = 0;
   BvhPrims P{aabb, ids, nullptr, tmp_aabb, tmp_ids};
   std::vector<std::pair<uint64_t, uint64_t>> levels;
-  const uint64_t num_nodes = bvh_build_levels(c, p, P, std::move(lv), nodes, [&](const BvhLevel& l, BvhPrims&) {
+  const uint64_t num_nodes = bvh_build_levels(c, p, P, std::move(lv), nodes, nullptr, [&](const BvhLevel& l, BvhPrims&) {
     levels.push_back({l.first_id, l.size});
   });
   measures = bvh_batch_measures(c, ph, bt, nodes, num_nodes, levels);

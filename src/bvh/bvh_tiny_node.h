@@ -86,4 +86,92 @@ BT_INLINE void bvh_tiny_node(const BvhParams& p, const Prims& P, const BvhPrimsO
   *split_pos = b + best.left;
 }
 
+// The whole subtree of a tiny node by one thread: bvh_tiny_node on the node, then on its
+// descendants in pre-order, in place in `to`. Its shape comes back as a code, from which
+// bvh_tiny_emit writes the descendants' records once the level has placed them: each node in
+// pre-order is one bit 0 (a leaf) or bit 1 and 3 bits of its left child's primitive count (an
+// inner node); at most 7 inner nodes and 8 leaves, 36 bits. Bits 56..59 hold the descendant
+// count (two per inner node), bits 60..63 the height (0: the node is a leaf). Why: a tiny
+// node's descendants would otherwise take every later level (a thread each, a pass per level
+// for nodes that fit in registers); here they cost one thread once. Same decisions as the
+// level by level build, so the same tree. Where `to` is the other pair of arrays, the final
+// ids are copied back too, so that both pairs hold the leaves' ids (bvh_copy_unsplit's rule).
+constexpr uint32_t kBvhTinyCountShift = 56, kBvhTinyHeightShift = 60;
+
+template <class Prims>
+BT_INLINE uint64_t bvh_tiny_subtree(const BvhParams& p, const Prims& P, const BvhPrimsOut& to, uint32_t b, uint32_t c,
+                                    BvhNode* out, uint32_t* split_pos) {
+  bvh_tiny_node(p, P, to, b, c, out, split_pos);
+  struct Range {
+    uint32_t b, c, depth;
+  };
+  Range stack[kBvhTiny];
+  uint32_t top = 0, bits = 0, inner = 0, height = 0;
+  uint64_t code = 0;
+  Range cur{b, c, 0};
+  uint32_t sp = *split_pos;
+  for (;;) {
+    if (sp == kBvhLeafMarker) {
+      bits += 1;
+    } else {
+      const uint32_t left = sp - cur.b;  // 1..7
+      code |= uint64_t(1u | (left << 1)) << bits;
+      bits += 4;
+      ++inner;
+      if (cur.depth + 1 > height) height = cur.depth + 1;
+      stack[top++] = {sp, cur.b + cur.c - sp, cur.depth + 1};  // the right child, after the left's subtree
+      stack[top++] = {cur.b, left, cur.depth + 1};
+    }
+    if (top == 0) break;
+    cur = stack[--top];
+    BvhNode child;
+    bvh_tiny_node(p, to, to, cur.b, cur.c, &child, &sp);
+  }
+  if (inner && to.ids != P.ids)
+    for (uint32_t i = b; i < b + c; ++i) P.ids[i] = to.ids[i];
+  return code | uint64_t(2 * inner) << kBvhTinyCountShift | uint64_t(height) << kBvhTinyHeightShift;
+}
+
+BT_INLINE uint32_t bvh_tiny_descendants(uint64_t code) { return uint32_t(code >> kBvhTinyCountShift) & 15u; }
+BT_INLINE uint32_t bvh_tiny_height(uint64_t code) { return uint32_t(code >> kBvhTinyHeightShift); }
+
+// The records of a tiny node (`root`, its box already written) and of its descendants, from
+// bvh_tiny_subtree's code: the descendants at block[0..), whose first id is block_id, children
+// in pairs in the order the pre-order walk reaches their parents (a parent before its
+// children); leaves' `first` is their first primitive, as in the level's records. A node's box
+// is the union of its primitives' boxes (`aabb`, in their final order): the min/max
+// bvh_tiny_node took, bit for bit.
+BT_INLINE void bvh_tiny_emit(uint64_t code, const Aabb* aabb, uint32_t b, uint32_t c, BvhNode* root, BvhNode* block,
+                             uint32_t block_id) {
+  struct Item {
+    uint32_t b, c;
+    BvhNode* node;
+  };
+  Item stack[kBvhTiny];
+  uint32_t top = 0, bits = 0, next = 0;
+  Item cur{b, c, root};
+  for (;;) {
+    if (cur.node != root) {
+      Aabb box = Aabb::empty();
+      for (uint32_t i = cur.b; i < cur.b + cur.c; ++i) box.grow(aabb[i]);
+      cur.node->box = box;
+    }
+    if ((code >> bits) & 1u) {
+      const uint32_t left = uint32_t(code >> (bits + 1)) & 7u;
+      bits += 4;
+      cur.node->first = block_id + next;
+      cur.node->count = 0;
+      stack[top++] = {cur.b + left, cur.c - left, block + next + 1};
+      stack[top++] = {cur.b, left, block + next};
+      next += 2;
+    } else {
+      bits += 1;
+      cur.node->first = cur.b;
+      cur.node->count = cur.c;
+    }
+    if (top == 0) break;
+    cur = stack[--top];
+  }
+}
+
 }  // namespace boundtree

@@ -53,6 +53,16 @@ inline void atomic_word_max(uint32_t* p, uint32_t v) {
 inline void atomic_word_add(uint32_t* p, uint32_t v) { __atomic_fetch_add(p, v, __ATOMIC_RELAXED); }
 #endif
 
+// *p = max(*p, v), with the atomic only where v is larger than what p holds now: for many
+// threads raising one word, of which few raise it.
+BT_INLINE void atomic_word_raise(uint32_t* p, uint32_t v) {
+#if defined(__CUDA_ARCH__)
+  if (*static_cast<volatile uint32_t*>(p) < v) atomic_word_max(p, v);
+#else
+  atomic_word_max(p, v);  // reads first, and swaps only a larger value
+#endif
+}
+
 // A float as a word whose unsigned order is the float order (-0 below +0, so callers pass no
 // -0 where the one-thread code's fminf would keep either zero; no NaN), and back.
 BT_INLINE uint32_t ordered_bits(float f) {

@@ -47,7 +47,8 @@ TEST(HostPages, PopulateFaultsPagesInAndKeepsContents) {
   // The first half written, the second half never touched.
   uint32_t* w = reinterpret_cast<uint32_t*>(m.p);
   for (size_t i = 0; i < n / 8; ++i) w[i] = pattern(i);
-  ASSERT_EQ(m.resident(n / 2, n / 2), 0u);
+  // (2 MB left out: a huge page of the written half may reach past its end)
+  ASSERT_EQ(m.resident(n / 2 + (2u << 20), n / 2 - (2u << 20)), 0u);
   // An unaligned range: the pages holding its first and last bytes count too.
   if (!host_populate(m.p + 100, n - 200)) GTEST_SKIP() << "this kernel has no MADV_POPULATE_WRITE";
   EXPECT_EQ(m.resident(0, n), n / page);
