@@ -137,6 +137,108 @@ TEST(WarpLanes, BvhTinyNodeEqualsSmallNode) {
   EXPECT_GT(splits, 200);  // most cases reach the partition, not only the leaf rule
 }
 
+// A tiny node's whole subtree by one thread (bvh_tiny_subtree, then bvh_tiny_emit's records)
+// against the node by node build it replaces (bvh_small_node on the node, then on each child,
+// in place): the same nodes in pre-order (box bits, leaf ranges), the same final order of
+// ids and boxes, both pairs of arrays holding the ids where the subtree went to the other
+// pair, the descendant count and the height; every size, every kind of input, 2 to 64 bins.
+TEST(WarpLanes, BvhTinySubtreeEqualsNodeByNode) {
+  std::mt19937 rng(11);
+  struct Rec {
+    Aabb box;
+    uint32_t first, count;  // a leaf's range; count 0 for an inner node
+  };
+  int cases = 0, deep = 0;
+  for (uint32_t c = 1; c <= kBvhTiny; ++c)
+    for (int kind = 0; kind < 5; ++kind)
+      for (uint32_t bins : {2u, 3u, 7u, 16u, 32u, 64u})
+        for (int rep = 0; rep < 6; ++rep) {
+          BvhParams p;
+          p.bins = bins;
+          p.max_leaf = 1 + (rep % 3);
+          p.ci = kind == 1 ? 1.f : 1.5f;
+          SCOPED_TRACE("c=" + std::to_string(c) + " kind=" + std::to_string(kind) + " bins=" + std::to_string(bins));
+          const std::vector<Aabb> boxes = node_boxes(rng, c, kind);
+          const uint32_t off = 3;
+          // Node by node, in place, pre-order.
+          std::vector<Aabb> ra(off + c), rt(off + c);
+          std::vector<uint32_t> ri(off + c), ru(off + c);
+          for (uint32_t k = 0; k < c; ++k) {
+            ra[off + k] = boxes[k];
+            ri[off + k] = 500 + k;
+          }
+          const BvhPrims RP{ra.data(), ri.data(), nullptr, rt.data(), ru.data()};
+          std::vector<Rec> want;
+          uint32_t want_height = 0;
+          struct Range { uint32_t b, c, depth; };
+          std::vector<Range> stack{{off, c, 0}};
+          while (!stack.empty()) {
+            const Range r = stack.back();
+            stack.pop_back();
+            BvhNode nd{};
+            uint32_t sp = 0;
+            bvh_small_node(p, RP, BvhPrimsOut{ra.data(), ri.data()}, r.b, r.c, &nd, &sp);
+            want_height = std::max(want_height, r.depth);
+            if (sp == kBvhLeafMarker) {
+              want.push_back({nd.box, r.b, r.c});
+            } else {
+              want.push_back({nd.box, 0, 0});
+              stack.push_back({sp, r.b + r.c - sp, r.depth + 1});
+              stack.push_back({r.b, sp - r.b, r.depth + 1});
+            }
+          }
+          for (bool to_tmp : {false, true}) {
+            std::vector<Aabb> a(off + c), t(off + c);
+            std::vector<uint32_t> i(off + c), u(off + c);
+            for (uint32_t k = 0; k < c; ++k) {
+              a[off + k] = boxes[k];
+              i[off + k] = 500 + k;
+            }
+            const BvhPrims P{a.data(), i.data(), nullptr, t.data(), u.data()};
+            const BvhPrimsOut to = to_tmp ? BvhPrimsOut{t.data(), u.data()} : BvhPrimsOut{a.data(), i.data()};
+            BvhNode root{};
+            uint32_t sp = 0;
+            const uint64_t code = bvh_tiny_subtree(p, P, to, off, c, &root, &sp);
+            const uint32_t nd = bvh_tiny_descendants(code);
+            EXPECT_EQ(nd + 1, uint32_t(want.size()));
+            EXPECT_EQ(bvh_tiny_height(code), want_height);
+            std::vector<BvhNode> block(16, BvhNode{Aabb::empty(), 0xdeadu, 0xdeadu});
+            const uint32_t block_id = 100;  // where the level put the block
+            bvh_tiny_emit(code, to.aabb, off, c, &root, block.data(), block_id);
+            // The emitted nodes in pre-order against the node by node build's.
+            std::vector<const BvhNode*> walk{&root};
+            size_t k = 0;
+            while (!walk.empty() && k < want.size()) {
+              const BvhNode* n = walk.back();
+              walk.pop_back();
+              EXPECT_TRUE(same_bits(&n->box, &want[k].box, sizeof(Aabb))) << "node " << k;
+              EXPECT_EQ(n->count, want[k].count) << "node " << k;
+              if (n->is_leaf()) {
+                EXPECT_EQ(n->first, want[k].first) << "node " << k;
+              } else {
+                ASSERT_GE(n->first, block_id);
+                ASSERT_LT(n->first + 1 - block_id, nd);
+                walk.push_back(&block[n->first + 1 - block_id]);
+                walk.push_back(&block[n->first - block_id]);
+              }
+              ++k;
+            }
+            EXPECT_EQ(k, want.size());
+            EXPECT_TRUE(walk.empty());
+            for (uint32_t j = nd; j < block.size(); ++j) EXPECT_EQ(block[j].first, 0xdeadu);  // nothing past the block
+            // The final order, where the next level (here: none) would read it; both pairs'
+            // ids where the subtree went to the other pair (a leaf root: its ids only).
+            EXPECT_TRUE(std::equal(ri.begin() + off, ri.end(), to.ids + off));
+            if (nd) EXPECT_TRUE(same_bits(ra.data() + off, to.aabb + off, c * sizeof(Aabb)));
+            if (to_tmp) EXPECT_TRUE(std::equal(ri.begin() + off, ri.end(), i.begin() + off));
+          }
+          deep += want_height >= 2;
+          ++cases;
+        }
+  EXPECT_EQ(cases, 8 * 5 * 6 * 6);
+  EXPECT_GT(deep, 150);  // most subtrees have grandchildren
+}
+
 // A large node's bins: each chunk's bins gathered by a warp (its lanes' runs merged by
 // shared-memory atomics) and merged into the node's bin words with atomics, chunks in reverse
 // order, equal the one-thread pass's per-chunk bins reduced over the chunks (bvh/bin_reduce),
