@@ -113,26 +113,50 @@ TEST(WarpLanes, BvhSmallNodeEqualsOneThread) {
 // The one-thread, in-register pass for tiny nodes (bvh_tiny_node.h) against the binned pass it
 // stands in for: the same box, split position and partition, bit for bit, for every size it
 // takes, every kind of input and bin counts from 2 to 64.
+// A node's arrays: its boxes from `off` on, ids 500, 501, ..., and the other pair of a
+// ping-pong level.
+struct NodeArrays {
+  std::vector<Aabb> a, t;
+  std::vector<uint32_t> i, u;
+  NodeArrays(const std::vector<Aabb>& boxes, uint32_t off)
+      : a(off + boxes.size()), t(a.size()), i(a.size()), u(a.size()) {
+    for (size_t k = 0; k < boxes.size(); ++k) {
+      a[off + k] = boxes[k];
+      i[off + k] = uint32_t(500 + k);
+    }
+  }
+  BvhPrims prims() { return {a.data(), i.data(), nullptr, t.data(), u.data()}; }
+};
+
+// Every tiny node size, input kind below `kinds`, bin count from 2 to 64 and repetition below
+// `reps`: f(params, size, kind), the leaf size 1 + rep % leaf_sizes.
+template <class F>
+void for_each_tiny_case(int kinds, int reps, uint32_t leaf_sizes, F f) {
+  for (uint32_t c = 1; c <= kBvhTiny; ++c)
+    for (int kind = 0; kind < kinds; ++kind)
+      for (uint32_t bins : {2u, 3u, 7u, 16u, 32u, 64u})
+        for (int rep = 0; rep < reps; ++rep) {
+          BvhParams p;
+          p.bins = bins;
+          p.max_leaf = 1 + uint32_t(rep) % leaf_sizes;
+          p.ci = kind == 1 ? 1.f : 1.5f;
+          SCOPED_TRACE("c=" + std::to_string(c) + " kind=" + std::to_string(kind) + " bins=" + std::to_string(bins));
+          f(p, c, kind);
+        }
+}
+
 TEST(WarpLanes, BvhTinyNodeEqualsSmallNode) {
   std::mt19937 rng(5);
   int cases = 0, splits = 0;
-  for (uint32_t c = 1; c <= kBvhTiny; ++c)
-    for (int kind = 0; kind < 4; ++kind)
-      for (uint32_t bins : {2u, 3u, 7u, 16u, 32u, 64u})
-        for (int rep = 0; rep < 8; ++rep) {
-          BvhParams p;
-          p.bins = bins;
-          p.max_leaf = 1 + (rep % 8);
-          p.ci = kind == 1 ? 1.f : 1.5f;
-          SCOPED_TRACE("c=" + std::to_string(c) + " kind=" + std::to_string(kind) + " bins=" + std::to_string(bins));
-          const uint32_t off = 2;
-          const uint32_t s = expect_same_node_pass(p, node_boxes(rng, c, kind), off,
-              [&](const BvhPrims& P, const BvhPrimsOut& to, uint32_t b, uint32_t n, BvhNode* nd, uint32_t* sp) {
-                bvh_tiny_node(p, P, to, b, n, nd, sp);
-              });
-          if (s != kBvhLeafMarker && s != off + c / 2) ++splits;  // an SAH split, partitioned
-          ++cases;
-        }
+  for_each_tiny_case(4, 8, 8, [&](const BvhParams& p, uint32_t c, int kind) {
+    const uint32_t off = 2;
+    const uint32_t s = expect_same_node_pass(p, node_boxes(rng, c, kind), off,
+        [&](const BvhPrims& P, const BvhPrimsOut& to, uint32_t b, uint32_t n, BvhNode* nd, uint32_t* sp) {
+          bvh_tiny_node(p, P, to, b, n, nd, sp);
+        });
+    if (s != kBvhLeafMarker && s != off + c / 2) ++splits;  // an SAH split, partitioned
+    ++cases;
+  });
   EXPECT_EQ(cases, 8 * 4 * 6 * 8);
   EXPECT_GT(splits, 200);  // most cases reach the partition, not only the leaf rule
 }
@@ -149,92 +173,76 @@ TEST(WarpLanes, BvhTinySubtreeEqualsNodeByNode) {
     uint32_t first, count;  // a leaf's range; count 0 for an inner node
   };
   int cases = 0, deep = 0;
-  for (uint32_t c = 1; c <= kBvhTiny; ++c)
-    for (int kind = 0; kind < 5; ++kind)
-      for (uint32_t bins : {2u, 3u, 7u, 16u, 32u, 64u})
-        for (int rep = 0; rep < 6; ++rep) {
-          BvhParams p;
-          p.bins = bins;
-          p.max_leaf = 1 + (rep % 3);
-          p.ci = kind == 1 ? 1.f : 1.5f;
-          SCOPED_TRACE("c=" + std::to_string(c) + " kind=" + std::to_string(kind) + " bins=" + std::to_string(bins));
-          const std::vector<Aabb> boxes = node_boxes(rng, c, kind);
-          const uint32_t off = 3;
-          // Node by node, in place, pre-order.
-          std::vector<Aabb> ra(off + c), rt(off + c);
-          std::vector<uint32_t> ri(off + c), ru(off + c);
-          for (uint32_t k = 0; k < c; ++k) {
-            ra[off + k] = boxes[k];
-            ri[off + k] = 500 + k;
-          }
-          const BvhPrims RP{ra.data(), ri.data(), nullptr, rt.data(), ru.data()};
-          std::vector<Rec> want;
-          uint32_t want_height = 0;
-          struct Range { uint32_t b, c, depth; };
-          std::vector<Range> stack{{off, c, 0}};
-          while (!stack.empty()) {
-            const Range r = stack.back();
-            stack.pop_back();
-            BvhNode nd{};
-            uint32_t sp = 0;
-            bvh_small_node(p, RP, BvhPrimsOut{ra.data(), ri.data()}, r.b, r.c, &nd, &sp);
-            want_height = std::max(want_height, r.depth);
-            if (sp == kBvhLeafMarker) {
-              want.push_back({nd.box, r.b, r.c});
-            } else {
-              want.push_back({nd.box, 0, 0});
-              stack.push_back({sp, r.b + r.c - sp, r.depth + 1});
-              stack.push_back({r.b, sp - r.b, r.depth + 1});
-            }
-          }
-          for (bool to_tmp : {false, true}) {
-            std::vector<Aabb> a(off + c), t(off + c);
-            std::vector<uint32_t> i(off + c), u(off + c);
-            for (uint32_t k = 0; k < c; ++k) {
-              a[off + k] = boxes[k];
-              i[off + k] = 500 + k;
-            }
-            const BvhPrims P{a.data(), i.data(), nullptr, t.data(), u.data()};
-            const BvhPrimsOut to = to_tmp ? BvhPrimsOut{t.data(), u.data()} : BvhPrimsOut{a.data(), i.data()};
-            BvhNode root{};
-            uint32_t sp = 0;
-            const uint64_t code = bvh_tiny_subtree(p, P, to, off, c, &root, &sp);
-            const uint32_t nd = bvh_tiny_descendants(code);
-            EXPECT_EQ(nd + 1, uint32_t(want.size()));
-            EXPECT_EQ(bvh_tiny_height(code), want_height);
-            std::vector<BvhNode> block(16, BvhNode{Aabb::empty(), 0xdeadu, 0xdeadu});
-            const uint32_t block_id = 100;  // where the level put the block
-            bvh_tiny_emit(code, to.aabb, off, c, &root, block.data(), block_id);
-            // The emitted nodes in pre-order against the node by node build's.
-            std::vector<const BvhNode*> walk{&root};
-            size_t k = 0;
-            while (!walk.empty() && k < want.size()) {
-              const BvhNode* n = walk.back();
-              walk.pop_back();
-              EXPECT_TRUE(same_bits(&n->box, &want[k].box, sizeof(Aabb))) << "node " << k;
-              EXPECT_EQ(n->count, want[k].count) << "node " << k;
-              if (n->is_leaf()) {
-                EXPECT_EQ(n->first, want[k].first) << "node " << k;
-              } else {
-                ASSERT_GE(n->first, block_id);
-                ASSERT_LT(n->first + 1 - block_id, nd);
-                walk.push_back(&block[n->first + 1 - block_id]);
-                walk.push_back(&block[n->first - block_id]);
-              }
-              ++k;
-            }
-            EXPECT_EQ(k, want.size());
-            EXPECT_TRUE(walk.empty());
-            for (uint32_t j = nd; j < block.size(); ++j) EXPECT_EQ(block[j].first, 0xdeadu);  // nothing past the block
-            // The final order, where the next level (here: none) would read it; both pairs'
-            // ids where the subtree went to the other pair (a leaf root: its ids only).
-            EXPECT_TRUE(std::equal(ri.begin() + off, ri.end(), to.ids + off));
-            if (nd) EXPECT_TRUE(same_bits(ra.data() + off, to.aabb + off, c * sizeof(Aabb)));
-            if (to_tmp) EXPECT_TRUE(std::equal(ri.begin() + off, ri.end(), i.begin() + off));
-          }
-          deep += want_height >= 2;
-          ++cases;
+  for_each_tiny_case(5, 6, 3, [&](const BvhParams& p, uint32_t c, int kind) {
+    const std::vector<Aabb> boxes = node_boxes(rng, c, kind);
+    const uint32_t off = 3;
+    // Node by node, in place, pre-order.
+    NodeArrays ref(boxes, off);
+    std::vector<Aabb>& ra = ref.a;
+    std::vector<uint32_t>& ri = ref.i;
+    const BvhPrims RP = ref.prims();
+    std::vector<Rec> want;
+    uint32_t want_height = 0;
+    struct Range { uint32_t b, c, depth; };
+    std::vector<Range> stack{{off, c, 0}};
+    while (!stack.empty()) {
+      const Range r = stack.back();
+      stack.pop_back();
+      BvhNode nd{};
+      uint32_t sp = 0;
+      bvh_small_node(p, RP, BvhPrimsOut{ra.data(), ri.data()}, r.b, r.c, &nd, &sp);
+      want_height = std::max(want_height, r.depth);
+      if (sp == kBvhLeafMarker) {
+        want.push_back({nd.box, r.b, r.c});
+      } else {
+        want.push_back({nd.box, 0, 0});
+        stack.push_back({sp, r.b + r.c - sp, r.depth + 1});
+        stack.push_back({r.b, sp - r.b, r.depth + 1});
+      }
+    }
+    for (bool to_tmp : {false, true}) {
+      NodeArrays run(boxes, off);
+      const BvhPrims P = run.prims();
+      const BvhPrimsOut to = to_tmp ? BvhPrimsOut{P.tmp_aabb, P.tmp_ids} : BvhPrimsOut{P.aabb, P.ids};
+      BvhNode root{};
+      uint32_t sp = 0;
+      const uint64_t code = bvh_tiny_subtree(p, P, to, off, c, &root, &sp);
+      const uint32_t nd = bvh_tiny_descendants(code);
+      EXPECT_EQ(nd + 1, uint32_t(want.size()));
+      EXPECT_EQ(bvh_tiny_height(code), want_height);
+      std::vector<BvhNode> block(16, BvhNode{Aabb::empty(), 0xdeadu, 0xdeadu});
+      const uint32_t block_id = 100;  // where the level put the block
+      bvh_tiny_emit(code, to.aabb, off, c, &root, block.data(), block_id);
+      // The emitted nodes in pre-order against the node by node build's.
+      std::vector<const BvhNode*> walk{&root};
+      size_t k = 0;
+      while (!walk.empty() && k < want.size()) {
+        const BvhNode* n = walk.back();
+        walk.pop_back();
+        EXPECT_TRUE(same_bits(&n->box, &want[k].box, sizeof(Aabb))) << "node " << k;
+        EXPECT_EQ(n->count, want[k].count) << "node " << k;
+        if (n->is_leaf()) {
+          EXPECT_EQ(n->first, want[k].first) << "node " << k;
+        } else {
+          ASSERT_GE(n->first, block_id);
+          ASSERT_LT(n->first + 1 - block_id, nd);
+          walk.push_back(&block[n->first + 1 - block_id]);
+          walk.push_back(&block[n->first - block_id]);
         }
+        ++k;
+      }
+      EXPECT_EQ(k, want.size());
+      EXPECT_TRUE(walk.empty());
+      for (uint32_t j = nd; j < block.size(); ++j) EXPECT_EQ(block[j].first, 0xdeadu);  // nothing past the block
+      // The final order, where the next level (here: none) would read it; both pairs'
+      // ids where the subtree went to the other pair (a leaf root: its ids only).
+      EXPECT_TRUE(std::equal(ri.begin() + off, ri.end(), to.ids + off));
+      if (nd) EXPECT_TRUE(same_bits(ra.data() + off, to.aabb + off, c * sizeof(Aabb)));
+      if (to_tmp) EXPECT_TRUE(std::equal(ri.begin() + off, ri.end(), run.i.begin() + off));
+    }
+    deep += want_height >= 2;
+    ++cases;
+  });
   EXPECT_EQ(cases, 8 * 5 * 6 * 6);
   EXPECT_GT(deep, 150);  // most subtrees have grandchildren
 }
