@@ -895,7 +895,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
   uint32_t* rk = rank.data();
   Buffer<uint32_t> tiny_count, tiny_offset;
   if (subtrees) {
-    tiny_count = Buffer<uint32_t>(c, S + 1, "bvh level: tiny subtree sizes");
+    tiny_count = Buffer<uint32_t>(c, S + 1, "bvh level: tiny subtree descendants");
     tiny_offset = Buffer<uint32_t>(c, S + 1, "bvh level: tiny subtree offsets");
     fill(c, tiny_count.data() + S, 1, 0u);
   }
@@ -958,7 +958,8 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
 // Below the LBVH levels (no Morton codes) the levels ping-pong between P's arrays and its tmp
 // arrays: each level writes its partitions into the other pair, so no level copies them back
 // (the LBVH levels, whose Morton splits move nothing, stay in place). P's own ids end complete either
-// way (bvh_copy_unsplit); the boxes of finished leaves are left in either pair.
+// way (bvh_copy_unsplit, and bvh_tiny_subtree's copy of its final ids); the boxes of finished
+// leaves are left in either pair.
 template <class OnLevel>
 inline uint64_t bvh_build_levels(Context& c, const BvhParams& p, BvhPrims& P, BvhLevel lv, BvhNode* nodes,
                                  uint32_t* deepest, OnLevel on_level) {

@@ -295,7 +295,9 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   // The pages the next two batches' nodes will fill are faulted in on a quarter of the host
   // cores while the GPU builds, so that their downloads copy at the DMA's pace rather than
   // the page faults'. A batch's node count is guessed from the nodes per primitive so far
-  // (one to start with), with a tenth more; the few pages past the end stay the tree's.
+  // (one to start with: 1.02 on terrain 8M), with a tenth more. Pages populated past the
+  // tree's end (up to a tenth of two batches' nodes, more where the first guess is high) stay
+  // with its array's capacity.
   HostPopulateAhead tree_ahead(host_helper_threads(4));
   const uint64_t first_placed = next;
   uint64_t populated = next, placed_prims = 0;
@@ -412,7 +414,7 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
       });
     }
     if (i + 2 < nb) uploaded[i + 2] = upload(i + 2);  // queued after batch i's ids leave the slot
-    populate_ahead(i + 1);
+    if (i + 1 < nb) populate_ahead(i + 1);
     done += planned[i].re - planned[i].rb;
     if (o.progress) o.progress("bvh", double(done) / double(std::max<uint64_t>(ph.n, 1)));
   }

@@ -55,11 +55,11 @@ BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
     BvhSorted s;
     bvh_prepare(c, tris, s);
     r.n = s.n;
-    if (r.n == 0) return r;
-    r.root_box = reduce(c, "bvh/bounds", s.aabb.data(), r.n, Aabb::empty(), AabbMerge());
-    r.aabb.resize(r.n);
+    r.aabb.resize(r.n);  // before any return: an all-degenerate mesh has no primitives at all
     r.ids.resize(r.n);
     if (p.morton_levels) codes.resize(r.n);
+    if (r.n == 0) return r;
+    r.root_box = reduce(c, "bvh/bounds", s.aabb.data(), r.n, Aabb::empty(), AabbMerge());
     if (!ahead.finish()) {  // the kernel cannot populate: fault them in here
       host_prefault(r.aabb.data(), r.n * sizeof(Aabb));
       host_prefault(r.ids.data(), r.n * 4);

@@ -101,9 +101,11 @@ def test_bvh_stats_empty_and_all_degenerate():
     assert (t.stats.degenerate, t.stats.references, t.stats.empty_leaves, t.stats.leaves) == (0, 0, 0, 0)
     v = np.float32([[0, 0, 0], [1, 1, 1], [2, 2, 2]])
     flat = bt.Mesh(v, np.uint32([[0, 1, 2], [0, 0, 1], [2, 2, 2]]))
-    t = bt.build_bvh(flat, device="cpu")
-    assert t.stats.nodes == 0
-    assert (t.stats.degenerate, t.stats.references, t.stats.leaves) == (3, 0, 0)
+    for ooc in (False, True):
+        t = bt.build_bvh(flat, device="cpu", out_of_core=ooc)
+        assert t.stats.nodes == 0
+        assert (t.stats.degenerate, t.stats.references, t.stats.leaves) == (3, 0, 0)
+        assert len(t.prim_indices()) == 0, "no primitive ids for a tree without primitives"
 
 
 def test_bvh_stats_survive_save_load(soup, tmp_path):
