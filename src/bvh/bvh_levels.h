@@ -703,9 +703,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
       nch[s] = cnt > kBvhChunk ? (cnt + kBvhChunk - 1) / kBvhChunk : 0u;
       if (cnt > kBvhChunk) sp[s] = kBvhPending;
       else if (cnt <= kBvhTiny && subtrees) {
-        const uint64_t code = bvh_tiny_subtree(prm, PP, to, nb[s], cnt, &on[s], &sp[s]);
-        on[s].first = uint32_t(code);
-        on[s].count = uint32_t(code >> 32);
+        bvh_tiny_keep_code(on[s], bvh_tiny_subtree(prm, PP, to, nb[s], cnt, &on[s], &sp[s]));
       } else if (cnt <= kBvhTiny) {
         bvh_tiny_node(prm, PP, to, nb[s], cnt, &on[s], &sp[s]);
       }
@@ -904,7 +902,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
   parallel_for(c, "bvh/split_flags", S, [=] BT_HD(uint64_t s) {
     const bool in_subtree = subtrees && nc[s] <= kBvhTiny;
     nch[s] = sp[s] != kBvhLeafMarker && !in_subtree ? 1u : 0u;
-    if (subtrees) tcn[s] = in_subtree ? bvh_tiny_descendants(uint64_t(on[s].first) | uint64_t(on[s].count) << 32) : 0u;
+    if (subtrees) tcn[s] = in_subtree ? bvh_tiny_descendants(bvh_tiny_kept_code(on[s])) : 0u;
   });
   exclusive_scan(c, "bvh/split_scan", nch, rk, S + 1, uint32_t(0));
   uint64_t D = 0;
@@ -930,7 +928,7 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
   parallel_for(c, "bvh/emit_nodes", S, [=] BT_HD(uint64_t s) {
     uint32_t b = nb[s], cnt = nc[s], m = sp[s];
     if (subtrees && cnt <= kBvhTiny) {
-      const uint64_t code = uint64_t(on[s].first) | uint64_t(on[s].count) << 32;
+      const uint64_t code = bvh_tiny_kept_code(on[s]);
       bvh_tiny_emit(code, final_aabb, b, cnt, &on[s], on + S + tof[s], tiny0 + tof[s]);
       if (deep) atomic_word_raise(deep, depth + 1 + bvh_tiny_height(code));
       return;

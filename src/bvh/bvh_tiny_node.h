@@ -132,6 +132,14 @@ BT_INLINE uint64_t bvh_tiny_subtree(const BvhParams& p, const Prims& P, const Bv
   return code | uint64_t(2 * inner) << kBvhTinyCountShift | uint64_t(height) << kBvhTinyHeightShift;
 }
 
+// The code kept in a tiny node's record between the level's passes (first: low word, count:
+// high word) until bvh_tiny_emit writes the record itself.
+BT_INLINE void bvh_tiny_keep_code(BvhNode& n, uint64_t code) {
+  n.first = uint32_t(code);
+  n.count = uint32_t(code >> 32);
+}
+BT_INLINE uint64_t bvh_tiny_kept_code(const BvhNode& n) { return uint64_t(n.first) | uint64_t(n.count) << 32; }
+
 BT_INLINE uint32_t bvh_tiny_descendants(uint64_t code) { return uint32_t(code >> kBvhTinyCountShift) & 15u; }
 BT_INLINE uint32_t bvh_tiny_height(uint64_t code) { return uint32_t(code >> kBvhTinyHeightShift); }
 

@@ -36,8 +36,8 @@ bool host_populate(void* p, uint64_t bytes, int threads = 0);
 // Populates host ranges on a thread of its own while the caller goes on (a GPU build, the
 // copies of earlier ranges): a copy from the GPU into fresh pageable memory otherwise takes
 // its page faults as it goes (5 GB/s for a batch's nodes, terrain 8M on an H200's host,
-// 2026-12-21). Ranges are done in
-// the order given. The memory must stay mapped until finish() or the destructor, which wait.
+// 2026-12-21). Ranges are done in the order given. The memory must stay mapped until
+// finish() or the destructor, which wait.
 class HostPopulateAhead {
  public:
   explicit HostPopulateAhead(int threads = 0) : threads_(threads) {}
