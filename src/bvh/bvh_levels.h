@@ -905,12 +905,15 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
     if (subtrees) tcn[s] = in_subtree ? bvh_tiny_descendants(bvh_tiny_kept_code(on[s])) : 0u;
   });
   exclusive_scan(c, "bvh/split_scan", nch, rk, S + 1, uint32_t(0));
-  uint64_t D = 0;
+  uint64_t D = 0, T = 0;
   if (subtrees) {
     exclusive_scan(c, "bvh/tiny_scan", tcn, tof, S + 1, uint32_t(0));
-    D = read_value(c, tof + S);
+    const auto totals = read_values<uint32_t, 2>(c, {{rk + S, tof + S}});  // one host sync for both
+    T = totals[0];
+    D = totals[1];
+  } else {
+    T = read_value(c, rk + S);
   }
-  const uint64_t T = read_value(c, rk + S);
   next.size = 2 * T;
   next.depth = depth + 1;
   next.first_id = lv.first_id + S + D;
