@@ -2,9 +2,10 @@
 //
 // A level is a contiguous run of node ids whose primitive ranges [begin, begin+count) are
 // disjoint and increasing. Every node is decided by the rules of bvh_common.h from its own
-// primitives only. Nodes of at most kBvhTiny primitives are handled whole by one thread
-// (bvh_tiny_node.h), nodes of at most kBvhChunk by one warp on the GPU, one thread otherwise
-// (bounds, bins, sweep, stable partition). Larger nodes are cut into chunks of kBvhChunk
+// primitives only. Nodes of at most kBvhThreadNode primitives are handled whole by one thread
+// in registers (bvh_tiny_node.h; those of at most kBvhTiny with their whole subtrees), nodes of
+// at most kBvhChunk by one warp on the GPU, one thread otherwise (bounds, bins, sweep, stable
+// partition). Larger nodes are cut into chunks of kBvhChunk
 // primitives: per-chunk bounds and bins, the bins gathered per (node, axis, bin) exactly (by
 // atomics into the node's bins on the GPU, by a reduction over the chunks on the CPU), one sweep
 // per node, then a stable partition by an exclusive scan of per-chunk left counts. The chunk
@@ -692,10 +693,12 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
 
   // Small nodes. Tiny ones (at most kBvhTiny primitives, most nodes of the deep levels) take a
   // thread each, in registers (with `tiny`, their whole subtrees: the shape's code waits in
-  // the node's first/count for the records below); the other small ones a warp each on the
-  // GPU (one thread on the CPU), gathered first so that no warp is spent on a tiny or a large
-  // node.
+  // the node's first/count for the records below), and so do those of at most kBvhThreadNode
+  // (alone); the other small ones a warp each on the GPU (one thread on the CPU), gathered
+  // first so that no warp is spent on a tiny or a large node. BOUNDTREE_BVH_THREAD_NODES=0
+  // gives the nodes above kBvhTiny to the warps, for profiles to compare (the same tree).
   {
+    const uint32_t thread_max = env_count("BOUNDTREE_BVH_THREAD_NODES", 1) == 0 ? kBvhTiny : kBvhThreadNode;
     Buffer<uint32_t> small_ids(c, S, "bvh level: small node ids");  // freed before the large nodes
     uint32_t* sid = small_ids.data();
     parallel_for(c, "bvh/tiny_nodes", S, [=] BT_HD(uint64_t s) {
@@ -708,8 +711,16 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
         bvh_tiny_node(prm, PP, to, nb[s], cnt, &on[s], &sp[s]);
       }
     });
+    // A pass of its own: its registers (twice the tiny pass's boxes) would lower the tiny
+    // pass's occupancy.
+    if (thread_max > kBvhTiny) {
+      parallel_for(c, "bvh/thread_nodes", S, [=] BT_HD(uint64_t s) {
+        const uint32_t cnt = nc[s];
+        if (cnt > kBvhTiny && cnt <= kBvhThreadNode) bvh_tiny_node<kBvhThreadNode>(prm, PP, to, nb[s], cnt, &on[s], &sp[s]);
+      });
+    }
     const uint64_t m = compact_indices(c, "bvh/small_select", S, [=] BT_HD(uint32_t s) {
-      return nc[s] > kBvhTiny && nc[s] <= kBvhChunk;
+      return nc[s] > thread_max && nc[s] <= kBvhChunk;
     }, sid);
     if (warp_kernels(c)) {
       auto small_node = [=] BT_HD(uint64_t i, uint32_t lane) {

@@ -1,6 +1,6 @@
-// A tiny BVH node (at most kBvhTiny primitives), decided by one thread with its boxes in
-// registers: the same box, split and stable partition as bvh_small_node (bvh_levels.h), which
-// is what the test in test_warp_lanes.cpp checks bit for bit.
+// A tiny BVH node (at most kBvhTiny primitives, or kBvhThreadNode), decided by one thread with
+// its boxes in registers: the same box, split and stable partition as bvh_small_node
+// (bvh_levels.h), which is what the tests in test_warp_lanes.cpp check bit for bit.
 //
 // Why it exists: most nodes of a BVH are tiny (a tree of n primitives has about n nodes of at
 // most 8), and there the warp-per-node pass spends its time in shuffles, not on primitives;
@@ -16,18 +16,25 @@
 namespace boundtree {
 
 constexpr uint32_t kBvhTiny = 8;
+// Nodes of kBvhTiny + 1 to kBvhThreadNode primitives are decided by one thread too
+// (bvh_tiny_node<kBvhThreadNode>), each alone: their children join the next level. The
+// warp-per-node pass spends most of a node's instructions on its bins' scans by shuffles,
+// whatever its count, and these nodes are nearly half of those above kBvhTiny (terrain: 0.067
+// inner nodes per primitive of 0.151).
+constexpr uint32_t kBvhThreadNode = 16;
 
 // Writes the node's box and split position (kBvhLeafMarker for a leaf) and partitions
 // [b, b+c) into the same range of `to` (P's own arrays: in place), left side first, each side
 // in its original order; where `to` is another pair of arrays a leaf's ids and an unsplit
-// node's primitives are copied there. 1 <= c <= kBvhTiny.
-template <class Prims>
+// node's primitives are copied there. 1 <= c <= N (the registers' capacity: kBvhTiny or
+// kBvhThreadNode).
+template <uint32_t N = kBvhTiny, class Prims>
 BT_INLINE void bvh_tiny_node(const BvhParams& p, const Prims& P, const BvhPrimsOut& to, uint32_t b, uint32_t c,
                              BvhNode* out, uint32_t* split_pos) {
-  Aabb a[kBvhTiny];
+  Aabb a[N];
   Aabb box = Aabb::empty(), cbox = Aabb::empty();
   BT_UNROLL
-  for (uint32_t i = 0; i < kBvhTiny; ++i) {
+  for (uint32_t i = 0; i < N; ++i) {
     a[i] = i < c ? P.aabb[b + i] : Aabb::empty();
     if (i < c) {
       box.grow(a[i]);
@@ -42,11 +49,11 @@ BT_INLINE void bvh_tiny_node(const BvhParams& p, const Prims& P, const BvhPrimsO
     BT_UNROLL
     for (int axis = 0; axis < 3; ++axis) {
       if (!frame.binned(axis)) continue;
-      uint32_t k[kBvhTiny];
+      uint32_t k[N];
       BT_UNROLL
-      for (uint32_t i = 0; i < kBvhTiny; ++i) k[i] = i < c ? frame.bin(bvh_centroid(a[i]), axis) : 0u;
+      for (uint32_t i = 0; i < N; ++i) k[i] = i < c ? frame.bin(bvh_centroid(a[i]), axis) : 0u;
       BT_UNROLL
-      for (uint32_t i = 0; i < kBvhTiny; ++i) {
+      for (uint32_t i = 0; i < N; ++i) {
         if (i >= c) continue;
         bool first_of_bin = true;  // each occupied bin is tried once
         BT_UNROLL
@@ -55,7 +62,7 @@ BT_INLINE void bvh_tiny_node(const BvhParams& p, const Prims& P, const BvhPrimsO
         Aabb left = Aabb::empty(), right = Aabb::empty();
         uint32_t nl = 0;
         BT_UNROLL
-        for (uint32_t j = 0; j < kBvhTiny; ++j) {
+        for (uint32_t j = 0; j < N; ++j) {
           if (j >= c) continue;
           if (k[j] <= k[i]) {
             left.grow(a[j]);
@@ -70,14 +77,14 @@ BT_INLINE void bvh_tiny_node(const BvhParams& p, const Prims& P, const BvhPrimsO
     }
   }
   if (bvh_decide_unsplit(p, P, to, b, c, best, split_pos)) return;
-  uint32_t id[kBvhTiny];
+  uint32_t id[N];
   BT_UNROLL
-  for (uint32_t i = 0; i < kBvhTiny; ++i) id[i] = i < c ? P.ids[b + i] : 0u;
+  for (uint32_t i = 0; i < N; ++i) id[i] = i < c ? P.ids[b + i] : 0u;
   // The partition plane of bvh_small_node.
   const BvhPartitionPlane plane = bvh_partition_plane((uint32_t(best.axis) << 16) | best.bin, cbox, p.bins);
   uint32_t li = b, ri = b + best.left;
   BT_UNROLL
-  for (uint32_t i = 0; i < kBvhTiny; ++i) {
+  for (uint32_t i = 0; i < N; ++i) {
     if (i >= c) continue;
     const uint32_t d = plane.left(a[i]) ? li++ : ri++;
     to.aabb[d] = a[i];

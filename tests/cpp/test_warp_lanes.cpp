@@ -128,11 +128,11 @@ struct NodeArrays {
   BvhPrims prims() { return {a.data(), i.data(), nullptr, t.data(), u.data()}; }
 };
 
-// Every tiny node size, input kind below `kinds`, bin count from 2 to 64 and repetition below
-// `reps`: f(params, size, kind), the leaf size 1 + rep % leaf_sizes.
+// Every node size up to max_c, input kind below `kinds`, bin count from 2 to 64 and
+// repetition below `reps`: f(params, size, kind), the leaf size 1 + rep % leaf_sizes.
 template <class F>
-void for_each_tiny_case(int kinds, int reps, uint32_t leaf_sizes, F f) {
-  for (uint32_t c = 1; c <= kBvhTiny; ++c)
+void for_each_tiny_case(uint32_t max_c, int kinds, int reps, uint32_t leaf_sizes, F f) {
+  for (uint32_t c = 1; c <= max_c; ++c)
     for (int kind = 0; kind < kinds; ++kind)
       for (uint32_t bins : {2u, 3u, 7u, 16u, 32u, 64u})
         for (int rep = 0; rep < reps; ++rep) {
@@ -148,7 +148,7 @@ void for_each_tiny_case(int kinds, int reps, uint32_t leaf_sizes, F f) {
 TEST(WarpLanes, BvhTinyNodeEqualsSmallNode) {
   std::mt19937 rng(5);
   int cases = 0, splits = 0;
-  for_each_tiny_case(4, 8, 8, [&](const BvhParams& p, uint32_t c, int kind) {
+  for_each_tiny_case(kBvhTiny, 4, 8, 8, [&](const BvhParams& p, uint32_t c, int kind) {
     const uint32_t off = 2;
     const uint32_t s = expect_same_node_pass(p, node_boxes(rng, c, kind), off,
         [&](const BvhPrims& P, const BvhPrimsOut& to, uint32_t b, uint32_t n, BvhNode* nd, uint32_t* sp) {
@@ -159,6 +159,25 @@ TEST(WarpLanes, BvhTinyNodeEqualsSmallNode) {
   });
   EXPECT_EQ(cases, 8 * 4 * 6 * 8);
   EXPECT_GT(splits, 200);  // most cases reach the partition, not only the leaf rule
+}
+
+// The same pass with room for kBvhThreadNode primitives (the nodes above kBvhTiny that take a
+// thread each), on every size it takes, sorted inputs too, and leaf sizes up to 16 (leaves
+// above kBvhTiny primitives).
+TEST(WarpLanes, BvhThreadNodeEqualsSmallNode) {
+  std::mt19937 rng(13);
+  int cases = 0, splits = 0;
+  for_each_tiny_case(kBvhThreadNode, 5, 6, 16, [&](const BvhParams& p, uint32_t c, int kind) {
+    const uint32_t off = 5;
+    const uint32_t s = expect_same_node_pass(p, node_boxes(rng, c, kind), off,
+        [&](const BvhPrims& P, const BvhPrimsOut& to, uint32_t b, uint32_t n, BvhNode* nd, uint32_t* sp) {
+          bvh_tiny_node<kBvhThreadNode>(p, P, to, b, n, nd, sp);
+        });
+    if (s != kBvhLeafMarker && s != off + c / 2) ++splits;
+    ++cases;
+  });
+  EXPECT_EQ(cases, 16 * 5 * 6 * 6);
+  EXPECT_GT(splits, 1000);
 }
 
 // A tiny node's whole subtree by one thread (bvh_tiny_subtree, then bvh_tiny_emit's records)
@@ -173,7 +192,7 @@ TEST(WarpLanes, BvhTinySubtreeEqualsNodeByNode) {
     uint32_t first, count;  // a leaf's range; count 0 for an inner node
   };
   int cases = 0, deep = 0;
-  for_each_tiny_case(5, 6, 3, [&](const BvhParams& p, uint32_t c, int kind) {
+  for_each_tiny_case(kBvhTiny, 5, 6, 3, [&](const BvhParams& p, uint32_t c, int kind) {
     const std::vector<Aabb> boxes = node_boxes(rng, c, kind);
     const uint32_t off = 3;
     // Node by node, in place, pre-order.
