@@ -2,6 +2,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 #include "boundtree/bvh.h"
@@ -69,6 +70,12 @@ struct BvhBatchNodes {
 void bvh_assemble_batches(HostVector<BvhNode>& tree, const std::vector<uint32_t>& split_ids,
                           const std::vector<BvhBatchNodes>& parts);
 
+// The LBVH splits of one level's nodes: for each primitive range [begin[i], end[i]) of the
+// sorted primitives, bvh_morton_split of their Morton codes (0: all codes equal), wherever the
+// codes are (the host's, or the backend's: no download of them).
+using BvhMortonSplitter = std::function<std::vector<uint32_t>(const std::vector<uint32_t>& begin,
+                                                               const std::vector<uint32_t>& end)>;
+
 // The whole out-of-core build (src/bvh/bvh_out_of_core.cpp) and its phase 1
 // (src/bvh/bvh_phase1.cpp) on this file's backend.
 namespace BT_BACKEND {
@@ -92,10 +99,12 @@ uint64_t unbounded_bytes();  // src/exec/backend_memory.cpp
 // chunk of kBvhPhase1MinChunk triangles fits the device bound (same code, so the same tree).
 BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t splitting_nodes,
                      uint64_t max_node_prims, Timings* timings);
-// The top of the tree from the sorted primitives (and their Morton codes, null without LBVH
-// levels) in `r`, on the host; every backend's phase 1 ends with it.
-void bvh_phase1_top(BvhPhase1& r, const uint64_t* codes, const BvhParams& p, uint64_t splitting_nodes,
-                    uint64_t max_node_prims, Timings* timings);
+// The splitter over Morton codes in host memory.
+BvhMortonSplitter bvh_host_morton_splitter(const uint64_t* codes);
+// The top of the tree from the sorted primitives in `r`, on the host, the LBVH levels split by
+// `morton_splits` (null without LBVH levels); every backend's phase 1 ends with it.
+void bvh_phase1_top(BvhPhase1& r, const BvhMortonSplitter& morton_splits, const BvhParams& p,
+                    uint64_t splitting_nodes, uint64_t max_node_prims, Timings* timings);
 }
 
 }  // namespace boundtree

@@ -29,52 +29,65 @@
 namespace boundtree {
 namespace BT_BACKEND {
 
+namespace {
+
+// BvhMortonSplitter's work over codes in the backend's memory: the ranges go there, the splits
+// come back (a few hundred nodes at most, per LBVH level).
+std::vector<uint32_t> bvh_backend_morton_splits(Context& c, const uint64_t* codes, const std::vector<uint32_t>& begin,
+                                                const std::vector<uint32_t>& end) {
+  const uint64_t m = begin.size();
+  Buffer<uint32_t> range(c, 2 * m, "bvh phase 1: LBVH node ranges");
+  uint32_t* rg = range.data();
+  copy_to_device(c, rg, begin.data(), m * 4);
+  copy_to_device(c, rg + m, end.data(), m * 4);
+  parallel_for(c, "bvh/phase1_morton_splits", m, [=] BT_HD(uint64_t i) { rg[i] = bvh_morton_split(codes, rg[i], rg[m + i]); });
+  std::vector<uint32_t> out(m);
+  copy_to_host(c, out.data(), rg, m * 4);
+  return out;
+}
+
+}  // namespace
+
 BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool, uint64_t splitting_nodes,
                      uint64_t max_node_prims, Timings* timings) {
   BvhPhase1 r;
-  HostVector<uint64_t> codes;
-  {
-    // The host arrays the sorted boxes, ids and codes come back to, faulted in on half the
-    // host cores while the mesh goes up and the GPU sorts it (sized for every triangle:
-    // degenerate ones are dropped later).
-    const uint64_t nt = mesh.num_triangles;
-    r.aabb.resize(nt);
-    r.ids.resize(nt);
-    if (p.morton_levels) codes.resize(nt);
-    HostPopulateAhead ahead(host_helper_threads(2));
-    ahead.add(r.aabb.data(), nt * sizeof(Aabb));
-    ahead.add(r.ids.data(), nt * 4);
-    ahead.add(codes.data(), codes.size() * 8);
-    Context c;
-    c.pool = &pool;
-    c.timings = timings;
-    c.profile = timings != nullptr;
-    SceneArrays scene(c, mesh);
-    TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
-    r.scene_upload_bytes = double(scene.uploaded_bytes());
-    BvhSorted s;
-    bvh_prepare(c, tris, s);
-    r.n = s.n;
-    r.aabb.resize(r.n);  // before any return: an all-degenerate mesh has no primitives at all
-    r.ids.resize(r.n);
-    if (p.morton_levels) codes.resize(r.n);
-    if (r.n == 0) return r;
-    r.root_box = reduce(c, "bvh/bounds", s.aabb.data(), r.n, Aabb::empty(), AabbMerge());
-    if (!ahead.finish()) {  // the kernel cannot populate: fault them in here
-      host_prefault(r.aabb.data(), r.n * sizeof(Aabb));
-      host_prefault(r.ids.data(), r.n * 4);
-      host_prefault(codes.data(), codes.size() * 8);
-    }
-    copy_to_host(c, r.aabb.data(), s.aabb.data(), r.n * sizeof(Aabb));
-    copy_to_host(c, r.ids.data(), s.ids.data(), r.n * 4);
-    r.bytes_to_host += double(r.n * (sizeof(Aabb) + 4));
-    if (p.morton_levels) {
-      copy_to_host(c, codes.data(), s.morton.data(), r.n * 8);
-      r.bytes_to_host += double(r.n * 8);
-    }
+  // The host arrays the sorted boxes and ids come back to, faulted in on half the host cores
+  // while the mesh goes up and the GPU sorts it (sized for every triangle: degenerate ones are
+  // dropped later).
+  const uint64_t nt = mesh.num_triangles;
+  r.aabb.resize(nt);
+  r.ids.resize(nt);
+  HostPopulateAhead ahead(host_helper_threads(2));
+  ahead.add(r.aabb.data(), nt * sizeof(Aabb));
+  ahead.add(r.ids.data(), nt * 4);
+  Context c;
+  c.pool = &pool;
+  c.timings = timings;
+  c.profile = timings != nullptr;
+  SceneArrays scene(c, mesh);
+  TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
+  r.scene_upload_bytes = double(scene.uploaded_bytes());
+  BvhSorted s;
+  bvh_prepare(c, tris, s);
+  r.n = s.n;
+  r.aabb.resize(r.n);  // before any return: an all-degenerate mesh has no primitives at all
+  r.ids.resize(r.n);
+  if (r.n == 0) return r;
+  r.root_box = reduce(c, "bvh/bounds", s.aabb.data(), r.n, Aabb::empty(), AabbMerge());
+  if (!ahead.finish()) {  // the kernel cannot populate: fault them in here
+    host_prefault(r.aabb.data(), r.n * sizeof(Aabb));
+    host_prefault(r.ids.data(), r.n * 4);
   }
-  cpu::bvh_phase1_top(r, codes.empty() ? nullptr : codes.data(), p, splitting_nodes, max_node_prims, timings);
-  free_in_background(std::move(codes));
+  copy_to_host(c, r.aabb.data(), s.aabb.data(), r.n * sizeof(Aabb));
+  copy_to_host(c, r.ids.data(), s.ids.data(), r.n * 4);
+  r.bytes_to_host += double(r.n * (sizeof(Aabb) + 4));
+  // The Morton codes stay on the backend: the LBVH levels' binary searches run there, a level
+  // at a time, instead of the codes (8 bytes a primitive) going to the host for them.
+  const uint64_t* codes = s.morton.data();
+  const BvhMortonSplitter splits = [&c, codes](const std::vector<uint32_t>& begin, const std::vector<uint32_t>& end) {
+    return bvh_backend_morton_splits(c, codes, begin, end);
+  };
+  cpu::bvh_phase1_top(r, p.morton_levels ? splits : BvhMortonSplitter(), p, splitting_nodes, max_node_prims, timings);
   return r;
 }
 
@@ -131,21 +144,36 @@ std::vector<BvhOpenNode> bvh_host_sah_level(Context& c, const BvhParams& p, BvhP
 
 }  // namespace
 
-void bvh_phase1_top(BvhPhase1& r, const uint64_t* codes, const BvhParams& p, uint64_t splitting_nodes,
-                    uint64_t max_node_prims, Timings* timings) {
+BvhMortonSplitter bvh_host_morton_splitter(const uint64_t* codes) {
+  return [codes](const std::vector<uint32_t>& begin, const std::vector<uint32_t>& end) {
+    std::vector<uint32_t> out(begin.size());
+    for (size_t i = 0; i < begin.size(); ++i) out[i] = bvh_morton_split(codes, begin[i], end[i]);
+    return out;
+  };
+}
+
+void bvh_phase1_top(BvhPhase1& r, const BvhMortonSplitter& morton_splits, const BvhParams& p,
+                    uint64_t splitting_nodes, uint64_t max_node_prims, Timings* timings) {
   const uint64_t n = r.n;
-  // LBVH levels, top down, from the codes alone. Children are allocated in pairs (a node's
-  // right child is first + 1); boxes come later.
+  // LBVH levels, top down, from the codes alone, a level's splits at once. Children are
+  // allocated in pairs (a node's right child is first + 1); boxes come later.
   struct Pending { BvhOpenNode node; uint32_t depth; };
   std::vector<Pending> frontier{{{0u, 0u, uint32_t(n)}, 0u}};
   std::vector<BvhOpenNode> open;
   r.nodes.assign(1, BvhNode{Aabb::empty(), 0u, 0u});
   while (!frontier.empty()) {
+    std::vector<uint32_t> begin, end;  // of the level's nodes that take an LBVH split
+    for (const Pending& f : frontier)
+      if (morton_splits && bvh_use_morton(p, f.depth, f.node.count)) {
+        begin.push_back(f.node.begin);
+        end.push_back(f.node.begin + f.node.count);
+      }
+    const std::vector<uint32_t> split = begin.empty() ? std::vector<uint32_t>() : morton_splits(begin, end);
     std::vector<Pending> deeper;
+    size_t asked = 0;
     for (const Pending& f : frontier) {
       const BvhOpenNode& o = f.node;
-      uint32_t m = codes && bvh_use_morton(p, f.depth, o.count) ? bvh_morton_split(codes, o.begin, o.begin + o.count)
-                                                               : 0u;
+      const uint32_t m = morton_splits && bvh_use_morton(p, f.depth, o.count) ? split[asked++] : 0u;
       if (!m) { open.push_back(o); continue; }
       const uint32_t child = uint32_t(r.nodes.size());
       r.nodes.resize(child + 2, BvhNode{Aabb::empty(), 0u, 0u});

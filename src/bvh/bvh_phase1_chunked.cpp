@@ -155,7 +155,8 @@ BvhPhase1 bvh_phase1_chunked(const MeshView& mesh, const BvhParams& p, MemoryPoo
   r.aabb.resize(n);
   bvh_gather_boxes(tri_box, r.ids, r.aabb);
   tri_box = HostVector<Aabb>();
-  cpu::bvh_phase1_top(r, p.morton_levels ? codes.data() : nullptr, p, splitting_nodes, max_node_prims, timings);
+  cpu::bvh_phase1_top(r, p.morton_levels ? cpu::bvh_host_morton_splitter(codes.data()) : BvhMortonSplitter(), p,
+                      splitting_nodes, max_node_prims, timings);
   return r;
 }
 
