@@ -231,7 +231,8 @@ class BvhTimelineRecorder {
 };
 
 // Phase 2 on one device with transfers beside building: while batch i builds, a transfer
-// thread downloads batch i-1's nodes and ids and uploads batch i+1's primitives, through
+// thread downloads batch i-1's ids, uploads batch i+1's primitives and downloads batch i-1's
+// nodes, in that order (the upload waits for no node download), through
 // pinned chunks on a stream of its own. Two input slots and two node buffers of the largest
 // batch's size alternate; partition scratch is shared (one batch builds at a time). The nodes
 // are the largest copy (64 bytes per primitive against 28 up), so they too leave beside the
@@ -336,10 +337,16 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     copier.to_device(slot[i & 1].ids.data(), ph.ids.data() + b.rb, R * 4);
     tl.add("upload", int64_t(i), t, double(R * (sizeof(Aabb) + 4) + 8 * (b.j1 - b.j0)));
   };
-  // Batch b's placed nodes (built from slot i & 1) into the tree, and its ids, back to the host.
-  auto copy_out = [&](StagedCopier& copier, size_t i, const BvhBatch& b, uint64_t num, uint64_t base) {
-    const uint64_t R = b.re - b.rb, k = b.j1 - b.j0;
-    double t = tl.now_ms();
+  // Batch b's ids (built in slot i & 1) back to the host.
+  auto copy_out_ids = [&](StagedCopier& copier, size_t i, const BvhBatch& b) {
+    const double t = tl.now_ms();
+    copier.to_host(ph.ids.data() + b.rb, slot[i & 1].ids.data(), (b.re - b.rb) * 4);
+    tl.add("download ids", int64_t(i), t, double((b.re - b.rb) * 4));
+  };
+  // Batch b's placed nodes (built in slot i & 1) into the tree.
+  auto copy_out_nodes = [&](StagedCopier& copier, size_t i, const BvhBatch& b, uint64_t num, uint64_t base) {
+    const uint64_t k = b.j1 - b.j0;
+    const double t = tl.now_ms();
     std::vector<BvhNode> roots(k);
     const BvhNode* nodes = slot[i & 1].nodes.data();
     const CopySegment segs[2] = {{tree.data() + base, nodes + k, (num - k) * sizeof(BvhNode)},
@@ -347,17 +354,11 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     copier.to_host(segs, 2);
     for (uint64_t l = 0; l < k; ++l) tree[ph.split_ids[b.j0 + l]] = roots[l];
     tl.add("download nodes", int64_t(i), t, double(num * sizeof(BvhNode)));
-    t = tl.now_ms();
-    copier.to_host(ph.ids.data() + b.rb, slot[i & 1].ids.data(), R * 4);
-    tl.add("download ids", int64_t(i), t, double(R * 4));
   };
   // Declared after the buffers and the copy lambdas its tasks call: destroyed first, so
   // tasks still queued (when a build throws) finish before what they use.
   SerialWorker transfers;
   auto upload = [&](size_t i) { return transfers.submit([&, i] { copy_in(far, i, planned[i]); }); };
-  auto download = [&](size_t i, uint64_t num, uint64_t base) {
-    return transfers.submit([&, i, num, base] { copy_out(far, i, planned[i], num, base); });
-  };
   // Builds batch b from slot i & 1 into that slot's nodes; 0 when the pool ran out.
   auto build = [&](size_t i, const BvhBatch& b, BvhTreeMeasures& measures) -> uint64_t {
     double t = tl.now_ms();
@@ -385,19 +386,30 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     results.push_back(std::move(res));
     return base;
   };
-  std::vector<std::future<void>> uploaded(nb), downloaded(nb);
+  std::vector<std::future<void>> uploaded(nb), ids_out(nb), downloaded(nb);
   st.set("phase2_setup_ms", tl.now_ms() - t_setup);  // slots, staging and the tree's array, before the first upload
   for (size_t i = 0; i < std::min<size_t>(nb, 2); ++i) uploaded[i] = upload(i);
   populate_ahead(0);
   uint64_t done = 0;
   for (size_t i = 0; i < nb; ++i) {
     uploaded[i].get();  // rethrows a failed copy
-    // Slot i & 1's nodes (batch i - 2) have left: implied by the queue's order (they were
-    // queued before this upload), awaited so that a failed copy is rethrown here.
+    // Slot i & 1's ids and nodes (batch i - 2) have left before batch i builds into it: the
+    // nodes were queued after this upload, so this waits for them; a failed copy is rethrown.
+    if (i >= 2 && ids_out[i - 2].valid()) ids_out[i - 2].get();
     if (i >= 2 && downloaded[i - 2].valid()) downloaded[i - 2].get();
     BvhBatchResult res;
+    bool next_queued = false;
     if (uint64_t num = build(i, planned[i], res.measures)) {
-      downloaded[i] = download(i, num, keep(i, planned[i], num, std::move(res)));
+      const uint64_t base = keep(i, planned[i], num, std::move(res));
+      // The ids leave first: then the slot's inputs can take batch i + 2's primitives while
+      // the nodes (a buffer the upload does not write) leave after it. Batch i + 2 then waits
+      // for no node download of batch i before its upload, only before its build.
+      ids_out[i] = transfers.submit([&, i] { copy_out_ids(far, i, planned[i]); });
+      if (i + 2 < nb) {
+        uploaded[i + 2] = upload(i + 2);
+        next_queued = true;
+      }
+      downloaded[i] = transfers.submit([&, i, num, base] { copy_out_nodes(far, i, planned[i], num, base); });
     } else {
       // Rollback: halves, one after another in the same slot, copied on this thread. The host
       // ids of this batch are still the inputs.
@@ -409,17 +421,21 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
         BvhBatchResult part;
         const uint64_t num = build(i, b, part.measures);  // throws when b is one splitting node
         if (!num) return false;
-        copy_out(near(), i, b, num, keep(i, b, num, std::move(part)));
+        const uint64_t base = keep(i, b, num, std::move(part));
+        copy_out_ids(near(), i, b);
+        copy_out_nodes(near(), i, b, num, base);
         return true;
       });
     }
-    if (i + 2 < nb) uploaded[i + 2] = upload(i + 2);  // queued after batch i's ids leave the slot
+    if (i + 2 < nb && !next_queued) uploaded[i + 2] = upload(i + 2);  // batch i's ids have left the slot
     if (i + 1 < nb) populate_ahead(i + 1);
     done += planned[i].re - planned[i].rb;
     if (o.progress) o.progress("bvh", double(done) / double(std::max<uint64_t>(ph.n, 1)));
   }
-  for (auto& f : downloaded)
-    if (f.valid()) f.get();
+  for (size_t i = 0; i < nb; ++i) {
+    if (ids_out[i].valid()) ids_out[i].get();
+    if (downloaded[i].valid()) downloaded[i].get();
+  }
 }
 
 #if defined(BOUNDTREE_CUDA_BACKEND)
