@@ -332,8 +332,9 @@ class Bvh(_Tree):
         """Spans of an out-of-core build (empty for in-core and loaded trees), as dicts with
         what, batch (-1 for phase 1), start_ms and end_ms (since the build started) and bytes.
         what is 'phase1'; per batch of the overlapped schedule 'upload', 'build', 'download
-        nodes', 'download ids' (uploads and both downloads run on the transfer thread beside
-        builds; stats.transfer_hidden_ms sums that overlap), or 'build (rolled back)'; per
+        nodes', 'download ids' (beside builds: the downloads on a transfer thread, the uploads on
+        one of their own where the GPU's second staging can be had, stats.duplex_transfers;
+        stats.transfer_hidden_ms sums that overlap), or 'build (rolled back)'; per
         batch of the serial schedule (overlap_transfers=False, workers > 1, or a fallback from
         the overlapped one) one 'upload, build, download'. plot.timeline_png draws it."""
         return list(self._native.timeline())

@@ -272,6 +272,17 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   StagingLease lease;
   std::unique_ptr<StagedCopier> own_far(lease.copier() ? nullptr : new StagedCopier());
   StagedCopier& far = lease.copier() ? *lease.copier() : *own_far;
+  // Uploads go through the device's second staging on a thread of their own, beside the
+  // downloads (the link is full duplex); where it cannot be had they queue with the downloads
+  // (on the CPU backend, where a copier costs nothing, they always have their own).
+  StagingLease up_lease(StagingRole::kUploads);
+#if defined(BOUNDTREE_CUDA_BACKEND)
+  StagedCopier* up = up_lease.copier();
+  std::unique_ptr<StagedCopier> own_up;
+#else
+  std::unique_ptr<StagedCopier> own_up(new StagedCopier());
+  StagedCopier* up = own_up.get();
+#endif
   std::unique_ptr<StagedCopier> own_near;
   auto near = [&]() -> StagedCopier& {
     if (!own_near) own_near.reset(new StagedCopier());
@@ -358,7 +369,18 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   // Declared after the buffers and the copy lambdas its tasks call: destroyed first, so
   // tasks still queued (when a build throws) finish before what they use.
   SerialWorker transfers;
-  auto upload = [&](size_t i) { return transfers.submit([&, i] { copy_in(far, i, planned[i]); }); };
+  SerialWorker up_worker;  // idle where uploads queue with the downloads
+  st.set("duplex_transfers", up ? 1 : 0);
+  std::vector<std::shared_future<void>> ids_out(nb);
+  // Batch i's primitives into slot i & 1; `slot_free` (batch i - 2's ids download, if any) is
+  // awaited first, as the slot's inputs still hold those ids until then.
+  auto upload = [&](size_t i, std::shared_future<void> slot_free = {}) {
+    if (!up) return transfers.submit([&, i] { copy_in(far, i, planned[i]); });
+    return up_worker.submit([&, i, slot_free] {
+      if (slot_free.valid()) slot_free.get();  // rethrows that download's failure
+      copy_in(*up, i, planned[i]);
+    });
+  };
   // Builds batch b from slot i & 1 into that slot's nodes; 0 when the pool ran out.
   auto build = [&](size_t i, const BvhBatch& b, BvhTreeMeasures& measures) -> uint64_t {
     double t = tl.now_ms();
@@ -386,7 +408,7 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
     results.push_back(std::move(res));
     return base;
   };
-  std::vector<std::future<void>> uploaded(nb), ids_out(nb), downloaded(nb);
+  std::vector<std::future<void>> uploaded(nb), downloaded(nb);
   st.set("phase2_setup_ms", tl.now_ms() - t_setup);  // slots, staging and the tree's array, before the first upload
   for (size_t i = 0; i < std::min<size_t>(nb, 2); ++i) uploaded[i] = upload(i);
   populate_ahead(0);
@@ -404,9 +426,9 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
       // The ids leave first: then the slot's inputs can take batch i + 2's primitives while
       // the nodes (a buffer the upload does not write) leave after it. Batch i + 2 then waits
       // for no node download of batch i before its upload, only before its build.
-      ids_out[i] = transfers.submit([&, i] { copy_out_ids(far, i, planned[i]); });
+      ids_out[i] = transfers.submit([&, i] { copy_out_ids(far, i, planned[i]); }).share();
       if (i + 2 < nb) {
-        uploaded[i + 2] = upload(i + 2);
+        uploaded[i + 2] = upload(i + 2, ids_out[i]);
         next_queued = true;
       }
       downloaded[i] = transfers.submit([&, i, num, base] { copy_out_nodes(far, i, planned[i], num, base); });

@@ -35,6 +35,9 @@ bool pageable(const void* host) {
 constexpr int kMaxStagingDevices = 64;
 std::mutex staging_guard[kMaxStagingDevices];
 StagedCopier* staging[kMaxStagingDevices] = {};
+// Each device's second staging (StagingRole::kUploads), only ever lent.
+std::mutex upload_staging_guard[kMaxStagingDevices];
+StagedCopier* upload_staging[kMaxStagingDevices] = {};
 // The device whose staging this thread holds through a StagingLease (-1: none): its own
 // staged copies must not try_lock a mutex it owns.
 thread_local int leased_device = -1;
@@ -70,20 +73,34 @@ bool with_staging(Context& c, Copy copy) {
 
 }  // namespace
 
-StagingLease::StagingLease() {
-  const int device = staging_device();
-  if (device < 0) return;
-  std::unique_lock<std::mutex> lock(staging_guard[device], std::try_to_lock);
+StagingLease::StagingLease(StagingRole role) : role_(role) {
+  const bool uploads = role == StagingRole::kUploads;
+  int device = -1;
+  if (uploads) {  // no staged copy uses it: only the switch and the device's range matter
+    const char* e = std::getenv("BOUNDTREE_STAGED_COPIES");
+    if (e && e[0] == '0') return;
+    BT_CUDA_CHECK(cudaGetDevice(&device));
+    if (device < 0 || device >= kMaxStagingDevices) return;
+  } else {
+    device = staging_device();
+    if (device < 0) return;
+  }
+  std::unique_lock<std::mutex> lock(uploads ? upload_staging_guard[device] : staging_guard[device], std::try_to_lock);
   if (!lock.owns_lock()) return;
-  StagedCopier& s = staging_of(device);  // may throw: the lock is let go
+  StagedCopier*& slot = uploads ? upload_staging[device] : staging[device];
+  if (!slot) slot = new StagedCopier();  // may throw: the lock is let go
   lock.release();                        // held until the lease ends
   device_ = device;
-  leased_device = device;
-  if (s.pinned()) copier_ = &s;
+  if (!uploads) leased_device = device;
+  if (slot->pinned()) copier_ = slot;
 }
 
 StagingLease::~StagingLease() {
   if (device_ < 0) return;
+  if (role_ == StagingRole::kUploads) {
+    upload_staging_guard[device_].unlock();
+    return;
+  }
   leased_device = -1;
   staging_guard[device_].unlock();
 }

@@ -149,9 +149,14 @@ class StagedCopier {
 // by BOUNDTREE_STAGED_COPIES=0, or not pinned): the caller makes its own. While lent, every
 // other staged copy on that device, the leasing thread's own included, goes directly
 // (staged_copy returns false).
+// Which of a device's two process stagings a lease takes: kMain, the one every staged copy
+// shares, or kUploads, a second pair of chunks that is only ever lent (an out-of-core build's
+// uploads, beside its downloads on kMain: the link carries both directions at once).
+enum class StagingRole { kMain = 0, kUploads = 1 };
+
 class StagingLease {
  public:
-  StagingLease();
+  explicit StagingLease(StagingRole role = StagingRole::kMain);
   ~StagingLease();
   StagingLease(const StagingLease&) = delete;
   StagingLease& operator=(const StagingLease&) = delete;
@@ -160,10 +165,11 @@ class StagingLease {
  private:
   StagedCopier* copier_ = nullptr;
   int device_ = -1;
+  StagingRole role_ = StagingRole::kMain;
 };
 
 #if !defined(BOUNDTREE_CUDA_BACKEND)
-inline StagingLease::StagingLease() {}
+inline StagingLease::StagingLease(StagingRole) {}
 inline StagingLease::~StagingLease() {}
 #endif
 

@@ -219,11 +219,12 @@ def test_overlapped_transfers_same_tree_and_timeline(soup20k):
         nodes = next(e for e in ev if e["what"] == "download nodes" and e["batch"] == b["batch"])
         assert up["end_ms"] <= b["start_ms"] and ids["start_ms"] >= b["end_ms"] and nodes["start_ms"] >= b["end_ms"]
         # batch i + 2 builds into the node buffer of batch i only once those nodes have left,
-        # and is uploaded into its input slot only once its ids have left (before its nodes)
+        # and is uploaded into its input slot only once its ids have left
         later = next((e for e in builds if e["batch"] == b["batch"] + 2), None)
         assert later is None or later["start_ms"] >= nodes["end_ms"]
         later_up = next((e for e in uploads if e["batch"] == b["batch"] + 2), None)
-        assert later_up is None or ids["end_ms"] <= later_up["start_ms"] <= later_up["end_ms"] <= nodes["start_ms"]
+        assert later_up is None or ids["end_ms"] <= later_up["start_ms"]
+    assert ov.stats.duplex_transfers == 1  # on the CPU backend uploads always have their own thread
     n = soup20k.num_triangles
     assert sum(e["bytes"] for e in uploads) >= 28 * n
     assert ov.stats.bytes_to_device == pytest.approx(sum(e["bytes"] for e in uploads))

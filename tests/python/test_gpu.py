@@ -227,7 +227,7 @@ def test_bvh_out_of_core_overlap_on_gpu():
     assert ov.digest() == serial.digest()
     assert ov.stats.peak_bytes <= bound
     assert ov.stats.batches >= 4
-    assert ov.stats.pinned_staging == 1
+    assert ov.stats.pinned_staging == 1 and ov.stats.duplex_transfers == 1  # both stagings pinned
     assert "transfer_hidden_ms" in ov.stats  # reported (its size is a speed: Table 3)
     kinds = {e["what"] for e in ov.timeline()}
     assert {"phase1", "upload", "build", "download nodes", "download ids"} <= kinds

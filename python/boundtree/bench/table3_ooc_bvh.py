@@ -80,7 +80,7 @@ def run(cfg, device, budget, out_dir=None):
             for k in ("out_of_core", "batches", "bytes_to_device", "bytes_to_host", "phase1_ms", "phase2_ms",
                       "transfer_ms", "sah_cost", "nodes", "host_peak_bytes", "splitting_nodes", "phase1_chunks",
                       "phase1_on_host", "overlap_transfers", "transfer_hidden_ms", "phase2_build_ms", "pinned_staging",
-                      "rollbacks"):
+                      "duplex_transfers", "rollbacks"):
                 row[k] = stat(tree, k)
             if out_dir:
                 png = f"table3-timeline-{gen}-{n // 1_000_000}M-{limit >> 20}MB.png"
