@@ -2,7 +2,9 @@
 // the backend; then the top of the tree on the host, where it costs next to nothing:
 //
 // - The LBVH levels split a node at a Morton prefix, which needs only the sorted codes: a
-//   binary search per node, no pass over the primitives. Their boxes are the unions of their
+//   binary search per node, no pass over the primitives, run where the codes are (on the
+//   backend, a level's nodes at once; on the host after the chunked phase 1, which merges the
+//   codes there). Their boxes are the unions of their
 //   children's, filled in once phase 2 has built the children (bvh_fill_lbvh_boxes): the
 //   same bits as a min/max over the primitives, as vertices carry no -0 (TriangleArrays).
 // - Nodes the LBVH levels leave whole become splitting nodes for phase 2, which builds their
@@ -31,18 +33,21 @@ namespace BT_BACKEND {
 
 namespace {
 
-// BvhMortonSplitter's work over codes in the backend's memory: the ranges go there, the splits
-// come back (a few hundred nodes at most, per LBVH level).
+// BvhMortonSplitter's work over codes in the backend's memory: the ranges go there in one
+// copy, the splits come back in another (a level's LBVH nodes: 2^level of them at most).
+// Adds what comes back to *bytes_to_host.
 std::vector<uint32_t> bvh_backend_morton_splits(Context& c, const uint64_t* codes, const std::vector<uint32_t>& begin,
-                                                const std::vector<uint32_t>& end) {
+                                                const std::vector<uint32_t>& end, double* bytes_to_host) {
   const uint64_t m = begin.size();
+  std::vector<uint32_t> ranges(begin);
+  ranges.insert(ranges.end(), end.begin(), end.end());
   Buffer<uint32_t> range(c, 2 * m, "bvh phase 1: LBVH node ranges");
   uint32_t* rg = range.data();
-  copy_to_device(c, rg, begin.data(), m * 4);
-  copy_to_device(c, rg + m, end.data(), m * 4);
+  copy_to_device(c, rg, ranges.data(), 2 * m * 4);
   parallel_for(c, "bvh/phase1_morton_splits", m, [=] BT_HD(uint64_t i) { rg[i] = bvh_morton_split(codes, rg[i], rg[m + i]); });
   std::vector<uint32_t> out(m);
   copy_to_host(c, out.data(), rg, m * 4);
+  *bytes_to_host += double(m * 4);
   return out;
 }
 
@@ -64,11 +69,13 @@ BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
   c.pool = &pool;
   c.timings = timings;
   c.profile = timings != nullptr;
-  SceneArrays scene(c, mesh);
-  TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
-  r.scene_upload_bytes = double(scene.uploaded_bytes());
   BvhSorted s;
-  bvh_prepare(c, tris, s);
+  {
+    SceneArrays scene(c, mesh);  // the mesh's upload, freed once its primitives are sorted
+    TriangleArrays tris{scene.vertices(), scene.indices(), mesh.num_triangles};
+    r.scene_upload_bytes = double(scene.uploaded_bytes());
+    bvh_prepare(c, tris, s);
+  }
   r.n = s.n;
   r.aabb.resize(r.n);  // before any return: an all-degenerate mesh has no primitives at all
   r.ids.resize(r.n);
@@ -81,13 +88,20 @@ BvhPhase1 bvh_phase1(const MeshView& mesh, const BvhParams& p, MemoryPool& pool,
   copy_to_host(c, r.aabb.data(), s.aabb.data(), r.n * sizeof(Aabb));
   copy_to_host(c, r.ids.data(), s.ids.data(), r.n * 4);
   r.bytes_to_host += double(r.n * (sizeof(Aabb) + 4));
+  s.aabb.reset();
+  s.ids.reset();
+  if (!p.morton_levels) {
+    s.morton.reset();
+    cpu::bvh_phase1_top(r, BvhMortonSplitter(), p, splitting_nodes, max_node_prims, timings);
+    return r;
+  }
   // The Morton codes stay on the backend: the LBVH levels' binary searches run there, a level
   // at a time, instead of the codes (8 bytes a primitive) going to the host for them.
   const uint64_t* codes = s.morton.data();
-  const BvhMortonSplitter splits = [&c, codes](const std::vector<uint32_t>& begin, const std::vector<uint32_t>& end) {
-    return bvh_backend_morton_splits(c, codes, begin, end);
+  const BvhMortonSplitter splits = [&c, &r, codes](const std::vector<uint32_t>& begin, const std::vector<uint32_t>& end) {
+    return bvh_backend_morton_splits(c, codes, begin, end, &r.bytes_to_host);
   };
-  cpu::bvh_phase1_top(r, p.morton_levels ? splits : BvhMortonSplitter(), p, splitting_nodes, max_node_prims, timings);
+  cpu::bvh_phase1_top(r, splits, p, splitting_nodes, max_node_prims, timings);
   return r;
 }
 

@@ -167,7 +167,7 @@ TEST(WarpLanes, BvhTinyNodeEqualsSmallNode) {
 TEST(WarpLanes, BvhThreadNodeEqualsSmallNode) {
   std::mt19937 rng(13);
   int cases = 0, splits = 0;
-  for_each_tiny_case(kBvhThreadNode, 5, 6, 16, [&](const BvhParams& p, uint32_t c, int kind) {
+  for_each_tiny_case(kBvhThreadNode, 5, 16, 16, [&](const BvhParams& p, uint32_t c, int kind) {
     const uint32_t off = 5;
     const uint32_t s = expect_same_node_pass(p, node_boxes(rng, c, kind), off,
         [&](const BvhPrims& P, const BvhPrimsOut& to, uint32_t b, uint32_t n, BvhNode* nd, uint32_t* sp) {
@@ -176,8 +176,8 @@ TEST(WarpLanes, BvhThreadNodeEqualsSmallNode) {
     if (s != kBvhLeafMarker && s != off + c / 2) ++splits;
     ++cases;
   });
-  EXPECT_EQ(cases, 16 * 5 * 6 * 6);
-  EXPECT_GT(splits, 1000);
+  EXPECT_EQ(cases, 16 * 5 * 6 * 16);
+  EXPECT_GT(splits, 2000);
 }
 
 // A tiny node's whole subtree by one thread (bvh_tiny_subtree, then bvh_tiny_emit's records)
