@@ -275,12 +275,14 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   // Uploads go through the device's second staging on a thread of their own, beside the
   // downloads (the link is full duplex); where it cannot be had they queue with the downloads
   // (on the CPU backend, where a copier costs nothing, they always have their own).
-  StagingLease up_lease(StagingRole::kUploads);
+  // BOUNDTREE_DUPLEX_TRANSFERS=0 queues them with the downloads, for profiles to compare.
+  const bool duplex = env_count("BOUNDTREE_DUPLEX_TRANSFERS", 1) != 0;
+  std::unique_ptr<StagingLease> up_lease(duplex ? new StagingLease(StagingRole::kUploads) : nullptr);
 #if defined(BOUNDTREE_CUDA_BACKEND)
-  StagedCopier* up = up_lease.copier();
+  StagedCopier* up = up_lease ? up_lease->copier() : nullptr;
   std::unique_ptr<StagedCopier> own_up;
 #else
-  std::unique_ptr<StagedCopier> own_up(new StagedCopier());
+  std::unique_ptr<StagedCopier> own_up(duplex ? new StagedCopier() : nullptr);
   StagedCopier* up = own_up.get();
 #endif
   std::unique_ptr<StagedCopier> own_near;
