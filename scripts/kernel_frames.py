@@ -24,8 +24,9 @@ DEFAULT_STACK = 1024
 KNOWN = [
     (r"BvhTraceIsect<128>|RenderBvhIsect<128>",
      "trees deeper than 64 levels only: the 128-entry traversal stack"),
-    # bvh_process_level's second one-argument lambda (the first is the tiny-node pass).
-    (r"bvh_process_level\(.*\{lambda\(unsigned long\)#2\}",
+    # bvh_process_level's third one-argument lambda (the first is the tiny-node pass, the
+    # second the thread-node pass).
+    (r"bvh_process_level\(.*\{lambda\(unsigned long\)#3\}",
      "the BVH small-node twin (BOUNDTREE_WARP_KERNELS=0 only): 3 x 64 bins a thread"),
 ]
 
