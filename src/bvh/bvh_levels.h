@@ -696,9 +696,12 @@ inline void bvh_process_level(Context& c, const BvhParams& p, const BvhPrims& P,
   // the node's first/count for the records below), and so do those of at most kBvhThreadNode
   // (alone); the other small ones a warp each on the GPU (one thread on the CPU), gathered
   // first so that no warp is spent on a tiny or a large node. BOUNDTREE_BVH_THREAD_NODES=0
-  // gives the nodes above kBvhTiny to the warps, for profiles to compare (the same tree).
+  // gives the nodes above kBvhTiny to the warps, for profiles to compare (the same tree). The
+  // one-thread twins (the CPU) keep the binned pass there, which visits only occupied bins:
+  // terrain 1M on 2 cores, 351 ms against 377 with the thread-node pass (medians of 5).
   {
-    const uint32_t thread_max = env_count("BOUNDTREE_BVH_THREAD_NODES", 1) == 0 ? kBvhTiny : kBvhThreadNode;
+    const uint32_t thread_max =
+        warp_kernels(c) && env_count("BOUNDTREE_BVH_THREAD_NODES", 1) != 0 ? kBvhThreadNode : kBvhTiny;
     Buffer<uint32_t> small_ids(c, S, "bvh level: small node ids");  // freed before the large nodes
     uint32_t* sid = small_ids.data();
     parallel_for(c, "bvh/tiny_nodes", S, [=] BT_HD(uint64_t s) {
