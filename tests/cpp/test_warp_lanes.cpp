@@ -145,18 +145,26 @@ void for_each_tiny_case(uint32_t max_c, int kinds, int reps, uint32_t leaf_sizes
         }
 }
 
+// bvh_tiny_node<N> against bvh_small_node on every case of for_each_tiny_case up to N
+// primitives, the node starting at `off`; counts the cases and those that reach an SAH
+// split's partition (not only the leaf rule or the middle split).
+template <uint32_t N>
+void expect_tiny_node_equals_small_node(std::mt19937& rng, int kinds, int reps, uint32_t leaf_sizes, uint32_t off,
+                                        int& cases, int& splits) {
+  for_each_tiny_case(N, kinds, reps, leaf_sizes, [&](const BvhParams& p, uint32_t c, int kind) {
+    const uint32_t s = expect_same_node_pass(p, node_boxes(rng, c, kind), off,
+        [&](const BvhPrims& P, const BvhPrimsOut& to, uint32_t b, uint32_t n, BvhNode* nd, uint32_t* sp) {
+          bvh_tiny_node<N>(p, P, to, b, n, nd, sp);
+        });
+    if (s != kBvhLeafMarker && s != off + c / 2) ++splits;
+    ++cases;
+  });
+}
+
 TEST(WarpLanes, BvhTinyNodeEqualsSmallNode) {
   std::mt19937 rng(5);
   int cases = 0, splits = 0;
-  for_each_tiny_case(kBvhTiny, 4, 8, 8, [&](const BvhParams& p, uint32_t c, int kind) {
-    const uint32_t off = 2;
-    const uint32_t s = expect_same_node_pass(p, node_boxes(rng, c, kind), off,
-        [&](const BvhPrims& P, const BvhPrimsOut& to, uint32_t b, uint32_t n, BvhNode* nd, uint32_t* sp) {
-          bvh_tiny_node(p, P, to, b, n, nd, sp);
-        });
-    if (s != kBvhLeafMarker && s != off + c / 2) ++splits;  // an SAH split, partitioned
-    ++cases;
-  });
+  expect_tiny_node_equals_small_node<kBvhTiny>(rng, 4, 8, 8, 2, cases, splits);
   EXPECT_EQ(cases, 8 * 4 * 6 * 8);
   EXPECT_GT(splits, 200);  // most cases reach the partition, not only the leaf rule
 }
@@ -167,15 +175,7 @@ TEST(WarpLanes, BvhTinyNodeEqualsSmallNode) {
 TEST(WarpLanes, BvhThreadNodeEqualsSmallNode) {
   std::mt19937 rng(13);
   int cases = 0, splits = 0;
-  for_each_tiny_case(kBvhThreadNode, 5, 16, 16, [&](const BvhParams& p, uint32_t c, int kind) {
-    const uint32_t off = 5;
-    const uint32_t s = expect_same_node_pass(p, node_boxes(rng, c, kind), off,
-        [&](const BvhPrims& P, const BvhPrimsOut& to, uint32_t b, uint32_t n, BvhNode* nd, uint32_t* sp) {
-          bvh_tiny_node<kBvhThreadNode>(p, P, to, b, n, nd, sp);
-        });
-    if (s != kBvhLeafMarker && s != off + c / 2) ++splits;
-    ++cases;
-  });
+  expect_tiny_node_equals_small_node<kBvhThreadNode>(rng, 5, 16, 16, 5, cases, splits);
   EXPECT_EQ(cases, 16 * 5 * 6 * 16);
   EXPECT_GT(splits, 2000);
 }
