@@ -142,18 +142,19 @@ class StagedCopier {
   bool pinned_ = false;
 };
 
+// Which of a device's two process stagings a lease takes: kMain, the one every staged copy
+// shares, or kUploads, a second pair of chunks that is only ever lent (an out-of-core build's
+// uploads, beside its downloads on kMain: the link carries both directions at once).
+enum class StagingRole { kMain = 0, kUploads = 1 };
+
 // The process's staging of the current device (the one staged_copy uses), lent to one thread
 // for as long as the lease lives, for a copy thread of its own (out-of-core phase 2): pinning
 // and freeing a copier's chunks took some 15 ms of every out-of-core build. copier() is null
 // where there is none to lend (the CPU backend; another thread holds it; staging switched off
 // by BOUNDTREE_STAGED_COPIES=0, or not pinned): the caller makes its own. While lent, every
 // other staged copy on that device, the leasing thread's own included, goes directly
-// (staged_copy returns false).
-// Which of a device's two process stagings a lease takes: kMain, the one every staged copy
-// shares, or kUploads, a second pair of chunks that is only ever lent (an out-of-core build's
-// uploads, beside its downloads on kMain: the link carries both directions at once).
-enum class StagingRole { kMain = 0, kUploads = 1 };
-
+// (staged_copy returns false). A kUploads lease lends the second staging instead, and staged
+// copies go on using the first.
 class StagingLease {
  public:
   explicit StagingLease(StagingRole role = StagingRole::kMain);
