@@ -230,7 +230,8 @@ def line_plot(path, series, xlabel="", ylabel="", title="", series2=None, ylabel
 def timeline_png(path, events, title="", width=1000):
     """Draws an out-of-core build's timeline (Bvh.timeline(): dicts with what, start_ms,
     end_ms) as five lanes of bars against milliseconds: PHASE 1, BUILD (the build thread;
-    serial batches draw there whole), and NODES OUT, UPLOAD, IDS OUT (the transfer thread).
+    serial batches draw there whole), and NODES OUT, UPLOAD, IDS OUT (the transfer threads:
+    one for downloads, one for uploads where the GPU's second staging can be had).
     Transfer bars over the same milliseconds as a build bar are the overlap. Returns the path."""
     path = check_writable(path)
     lanes = [("PHASE 1", ("phase1",)), ("BUILD", ("build", "build (rolled back)", "upload, build, download")),
