@@ -231,9 +231,10 @@ class BvhTimelineRecorder {
 };
 
 // Phase 2 on one device with transfers beside building: while batch i builds, a transfer
-// thread downloads batch i-1's ids, uploads batch i+1's primitives and downloads batch i-1's
-// nodes, in that order (the upload waits for no node download), through
-// pinned chunks on a stream of its own. Two input slots and two node buffers of the largest
+// thread downloads batch i-1's ids, then its nodes, and batch i+1's primitives go up as soon
+// as the ids have left their slot (on a thread of their own where the device's second staging
+// can be had, else queued between the two downloads), through
+// pinned chunks on streams of their own. Two input slots and two node buffers of the largest
 // batch's size alternate; partition scratch is shared (one batch builds at a time). The nodes
 // are the largest copy (64 bytes per primitive against 28 up), so they too leave beside the
 // next build. Same batches and per-batch work as the serial loop, so the same tree. Pool
@@ -417,22 +418,18 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
   uint64_t done = 0;
   for (size_t i = 0; i < nb; ++i) {
     uploaded[i].get();  // rethrows a failed copy
-    // Slot i & 1's ids and nodes (batch i - 2) have left before batch i builds into it: the
-    // nodes were queued after this upload, so this waits for them; a failed copy is rethrown.
+    // Slot i & 1's ids and nodes (batch i - 2) have left before batch i builds into it: its
+    // upload waited for the ids only, so this waits for the nodes; a failed copy is rethrown.
     if (i >= 2 && ids_out[i - 2].valid()) ids_out[i - 2].get();
     if (i >= 2 && downloaded[i - 2].valid()) downloaded[i - 2].get();
     BvhBatchResult res;
-    bool next_queued = false;
     if (uint64_t num = build(i, planned[i], res.measures)) {
       const uint64_t base = keep(i, planned[i], num, std::move(res));
       // The ids leave first: then the slot's inputs can take batch i + 2's primitives while
       // the nodes (a buffer the upload does not write) leave after it. Batch i + 2 then waits
       // for no node download of batch i before its upload, only before its build.
       ids_out[i] = transfers.submit([&, i] { copy_out_ids(far, i, planned[i]); }).share();
-      if (i + 2 < nb) {
-        uploaded[i + 2] = upload(i + 2, ids_out[i]);
-        next_queued = true;
-      }
+      if (i + 2 < nb) uploaded[i + 2] = upload(i + 2, ids_out[i]);
       downloaded[i] = transfers.submit([&, i, num, base] { copy_out_nodes(far, i, planned[i], num, base); });
     } else {
       // Rollback: halves, one after another in the same slot, copied on this thread. The host
@@ -450,8 +447,8 @@ void bvh_phase2_pipelined(const BvhParams& p, BvhPhase1& ph, MemoryPool& pool, c
         copy_out_nodes(near(), i, b, num, base);
         return true;
       });
+      if (i + 2 < nb) uploaded[i + 2] = upload(i + 2);  // the halves' ids have left the slot
     }
-    if (i + 2 < nb && !next_queued) uploaded[i + 2] = upload(i + 2);  // batch i's ids have left the slot
     if (i + 1 < nb) populate_ahead(i + 1);
     done += planned[i].re - planned[i].rb;
     if (o.progress) o.progress("bvh", double(done) / double(std::max<uint64_t>(ph.n, 1)));
